@@ -1,0 +1,307 @@
+"""The self-supervised exploration episode: rank rooms, visit them, detect the user, learn.
+
+One episode streams the samples of one ordering through a learner (the
+``Learner`` protocol of :mod:`jaxssl.learn`: ``init(dim, n_rooms)``,
+``update(state, x, room)``, ``scores(state, x)``) inside a ``lax.scan``.  Per
+sample the robot
+
+1. asks the learner for room scores (before the update, as the robot would),
+2. ranks the candidate rooms by score, ties broken at random by the step key
+   (before the first update the ranking is uniformly random, whatever the
+   untrained learner's scores are),
+3. drives from the station to the rooms in that order until its detector
+   fires, then back to the station,
+4. labels the sample with the room where the detector fired and updates the
+   learner; a sample never detected after all rooms gives no update.
+
+References: Sun, "Self-supervised incremental learning for sound source
+localization in complex indoor environment" (thesis, seeds/000), sections 3.2
+and 4.2; the original CIESSL-py evaluator (first/second hit = found within one
+/ two visits).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxssl._checks import check_array, check_unit_interval, is_traced
+
+__all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs"]
+
+
+class Detector(NamedTuple):
+    """The robot's person detector (OpenPose in the thesis).
+
+    Attributes:
+      p_detect: probability of detecting the user when the robot enters the
+        room the user is in (1.0 = perfect).
+      p_false: probability of a false detection when the robot enters a room
+        the user is not in (0.0 = none). A false detection stops the search and
+        labels the sample with that (wrong) room: label noise.
+
+    Both are plain floats or scalar arrays, so a sweep can ``vmap`` over them.
+    """
+
+    p_detect: float = 1.0
+    p_false: float = 0.0
+
+
+class EpisodeTrace(NamedTuple):
+    """Per-step record of one episode; every field has leading axis ``[n_steps]``.
+
+    Attributes:
+      scores: ``[T, R]`` learner scores before the update (masked rooms: as
+        returned by the learner, never used).
+      ranking: ``[T, R]`` int32, room indices in the order the robot would
+        visit them (masked rooms last).
+      visits: ``[T, R]`` int32, the rooms actually visited in order, ``-1``
+        after the search stopped.
+      n_visits: ``[T]`` int32, rooms entered (1..R_valid); 0 for a padding step.
+      hit_visit: ``[T]`` int32, 1-based visit at which the user was detected
+        in their true room; 0 if not (missed, or a false detection came first).
+        With a perfect detector it is the true room's rank + 1.
+      wrong_visits: ``[T]`` int32, visits that did not find the user
+        (``n_visits - (hit_visit > 0)``); with a perfect detector = the number
+        of wrong rooms visited before the user's room (thesis Fig. 4.5).
+      found: ``[T]`` bool, the detector fired somewhere (an update happened).
+      correct: ``[T]`` bool, it fired in the user's room (``hit_visit > 0``).
+      label: ``[T]`` int32, room used for the update, ``-1`` if none.
+      room: ``[T]`` int32, the user's true room.
+      sample: ``[T]`` int32, the sample index streamed (``order``), -1 = padding.
+      travel: ``[T]`` float, metres driven: station -> visited rooms -> station.
+      valid: ``[T]`` bool, False for padding steps (``order < 0``).
+    """
+
+    scores: jax.Array
+    ranking: jax.Array
+    visits: jax.Array
+    n_visits: jax.Array
+    hit_visit: jax.Array
+    wrong_visits: jax.Array
+    found: jax.Array
+    correct: jax.Array
+    label: jax.Array
+    room: jax.Array
+    sample: jax.Array
+    travel: jax.Array
+    valid: jax.Array
+
+
+def _rank(key, scores, room_mask, informed):
+    """Rooms sorted by descending score, ties (and uninformed steps) broken at random."""
+    n_rooms = scores.shape[0]
+    tie = jax.random.uniform(key, (n_rooms,))
+    primary = jnp.where(informed, -scores.astype(tie.dtype), jnp.zeros_like(tie))
+    primary = jnp.where(jnp.isnan(primary), jnp.inf, primary)
+    # Masked rooms go last: their primary key exceeds every finite score (and
+    # an inf score of a valid room sorts before them by the secondary key 2).
+    big = jnp.finfo(tie.dtype).max
+    primary = jnp.where(room_mask, jnp.minimum(primary, big), jnp.inf)
+    tie = jnp.where(room_mask, tie, 2.0)
+    return jnp.lexsort((tie, primary)).astype(jnp.int32)
+
+
+def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_mask=None
+            ) -> EpisodeTrace:
+    """Stream the samples ``X[order]`` through ``learner`` with robot exploration.
+
+    Args:
+      key: PRNG key; split into one key per step (tie-breaking, detector draws).
+      learner: a ``jaxssl.learn.Learner`` (init, update, scores).
+      X: ``[n_samples, D]`` features in [0, 1].
+      rooms: ``[n_samples]`` int, the user's room of each sample (0..R-1).
+      order: ``[n_steps]`` int, sample indices in streaming order; ``-1`` marks
+        a padding step (no sample, no update, ``valid=False``) so orderings of
+        layouts with fewer samples can be stacked.
+      travel: ``[R+1, R+1]`` metres, index 0 = robot station, ``i+1`` = room
+        ``i``'s viewing point (``SampleBank.travel`` / ``Scene.travel``).
+      detector: :class:`Detector` (perfect by default).
+      room_mask: optional ``[R]`` bool, rooms that exist in this layout
+        (padded layouts); masked rooms are never visited nor labelled.
+
+    Returns:
+      :class:`EpisodeTrace` with leading axis ``[n_steps]``.
+
+    Pure and jittable; ``jax.vmap`` over ``key`` and ``order`` (and over stacked
+    ``X, rooms, travel, room_mask`` for several layouts) needs no recompilation
+    per ordering. Inputs are not validated here (they may be traced): call
+    :func:`validate_episode_inputs` or use :func:`run_episodes`.
+
+    References: thesis seeds/000 sections 3.2, 4.2 (visit in ranked order, label
+    by detection, return to the station; random ranking before the first sample).
+    """
+    X = jnp.asarray(X)
+    rooms = jnp.asarray(rooms, jnp.int32)
+    order = jnp.asarray(order, jnp.int32)
+    travel = jnp.asarray(travel)
+    n_rooms = travel.shape[-1] - 1
+    if room_mask is None:
+        room_mask = jnp.ones((n_rooms,), bool)
+    room_mask = jnp.asarray(room_mask, bool)
+    n_valid = jnp.sum(room_mask.astype(jnp.int32))
+    p_detect = jnp.asarray(detector.p_detect, travel.dtype)
+    p_false = jnp.asarray(detector.p_false, travel.dtype)
+    state0 = learner.init(X.shape[-1], n_rooms)
+    positions = jnp.arange(n_rooms)
+
+    def step(carry, inputs):
+        state, n_updates = carry
+        k, idx = inputs
+        valid = idx >= 0
+        i = jnp.maximum(idx, 0)
+        x = X[i]
+        r = rooms[i]
+        k_tie, k_det = jax.random.split(k)
+        scores = learner.scores(state, x)
+        ranking = _rank(k_tie, scores, room_mask, n_updates > 0)
+
+        # Detector draw for each visit position; only the first firing counts.
+        u = jax.random.uniform(k_det, (n_rooms,), dtype=travel.dtype)
+        is_user = ranking == r
+        fires = (u < jnp.where(is_user, p_detect, p_false)) & (positions < n_valid)
+        found = jnp.any(fires) & valid
+        pos = jnp.where(found, jnp.argmax(fires), n_valid - 1)
+        n_visits = jnp.where(valid, pos + 1, 0).astype(jnp.int32)
+        label = jnp.where(found, ranking[pos], -1).astype(jnp.int32)
+        correct = found & (label == r)
+        hit_visit = jnp.where(correct, pos + 1, 0).astype(jnp.int32)
+        wrong = (n_visits - correct.astype(jnp.int32)).astype(jnp.int32)
+        visited = positions < n_visits
+        visits = jnp.where(visited, ranking, -1).astype(jnp.int32)
+
+        # station -> ranking[0] -> ... -> ranking[n_visits-1] -> station
+        nodes = ranking + 1
+        prev = jnp.concatenate([jnp.zeros((1,), jnp.int32), nodes[:-1]])
+        legs = jnp.where(visited, travel[prev, nodes], 0.0)
+        back = travel[nodes[jnp.maximum(n_visits - 1, 0)], 0]
+        dist = jnp.where(valid, jnp.sum(legs) + back, 0.0)
+
+        state = jax.lax.cond(
+            found, lambda s: learner.update(s, x, jnp.maximum(label, 0)), lambda s: s, state)
+        out = EpisodeTrace(
+            scores=scores, ranking=ranking, visits=visits, n_visits=n_visits,
+            hit_visit=hit_visit, wrong_visits=wrong, found=found, correct=correct,
+            label=label, room=jnp.where(valid, r, -1).astype(jnp.int32),
+            sample=jnp.where(valid, idx, -1).astype(jnp.int32), travel=dist, valid=valid)
+        return (state, n_updates + found.astype(jnp.int32)), out
+
+    keys = jax.random.split(key, order.shape[0])
+    _, trace = jax.lax.scan(step, (state0, jnp.int32(0)), (keys, order))
+    return trace
+
+
+def validate_episode_inputs(X, rooms, orders, travel, *, detector=Detector(), room_mask=None):
+    """Check episode inputs at the Python boundary; raises ``ValueError`` naming the argument.
+
+    Accepts one layout (``X [n, D]``, ``rooms [n]``, ``orders [..., T]``,
+    ``travel [R+1, R+1]``, ``room_mask [R]``) or stacked layouts (a leading
+    ``[L]`` axis on each; ``orders [L, O, T]``).
+    """
+    X = check_array("X", X, ndim=(2, 3), dtype_kind="fiu")
+    stacked = X.ndim == 3
+    lead = X.shape[:1] if stacked else ()
+    check_unit_interval("X", X)
+    rooms = check_array("rooms", rooms, ndim=len(lead) + 1, dtype_kind="iu")
+    if rooms.shape != X.shape[:-1]:
+        raise ValueError(f"rooms: expected shape {X.shape[:-1]} (one per sample of X), "
+                         f"got {rooms.shape}")
+    travel = check_array("travel", travel, ndim=len(lead) + 2, dtype_kind="fiu")
+    if travel.shape[:len(lead)] != lead or travel.shape[-1] != travel.shape[-2]:
+        raise ValueError(f"travel: expected shape {lead + ('R+1', 'R+1')}, got {travel.shape}")
+    n_rooms = travel.shape[-1] - 1
+    if n_rooms < 1:
+        raise ValueError("travel: needs at least one room (shape [R+1, R+1] with R >= 1)")
+    if not is_traced(travel) and np.any(np.asarray(travel) < 0):
+        raise ValueError("travel: distances must be >= 0 (inf for unreachable)")
+    if room_mask is not None:
+        room_mask = check_array("room_mask", room_mask, shape=lead + (n_rooms,))
+        if not is_traced(room_mask) and np.any(np.sum(np.asarray(room_mask, bool), -1) < 1):
+            raise ValueError("room_mask: every layout needs at least one room")
+    orders = check_array("orders", orders, min_ndim=len(lead) + 1, dtype_kind="iu")
+    if stacked and orders.shape[0] != lead[0]:
+        raise ValueError(f"orders: expected leading layout axis {lead[0]}, got {orders.shape}")
+    if not is_traced(rooms):
+        r = np.asarray(rooms)
+        if r.size and (r.min() < 0 or r.max() >= n_rooms):
+            raise ValueError(f"rooms: indices must lie in [0, {n_rooms - 1}] (travel has "
+                             f"{n_rooms} rooms), got range [{r.min()}, {r.max()}]")
+        if room_mask is not None and not is_traced(room_mask):
+            m = np.asarray(room_mask, bool)
+            ok = np.take_along_axis(m, r, -1) if stacked else m[r]
+            if not np.all(ok):
+                raise ValueError("rooms: a sample's room is masked out by room_mask")
+    if not is_traced(orders):
+        o = np.asarray(orders)
+        if o.size and (o.min() < -1 or o.max() >= X.shape[-2]):
+            raise ValueError(f"orders: sample indices must lie in [0, {X.shape[-2] - 1}] "
+                             f"(or -1 for padding), got range [{o.min()}, {o.max()}]")
+    for name in ("p_detect", "p_false"):
+        v = getattr(detector, name)
+        if not is_traced(v):
+            a = np.asarray(v, float)
+            if a.ndim != 0 or not np.isfinite(a) or a < 0 or a > 1:
+                raise ValueError(f"detector.{name}: expected a probability in [0, 1], got {v!r}")
+
+
+@functools.lru_cache(maxsize=64)
+def _batched(learner, n_order_axes: int, stacked: bool):
+    def one(key, X, rooms, order, travel, detector, room_mask):
+        return episode(key, learner, X, rooms, order, travel, detector=detector,
+                       room_mask=room_mask)
+
+    f = one
+    for _ in range(n_order_axes):
+        f = jax.vmap(f, in_axes=(0, None, None, 0, None, None, None))
+    if stacked:
+        f = jax.vmap(f, in_axes=(0, 0, 0, 0, 0, None, 0))
+    return jax.jit(f)
+
+
+def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
+                 room_mask=None, validate=True) -> EpisodeTrace:
+    """Run :func:`episode` for many orderings (and layouts) at once, vmapped and jitted.
+
+    Args:
+      key: PRNG key; split into one key per ordering (per layout x ordering).
+      learner: a ``jaxssl.learn.Learner``; it is static (one compilation per
+        learner object and shapes; any number of orderings reuse it).
+      X: ``[n, D]`` or stacked layouts ``[L, n, D]`` in [0, 1].
+      rooms: ``[n]`` or ``[L, n]`` int.
+      orders: ``[O, T]`` (or ``[T]``) sample indices, ``[L, O, T]`` when stacked;
+        -1 = padding step.
+      travel: ``[R+1, R+1]`` or ``[L, R+1, R+1]`` metres.
+      detector: :class:`Detector`.
+      room_mask: ``[R]`` / ``[L, R]`` bool, or None (all rooms exist).
+      validate: check inputs first (:func:`validate_episode_inputs`).
+
+    Returns:
+      :class:`EpisodeTrace` whose fields have leading axes ``orders.shape[:-1]``
+      (``[O, T, ...]`` or ``[L, O, T, ...]``).
+    """
+    if validate:
+        validate_episode_inputs(X, rooms, orders, travel, detector=detector, room_mask=room_mask)
+    X = jnp.asarray(X)
+    if not jnp.issubdtype(X.dtype, jnp.floating):
+        X = X.astype(jnp.float32)
+    stacked = X.ndim == 3
+    orders = jnp.asarray(orders, jnp.int32)
+    travel = jnp.asarray(travel, X.dtype)
+    n_rooms = travel.shape[-1] - 1
+    lead = orders.shape[:-1]
+    if room_mask is None:
+        room_mask = jnp.ones(lead[:1] + (n_rooms,) if stacked else (n_rooms,), bool)
+    room_mask = jnp.asarray(room_mask, bool)
+    n_order_axes = len(lead) - (1 if stacked else 0)
+    if lead:
+        keys = jax.random.split(key, int(np.prod(lead)))
+        keys = keys.reshape(lead + keys.shape[1:])
+    else:
+        keys = key
+    detector = Detector(*(jnp.asarray(v, X.dtype) for v in detector))
+    f = _batched(learner, n_order_axes, stacked)
+    return f(keys, X, jnp.asarray(rooms, jnp.int32), orders, travel, detector, room_mask)
