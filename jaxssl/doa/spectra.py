@@ -1,0 +1,153 @@
+"""Broadband DOA pseudo-spectra on an azimuth grid: MUSIC, NormMUSIC, SRP-PHAT."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from jaxssl.doa import _validate as v
+from jaxssl.doa.steering import _steering
+
+__all__ = ["music", "norm_music", "srp_phat"]
+
+# pyroomacoustics doa.tol: magnitudes below it are raised to it before PHAT.
+_PRA_TOL = 1e-14
+
+
+def _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c):
+    X = v.check_array("X", X, ndim=3, dtype_kind="fciu")
+    v.check_finite("X", X)
+    mic_xyz = v.mic_positions("mic_xyz", mic_xyz, n_mics=X.shape[0], other="X")
+    if X.shape[0] < 2:
+        raise ValueError(f"X: needs at least 2 microphones, got shape {tuple(X.shape)}")
+    fs = v.sample_rate(fs)
+    nfft = v.check_int("nfft", nfft, min_value=2)
+    if nfft % 2:
+        raise ValueError(f"nfft: must be even (pyroomacoustics' convention), got {nfft}")
+    if X.shape[1] != nfft // 2 + 1:
+        raise ValueError(f"X: expected nfft//2+1 = {nfft // 2 + 1} frequency bins on axis 1 "
+                         f"(shape [n_mics, nfft//2+1, n_frames]), got shape {tuple(X.shape)}")
+    if X.shape[2] < 1:
+        raise ValueError("X: needs at least one frame")
+    azimuths = v.angles("azimuths", azimuths)
+    num_src = v.check_int("num_src", num_src, min_value=1, max_value=X.shape[0] - 1)
+    freq_bins = v.bins("freq_bins", freq_bins, nfft // 2 + 1)
+    c = v.speed_of_sound(c)
+    dt = v.real_dtype_of(X, mic_xyz)
+    cdt = jnp.result_type(dt, jnp.complex64)
+    return (jnp.asarray(X).astype(cdt), v.xyz3(mic_xyz, dt), fs, nfft,
+            jnp.asarray(azimuths, dt), num_src, jnp.asarray(freq_bins, jnp.int32), c)
+
+
+def _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c):
+    dt = mic_xyz.dtype
+    freqs = freq_bins.astype(dt) * (fs / nfft)
+    return _steering(mic_xyz, azimuths, freqs, jnp.asarray(jnp.pi / 2, dt), c=c)  # [A, K, M]
+
+
+@partial(jax.jit, static_argnames=("fs", "nfft", "num_src", "c", "normalize"))
+def _music(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, num_src, c, normalize):
+    Xk = X[:, freq_bins, :]  # [M, K, T]
+    n_frames = Xk.shape[-1]
+    R = jnp.einsum("mkt,nkt->kmn", Xk, jnp.conj(Xk)) / n_frames  # [K, M, M]
+    _, vecs = jnp.linalg.eigh(R)  # ascending eigenvalues
+    En = vecs[..., : Xk.shape[0] - num_src]  # noise subspace [K, M, M - Ns]
+    a = _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c)  # [A, K, M]
+    # a^H (I - Es Es^H) a = ||En^H a||^2 (no cancellation near the peak)
+    proj = jnp.einsum("akm,kmn->akn", jnp.conj(a), En)
+    den = jnp.sum(proj.real**2 + proj.imag**2, axis=-1)  # [A, K]
+    P = 1.0 / jnp.maximum(den, jnp.finfo(den.dtype).tiny)
+    if normalize:
+        P = P / jnp.max(P, axis=0, keepdims=True)
+    return jnp.mean(P, axis=1)
+
+
+_DOC_ARGS = """
+    Args:
+      X: complex STFT ``[n_mics, nfft//2+1, n_frames]`` (pyroomacoustics' layout).
+      mic_xyz: ``[n_mics, 3]`` microphone positions, metres (same frame as the
+        steering directions; not re-centred).
+      fs: sample rate, Hz.
+      nfft: FFT length of ``X`` (even).
+      azimuths: ``[n_az]`` grid, radians (horizontal plane, CCW from +x).
+      num_src: number of sources (signal-subspace dimension), ``1 <= num_src < n_mics``.
+      freq_bins: int ``[n_bins]`` STFT bin indices used (bin k ↔ k·fs/nfft Hz).
+      c: speed of sound, m/s.
+
+    Returns:
+      ``[n_az]`` pseudo-spectrum (float32, float64 under x64).
+"""
+
+
+def music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
+    """Broadband MUSIC pseudo-spectrum, the mean over bins of narrowband MUSIC.
+
+    Per bin ``k``: ``R_k = (1/T) Σ_t X_t X_t^H``, eigen-decomposition
+    (``jnp.linalg.eigh``, batched over bins), noise subspace ``E_n`` = the
+    ``n_mics - num_src`` smallest eigenvectors, ``P_k(θ) = 1 / ||E_n^H a_k(θ)||²``
+    (= ``1/|a^H (I - E_s E_s^H) a|``); ``P(θ) = mean_k P_k(θ)``. Equals
+    ``pyroomacoustics.doa.MUSIC(...).locate_sources(X, freq_bins=...)``'s
+    ``grid.values``.
+    """ + _DOC_ARGS + """
+    References:
+      Schmidt, "Multiple emitter location and signal parameter estimation",
+      IEEE TAP 1986; pyroomacoustics ``doa/music.py``.
+    """
+    args = _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c)
+    X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c = args
+    return _music(X, mic_xyz, azimuths, freq_bins, fs=fs, nfft=nfft, num_src=num_src, c=c,
+                  normalize=False)
+
+
+def norm_music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
+    """NormMUSIC: MUSIC with each bin's pseudo-spectrum divided by its max over θ.
+
+    ``P(θ) = mean_k P_k(θ) / max_θ' P_k(θ')`` — every bin weighs the same, so a
+    few bins with a very sharp peak cannot dominate (pyroomacoustics recommends
+    it over plain MUSIC). Equals ``pyroomacoustics.doa.NormMUSIC``'s ``grid.values``.
+    """ + _DOC_ARGS + """
+    References:
+      Salvati, Drioli, Foresti, "Incoherent frequency fusion for broadband
+      steered response power algorithms in noisy environments", IEEE SPL 2014;
+      pyroomacoustics ``doa/normmusic.py``.
+    """
+    args = _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c)
+    X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c = args
+    return _music(X, mic_xyz, azimuths, freq_bins, fs=fs, nfft=nfft, num_src=num_src, c=c,
+                  normalize=True)
+
+
+@partial(jax.jit, static_argnames=("fs", "nfft", "c"))
+def _srp(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, c):
+    n_mics, _, n_frames = X.shape
+    Xk = X[:, freq_bins, :]
+    n_bins = Xk.shape[1]
+    mag = jnp.abs(Xk)
+    pX = Xk / jnp.maximum(mag, _PRA_TOL)  # PHAT (pyroomacoustics: |X| < tol -> tol)
+    CC = jnp.einsum("mkt,nkt->kmn", pX, jnp.conj(pX))  # [K, M, M], summed over frames
+    a = _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c)  # [A, K, M]
+    quad = jnp.einsum("akm,kmn,akn->a", jnp.conj(a), CC, a).real  # Σ_k a^H CC a
+    # pyroomacoustics keeps only the off-diagonal terms and adds T·M·K instead of
+    # the diagonal (= T·M·K exactly unless a bin is below tol): cost stays >= 0.
+    diag = jnp.trace(CC, axis1=1, axis2=2).real.sum()
+    n_pairs = n_mics * (n_mics - 1) / 2
+    return (quad - diag + n_frames * n_mics * n_bins) / (n_frames * n_bins * n_pairs)
+
+
+def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
+    """SRP-PHAT: steered power of the PHAT-whitened STFT, summed over pairs and bins.
+
+    ``P(θ) = [2 Σ_k Σ_{i<j} Re(C_k[i,j]·conj(a_i)·a_j) + T·M·K] / (T·K·M(M-1)/2)``,
+    ``C_k = Σ_t X̃_t X̃_t^H``, ``X̃ = X / max(|X|, 1e-14)``. Equals
+    ``pyroomacoustics.doa.SRP``'s ``grid.values``. ``num_src`` does not change
+    the spectrum (it is accepted so every kernel takes the same arguments).
+    """ + _DOC_ARGS + """
+    References:
+      DiBiase, Silverman, Brandstein, "Robust localization in reverberant rooms",
+      in *Microphone Arrays* (2001); pyroomacoustics ``doa/srp.py``.
+    """
+    args = _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c)
+    X, mic_xyz, fs, nfft, azimuths, _, freq_bins, c = args
+    return _srp(X, mic_xyz, azimuths, freq_bins, fs=fs, nfft=nfft, c=c)
