@@ -1,0 +1,42 @@
+"""Signal kernels: STFT, the thesis log spectrum, mel/gammatone filterbanks, MFCC/GFCC.
+
+Kernels take one example (any leading axes are allowed where noted) and are
+jit/vmap-able; sizes and sample rates are static Python numbers. Filterbanks
+are NumPy float64 constants.
+"""
+
+from jaxssl.signal.filterbanks import (
+    erb,
+    erb_number_to_hz,
+    erb_space,
+    gammatone_filterbank,
+    hz_to_erb_number,
+    hz_to_mel,
+    mel_filterbank,
+    mel_to_hz,
+)
+from jaxssl.signal.spectral import (
+    SPECTRUM_PRESETS,
+    SpectrumPreset,
+    get_window,
+    log_spectrum,
+    stft,
+    stft_frequencies,
+)
+
+__all__ = [
+    "stft",
+    "stft_frequencies",
+    "get_window",
+    "log_spectrum",
+    "SpectrumPreset",
+    "SPECTRUM_PRESETS",
+    "mel_filterbank",
+    "hz_to_mel",
+    "mel_to_hz",
+    "gammatone_filterbank",
+    "erb",
+    "erb_space",
+    "hz_to_erb_number",
+    "erb_number_to_hz",
+]
