@@ -1,0 +1,407 @@
+"""HARAM: fuzzy ARAM with an optional hierarchical (cluster) layer, as a Learner.
+
+Two rules share one fixed-capacity state:
+
+* ``rule='mlaram'`` follows scikit-multilearn(-ng) ``MLARAM`` exactly:
+  complement coding, candidates restricted to nodes of the same label set
+  (room), choice ``|Φ∧w|/(α+|w|)`` with α = ``choice_alpha`` (0) in training,
+  strict ``|Φ∧w|/|Φ| > vigilance`` match test tried in activation order (ties:
+  higher node index first, as MLARAM's reversed argsort with a stable sort),
+  fast learning ``w ← Φ∧w``; node labels are counts. Scores: activations with
+  α = ``predict_alpha``; nodes with ``(a_max − a)/a_max <= threshold·(a_max − a_min)``
+  are kept and their label (count) vectors averaged, weighted by activation.
+* ``rule='thesis'`` follows the thesis's equations 3.1–3.4: activation
+  ``T = γ|Φ∧w^φ|/(α_φ+|w^φ|) + (1−γ)|R∧w^r|/(α_r+|w^r|)`` over all nodes,
+  match ``|Φ∧w^φ|/|Φ| >= ρ_φ`` and ``|R∧w^r|/|R| >= ρ_r`` in activation order
+  (ties: lower index first), update ``w ← λ(I∧w) + (1−λ)w``; a new node is a
+  unity node updated once by eq. 3.4. Scores: room r gets the best ``T_k`` of
+  the nodes committed with room r, with ``R`` = room r's complement-coded
+  one-hot (0 when room r has no active node).
+
+The hierarchical layer (Benites & Sapozhnikova 2015) is a Fuzzy ART over the
+node prototypes: a committed node is presented to it (choice
+``|w∧C|/(predict_alpha+|C|)``, match ``|w∧C|/|w| >= cluster_vigilance``, first
+passing cluster in choice order, ties lower index; else a new cluster ``C = w``;
+resonance ``C ← C∧w``); when a node's prototype shrinks its cluster's
+prototype shrinks with it (``C ← C∧w``), so a cluster box always contains its
+members. At scoring time only members of the ``top_clusters`` clusters with the
+highest choice value for the input are activated.
+
+Capacity is fixed. A sample that needs a new node when all ``capacity`` nodes
+are taken increments ``state.overflow`` and updates the best same-room node
+instead (no write when the room has no node). A full cluster layer increments
+``state.cluster_overflow`` and puts the node in its best cluster.
+
+References: Tan, "Adaptive Resonance Associative Map", Neural Networks 1995;
+Benites & Sapozhnikova, "HARAM: a hierarchical ARAM neural network for
+large-scale text classification", ICDMW 2015; scikit-multilearn-ng 0.0.8
+``skmultilearn/adapt/mlaram.py``; Carpenter, Grossberg & Rosen, "Fuzzy ART",
+Neural Networks 1991; thesis seeds/000 eqs. 3.1–3.4.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxssl._checks import check_choice, check_int, check_positive
+
+from ._api import Learner
+
+__all__ = ["HaramState", "haram"]
+
+_THESIS_KEYS = ("gamma", "alpha_phi", "alpha_r", "rho_phi", "rho_r", "lambda_phi", "lambda_r")
+
+
+class HaramState(NamedTuple):
+    """Fixed-capacity HARAM state (stackable over orderings).
+
+    Attributes:
+      w: ``[capacity, 2·dim]`` complement-coded node prototypes ``(a, 1−b)``;
+        float, or uint8 in units of 1/255 when ``quantized``. Empty slots are 1.
+      w_sum: ``[capacity]`` ``|w_k|`` (float; int32 in units of 1/255 when quantized).
+      wr: ``[capacity, 2·n_rooms]`` complement-coded label-side weights.
+      room: ``[capacity]`` int32 room of each node (the room it was committed
+        with), ``-1`` for an empty slot.
+      count: ``[capacity]`` int32 samples absorbed by each node (MLARAM's label
+        counts).
+      n: int32 number of committed nodes (the filled prefix).
+      overflow: int32 number of samples that found all nodes taken.
+      cluster: ``[capacity]`` int32 cluster of each node, ``-1`` if none.
+      cw: ``[cluster_capacity, 2·dim]`` cluster prototypes (0 rows when the
+        hierarchical layer is off).
+      cw_sum: ``[cluster_capacity]`` ``|C_j|``.
+      n_clusters: int32 number of clusters.
+      cluster_overflow: int32 nodes that found all clusters taken.
+    """
+
+    w: jax.Array
+    w_sum: jax.Array
+    wr: jax.Array
+    room: jax.Array
+    count: jax.Array
+    n: jax.Array
+    overflow: jax.Array
+    cluster: jax.Array
+    cw: jax.Array
+    cw_sum: jax.Array
+    n_clusters: jax.Array
+    cluster_overflow: jax.Array
+
+    @property
+    def capacity(self) -> int:
+        return self.w.shape[-2]
+
+    @property
+    def overflowed(self) -> jax.Array:
+        """Bool: some sample found the node store full."""
+        return self.overflow > 0
+
+    @property
+    def labels(self) -> jax.Array:
+        """``[..., capacity, n_rooms]`` MLARAM-style label vectors (count · one-hot)."""
+        n_rooms = self.wr.shape[-1] // 2
+        return self.count[..., None] * jax.nn.one_hot(self.room, n_rooms, dtype=jnp.int32)
+
+    def narrow(self, size: int) -> HaramState:
+        """The state restricted to its first ``size`` node (and cluster) slots."""
+        cs = min(size, self.cw.shape[-2])
+        return self._replace(
+            w=self.w[:size], w_sum=self.w_sum[:size], wr=self.wr[:size],
+            room=self.room[:size], count=self.count[:size], cluster=self.cluster[:size],
+            cw=self.cw[:cs], cw_sum=self.cw_sum[:cs],
+        )
+
+    def widen(self, sub: HaramState) -> HaramState:
+        """Write a :meth:`narrow` ed state back into this full-capacity one."""
+        size, cs = sub.w.shape[0], sub.cw.shape[0]
+        return sub._replace(
+            w=self.w.at[:size].set(sub.w), w_sum=self.w_sum.at[:size].set(sub.w_sum),
+            wr=self.wr.at[:size].set(sub.wr), room=self.room.at[:size].set(sub.room),
+            count=self.count.at[:size].set(sub.count),
+            cluster=self.cluster.at[:size].set(sub.cluster),
+            cw=self.cw.at[:cs].set(sub.cw), cw_sum=self.cw_sum.at[:cs].set(sub.cw_sum),
+        )
+
+
+def _last_argmax(v):
+    """Index of the maximum, ties broken towards the highest index."""
+    return v.shape[0] - 1 - jnp.argmax(v[::-1])
+
+
+def haram(
+    *,
+    vigilance=0.965,
+    threshold=0.02,
+    capacity=256,
+    learning_rate=1.0,
+    choice_alpha=0.0,
+    predict_alpha=1e-13,
+    hierarchical=True,
+    cluster_vigilance=0.7,
+    top_clusters=3,
+    rule="mlaram",
+    quantized=False,
+    cluster_capacity=None,
+    **thesis_kwargs,
+) -> Learner:
+    """Build a HARAM learner (see the module docstring for both rules).
+
+    Args:
+      vigilance: match threshold ρ on the input side, in [0, 1].
+      threshold: MLARAM prediction threshold (relative activation band), >= 0.
+      capacity: maximum number of nodes (static).
+      learning_rate: λ of eq. 3.4 (1 = fast learning, as MLARAM), in (0, 1].
+      choice_alpha: α of the choice function during training (MLARAM: 0).
+      predict_alpha: α at scoring time (MLARAM: 1e-13); also the cluster layer's α.
+      hierarchical: add the cluster layer (scores use the ``top_clusters`` best
+        clusters only).
+      cluster_vigilance: the cluster layer's Fuzzy ART vigilance.
+      top_clusters: clusters activated at scoring time.
+      rule: ``'mlaram'`` or ``'thesis'``.
+      quantized: store prototypes as uint8 (value·255). Exact when inputs are
+        multiples of 1/255 (uint8 inputs are taken as value·255; float inputs
+        are rounded to the nearest multiple); needs fast learning (λ = 1).
+        4–8× less memory traffic per step.
+      cluster_capacity: maximum number of clusters (default ``capacity``).
+      **thesis_kwargs: for ``rule='thesis'`` only: ``gamma`` (1.0),
+        ``alpha_phi`` / ``alpha_r`` (``predict_alpha``), ``rho_phi``
+        (``vigilance``), ``rho_r`` (1.0: same room only), ``lambda_phi`` /
+        ``lambda_r`` (``learning_rate``).
+
+    Returns:
+      A :class:`~jaxssl.learn.Learner` whose state is a :class:`HaramState`.
+      ``scores`` returns ``[n_rooms]`` finite values (0 for rooms without
+      selected nodes, all 0 before the first update).
+
+    References: Tan 1995; Benites & Sapozhnikova 2015; scikit-multilearn-ng
+    ``MLARAM``; thesis seeds/000 eqs. 3.1–3.4.
+    """
+    rule = check_choice("rule", rule, ("mlaram", "thesis"))
+    vigilance = _unit("vigilance", vigilance)
+    threshold = float(check_positive("threshold", threshold, allow_zero=True))
+    capacity = check_int("capacity", capacity, min_value=1)
+    learning_rate = _unit("learning_rate", learning_rate)
+    if learning_rate == 0:
+        raise ValueError("learning_rate: expected a value in (0, 1], got 0")
+    choice_alpha = float(check_positive("choice_alpha", choice_alpha, allow_zero=True))
+    predict_alpha = float(check_positive("predict_alpha", predict_alpha, allow_zero=True))
+    hierarchical = bool(hierarchical)
+    cluster_vigilance = _unit("cluster_vigilance", cluster_vigilance)
+    top_clusters = check_int("top_clusters", top_clusters, min_value=1)
+    quantized = bool(quantized)
+    if cluster_capacity is None:
+        cluster_capacity = capacity
+    cluster_capacity = check_int("cluster_capacity", cluster_capacity, min_value=1)
+    if not hierarchical:
+        cluster_capacity = 0
+    unknown = sorted(set(thesis_kwargs) - set(_THESIS_KEYS))
+    if unknown:
+        raise ValueError(f"haram: unknown keyword(s) {unknown}; thesis keywords are {_THESIS_KEYS}")
+    if rule == "mlaram" and thesis_kwargs:
+        raise ValueError(f"{sorted(thesis_kwargs)}: only valid with rule='thesis'")
+    gamma = _unit("gamma", thesis_kwargs.get("gamma", 1.0))
+    alpha_phi = float(check_positive("alpha_phi", thesis_kwargs.get("alpha_phi", predict_alpha),
+                                     allow_zero=True))
+    alpha_r = float(check_positive("alpha_r", thesis_kwargs.get("alpha_r", predict_alpha),
+                                   allow_zero=True))
+    rho_phi = _unit("rho_phi", thesis_kwargs.get("rho_phi", vigilance))
+    rho_r = _unit("rho_r", thesis_kwargs.get("rho_r", 1.0))
+    lam = learning_rate if rule == "mlaram" else _unit(
+        "lambda_phi", thesis_kwargs.get("lambda_phi", learning_rate))
+    lam_r = 1.0 if rule == "mlaram" else _unit(
+        "lambda_r", thesis_kwargs.get("lambda_r", learning_rate))
+    if lam == 0 or lam_r == 0:
+        raise ValueError("lambda_phi/lambda_r: expected values in (0, 1], got 0")
+    if quantized and lam != 1.0:
+        raise ValueError("quantized: needs fast learning (learning_rate / lambda_phi = 1)")
+
+    one = 255 if quantized else 1.0
+    scale = 255.0 if quantized else 1.0  # α in the overlap's units (1/255 when quantized)
+    choice_alpha_u, predict_alpha_u = choice_alpha * scale, predict_alpha * scale
+    alpha_phi_u, cluster_alpha = alpha_phi * scale, predict_alpha * scale
+
+    def fdtype():
+        return jnp.asarray(0.0).dtype  # float32, or float64 under jax_enable_x64
+
+    def code(x, dt):
+        """Complement-code ``x``: ``(fc [2D], |fc|)``; ``|fc|`` in the overlap's units."""
+        if quantized:
+            q = x if x.dtype == jnp.uint8 else jnp.round(x.astype(dt) * 255).astype(jnp.uint8)
+            fc = jnp.concatenate([q, 255 - q])
+            return fc, jnp.asarray(255 * x.shape[0], dt)
+        x = x.astype(dt)
+        fc = jnp.concatenate([x, 1 - x])
+        return fc, fc.sum()
+
+    def rsum(a):
+        return a.sum(-1, dtype=jnp.int32) if quantized else a.sum(-1)
+
+    def overlap(w, fc, dt):
+        """``|fc ∧ w_k|`` for every row, as float ``[rows]``."""
+        return rsum(jnp.minimum(w, fc)).astype(dt)
+
+    def shrink(old, inp):
+        """Eq. 3.4 (fast learning: the element-wise minimum, exactly)."""
+        m = jnp.minimum(old, inp)
+        return m if lam == 1.0 else lam * m + (1 - lam) * old
+
+    def room_code(r, n_rooms, dt):
+        oh = jax.nn.one_hot(r, n_rooms, dtype=dt)
+        return jnp.concatenate([oh, 1 - oh], axis=-1)
+
+    def init(dim, n_rooms):
+        dim = check_int("dim", dim, min_value=1)
+        n_rooms = check_int("n_rooms", n_rooms, min_value=1)
+        dt = fdtype()
+        wdt = jnp.uint8 if quantized else dt
+        sdt = jnp.int32 if quantized else dt
+        z = jnp.zeros((), jnp.int32)
+        return HaramState(
+            w=jnp.full((capacity, 2 * dim), one, wdt),
+            w_sum=jnp.zeros((capacity,), sdt),
+            wr=jnp.ones((capacity, 2 * n_rooms), dt),
+            room=jnp.full((capacity,), -1, jnp.int32),
+            count=jnp.zeros((capacity,), jnp.int32),
+            n=z, overflow=z,
+            cluster=jnp.full((capacity,), -1, jnp.int32),
+            cw=jnp.full((cluster_capacity, 2 * dim), one, wdt),
+            cw_sum=jnp.zeros((cluster_capacity,), sdt),
+            n_clusters=z, cluster_overflow=z,
+        )
+
+    def update(state, x, room):
+        dt = state.wr.dtype
+        cap = state.w.shape[0]
+        n_rooms = state.wr.shape[1] // 2
+        room = jnp.asarray(room, jnp.int32)
+        fc, fcs = code(x, dt)
+        num = overlap(state.w, fc, dt)
+        valid = jnp.arange(cap) < state.n
+        same = valid & (state.room == room)
+        rc = room_code(room, n_rooms, dt)
+        if rule == "mlaram":
+            # MLARAM: only same-label-set nodes compete; others have activation 0.
+            act = jnp.where(same, num / (choice_alpha_u + state.w_sum.astype(dt)), 0)
+            passing = same & (num / fcs > vigilance) & (jnp.max(act) != 0)
+            win = _last_argmax(jnp.where(passing, act, -jnp.inf))
+            best_same = _last_argmax(jnp.where(same, act, -jnp.inf))
+        else:
+            lab = jnp.minimum(state.wr, rc).sum(-1)
+            act = (gamma * num / (alpha_phi_u + state.w_sum.astype(dt))
+                   + (1 - gamma) * lab / (alpha_r + state.wr.sum(-1)))
+            passing = valid & (num / fcs >= rho_phi) & (lab / n_rooms >= rho_r)
+            win = jnp.argmax(jnp.where(passing, act, -jnp.inf))
+            best_same = jnp.argmax(jnp.where(same, act, -jnp.inf))
+        found = passing.any()
+        full = state.n >= cap
+        commit = ~found & ~full
+        over = ~found & full
+        modify = found | (over & same.any())
+        write = commit | modify
+        j = jnp.where(found, win, jnp.where(commit, jnp.minimum(state.n, cap - 1), best_same))
+
+        old = state.w[j]
+        unity = jnp.full_like(fc, one)
+        row = jnp.where(commit, shrink(unity, fc), shrink(old, fc))
+        row = jnp.where(write, row, old)
+        row_sum = rsum(row)
+        old_r = state.wr[j]
+        if lam_r == 1.0:
+            rrow = jnp.where(commit, rc, jnp.minimum(old_r, rc))
+        else:
+            rrow = jnp.where(commit, lam_r * rc + (1 - lam_r),
+                             lam_r * jnp.minimum(old_r, rc) + (1 - lam_r) * old_r)
+        rrow = jnp.where(write, rrow, old_r)
+        new = state._replace(
+            w=state.w.at[j].set(row),
+            w_sum=state.w_sum.at[j].set(jnp.where(write, row_sum, state.w_sum[j])),
+            wr=state.wr.at[j].set(rrow),
+            room=state.room.at[j].set(jnp.where(commit, room, state.room[j])),
+            count=state.count.at[j].add(write.astype(jnp.int32)),
+            n=state.n + commit.astype(jnp.int32),
+            overflow=state.overflow + over.astype(jnp.int32),
+        )
+        if not hierarchical:
+            return new
+        return _cluster_update(new, j, row, row_sum, commit, modify, dt)
+
+    def _cluster_update(state, j, p, p_sum, commit, modify, dt):
+        ccap = state.cw.shape[0]
+        cnum = overlap(state.cw, p, dt)
+        cvalid = jnp.arange(ccap) < state.n_clusters
+        choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
+        passing = cvalid & (cnum / p_sum.astype(dt) >= cluster_vigilance)
+        c_found = passing.any()
+        c_full = state.n_clusters >= ccap
+        c_new = commit & ~c_found & ~c_full
+        c_over = commit & ~c_found & c_full
+        c_art = jnp.where(c_found, jnp.argmax(jnp.where(passing, choice, -jnp.inf)),
+                          jnp.where(c_full, jnp.argmax(choice), state.n_clusters))
+        c_art = jnp.minimum(c_art, ccap - 1)
+        c = jnp.where(commit, c_art, jnp.maximum(state.cluster[j], 0)).astype(jnp.int32)
+        touch = commit | modify
+        old = state.cw[c]
+        crow = jnp.where(c_new, p, jnp.minimum(old, p))
+        crow = jnp.where(touch, crow, old)
+        return state._replace(
+            cw=state.cw.at[c].set(crow),
+            cw_sum=state.cw_sum.at[c].set(jnp.where(touch, rsum(crow), state.cw_sum[c])),
+            cluster=state.cluster.at[j].set(jnp.where(commit, c, state.cluster[j])),
+            n_clusters=state.n_clusters + c_new.astype(jnp.int32),
+            cluster_overflow=state.cluster_overflow + c_over.astype(jnp.int32),
+        )
+
+    def active_nodes(state, fc, dt):
+        cap = state.w.shape[0]
+        valid = jnp.arange(cap) < state.n
+        if not hierarchical:
+            return valid
+        ccap = state.cw.shape[0]
+        cnum = overlap(state.cw, fc, dt)
+        cvalid = jnp.arange(ccap) < state.n_clusters
+        choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
+        k = min(top_clusters, ccap)
+        _, top = jax.lax.top_k(choice, k)
+        chosen = jnp.zeros((ccap,), bool).at[top].set(cvalid[top])
+        return valid & chosen[jnp.maximum(state.cluster, 0)]
+
+    def scores(state, x):
+        dt = state.wr.dtype
+        n_rooms = state.wr.shape[1] // 2
+        fc, _ = code(x, dt)
+        num = overlap(state.w, fc, dt)
+        active = active_nodes(state, fc, dt)
+        any_active = active.any()
+        if rule == "mlaram":
+            a = num / (predict_alpha_u + state.w_sum.astype(dt))
+            a_max = jnp.max(jnp.where(active, a, -jnp.inf))
+            a_min = jnp.min(jnp.where(active, a, jnp.inf))
+            a_max_safe = jnp.where(any_active & (a_max > 0), a_max, 1)
+            # MLARAM keeps the sorted prefix until (a_w - a_i)/a_w > t·(a_w - a_min);
+            # that quantity is monotone along the sort, so the prefix is this set.
+            sel = active & ~((a_max_safe - a) / a_max_safe > threshold * (a_max - a_min))
+            wgt = jnp.where(sel, a, 0)
+            oh = jax.nn.one_hot(state.room, n_rooms, dtype=dt)
+            total = wgt.sum()
+            s = (wgt * state.count.astype(dt)) @ oh / jnp.where(total > 0, total, 1)
+            return jnp.where(any_active & (total > 0), s, jnp.zeros_like(s))
+        rooms_code = room_code(jnp.arange(n_rooms), n_rooms, dt)  # [R, 2R]
+        lab = jnp.minimum(state.wr[:, None, :], rooms_code[None]).sum(-1)  # [cap, R]
+        t = (gamma * (num / (alpha_phi_u + state.w_sum.astype(dt)))[:, None]
+             + (1 - gamma) * lab / (alpha_r + state.wr.sum(-1))[:, None])
+        # Room r's score: the best T_k among the active nodes of room r.
+        own = active[:, None] & (state.room[:, None] == jnp.arange(n_rooms)[None])
+        best = jnp.max(jnp.where(own, t, -jnp.inf), axis=0)
+        return jnp.where(own.any(0), best, jnp.zeros_like(best))
+
+    return Learner(init=init, update=update, scores=scores)
+
+
+def _unit(name, value):
+    value = float(check_positive(name, value, allow_zero=True))
+    if value > 1:
+        raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
+    return value
