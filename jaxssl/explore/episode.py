@@ -92,10 +92,8 @@ class EpisodeTrace(NamedTuple):
     valid: jax.Array
 
 
-def _rank(key, scores, room_mask, informed):
-    """Rooms sorted by descending score, ties (and uninformed steps) broken at random."""
-    n_rooms = scores.shape[0]
-    tie = jax.random.uniform(key, (n_rooms,))
+def _rank(tie, scores, room_mask, informed):
+    """Rooms sorted by descending score, ties (and uninformed steps) broken by ``tie`` [R]."""
     primary = jnp.where(informed, -scores.astype(tie.dtype), jnp.zeros_like(tie))
     primary = jnp.where(jnp.isnan(primary), jnp.inf, primary)
     # Masked rooms go last: their primary key exceeds every finite score (and
@@ -111,7 +109,7 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
     """Stream the samples ``X[order]`` through ``learner`` with robot exploration.
 
     Args:
-      key: PRNG key; split into one key per step (tie-breaking, detector draws).
+      key: PRNG key for the step draws (tie-breaking uniforms, detector uniforms).
       learner: a ``jaxssl.learn.Learner`` (init, update, scores).
       X: ``[n_samples, D]`` features in [0, 1].
       rooms: ``[n_samples]`` int, the user's room of each sample (0..R-1).
@@ -151,17 +149,15 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
 
     def step(carry, inputs):
         state, n_updates = carry
-        k, idx = inputs
+        (tie, u), idx = inputs
         valid = idx >= 0
         i = jnp.maximum(idx, 0)
         x = X[i]
         r = rooms[i]
-        k_tie, k_det = jax.random.split(k)
         scores = learner.scores(state, x)
-        ranking = _rank(k_tie, scores, room_mask, n_updates > 0)
+        ranking = _rank(tie, scores, room_mask, n_updates > 0)
 
-        # Detector draw for each visit position; only the first firing counts.
-        u = jax.random.uniform(k_det, (n_rooms,), dtype=travel.dtype)
+        # u: detector draw for each visit position; only the first firing counts.
         is_user = ranking == r
         fires = (u < jnp.where(is_user, p_detect, p_false)) & (positions < n_valid)
         found = jnp.any(fires) & valid
@@ -190,8 +186,10 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
             sample=jnp.where(valid, idx, -1).astype(jnp.int32), travel=dist, valid=valid)
         return (state, n_updates + found.astype(jnp.int32)), out
 
-    keys = jax.random.split(key, order.shape[0])
-    _, trace = jax.lax.scan(step, (state0, jnp.int32(0)), (keys, order))
+    # All step randomness drawn up front (one vectorised draw, a small scan body):
+    # [T, 0, R] tie-breakers for the ranking, [T, 1, R] detector draws per visit.
+    u = jax.random.uniform(key, (order.shape[0], 2, n_rooms), dtype=travel.dtype)
+    _, trace = jax.lax.scan(step, (state0, jnp.int32(0)), ((u[:, 0], u[:, 1]), order))
     return trace
 
 

@@ -1,0 +1,240 @@
+"""Exploration episodes: known answers, detector model, vmap == loop, masks, validation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxssl.explore import Detector, episode, run_episodes
+from jaxssl.eval.metrics import wrong_visits_per_block
+from jaxssl.eval.stats import normal_ci
+
+TRAVEL3 = np.array([[0, 4, 5, 7],
+                    [4, 0, 3, 6],
+                    [5, 3, 0, 2],
+                    [7, 6, 2, 0]], np.float32)
+
+
+def _bank(n_per_room=10, dim=4, n_rooms=3, seed=0):
+    """Each room's samples identical, rooms distinct."""
+    rng = np.random.default_rng(seed)
+    protos = rng.uniform(0, 1, (n_rooms, dim)).astype(np.float32)
+    rooms = np.repeat(np.arange(n_rooms), n_per_room)
+    return protos[rooms], rooms.astype(np.int32)
+
+
+def _orders(n_orderings, n, seed=0):
+    rng = np.random.default_rng(seed)
+    return np.stack([rng.permutation(n) for _ in range(n_orderings)]).astype(np.int32)
+
+
+def _first_seen_mask(rooms, orders):
+    """True at steps whose room already appeared earlier in the ordering."""
+    seen = np.zeros(orders.shape, bool)
+    for o in range(orders.shape[0]):
+        s = set()
+        for t, i in enumerate(orders[o]):
+            seen[o, t] = rooms[i] in s
+            s.add(rooms[i])
+    return seen
+
+
+def test_identical_room_bank_haram_first_hit_from_second_sample():
+    learn = pytest.importorskip("jaxssl.learn")
+    X, rooms = _bank()
+    orders = _orders(64, len(rooms))
+    tr = run_episodes(jax.random.key(1), learn.haram(), X, rooms, orders, TRAVEL3)
+    seen = _first_seen_mask(rooms, orders)
+    hv = np.asarray(tr.hit_visit)
+    assert np.all(hv[seen] == 1)
+    # Samples of a room never seen before can't be ranked first by an informed learner.
+    assert np.mean(hv[~seen] == 1) < 0.6
+    assert np.all(np.asarray(tr.label) == rooms[orders])
+
+
+def test_identical_room_bank_toy_learner(nearest_learner):
+    X, rooms = _bank()
+    orders = _orders(64, len(rooms))
+    tr = run_episodes(jax.random.key(0), nearest_learner, X, rooms, orders, TRAVEL3)
+    seen = _first_seen_mask(rooms, orders)
+    assert np.all(np.asarray(tr.hit_visit)[seen] == 1)
+    assert np.all(np.asarray(tr.wrong_visits)[seen] == 0)
+
+
+def _random_learner_check(learner, n_orderings=10_000):
+    X, rooms = _bank()  # 30 samples, 3 rooms
+    orders = _orders(n_orderings, len(rooms), seed=3)
+    tr = run_episodes(jax.random.key(7), learner, X, rooms, orders, TRAVEL3)
+    blocks = wrong_visits_per_block(tr, 10)  # [O, 3]
+    ci = normal_ci(blocks.mean(1), level=0.999)
+    assert ci.low <= 10.0 <= ci.high, (ci.low, ci.high)
+    assert abs(float(blocks.mean()) - 10.0) < 0.15
+    second = np.mean(np.asarray(tr.hit_visit) <= 2)
+    assert abs(second - 2 / 3) < 0.01
+    first = np.mean(np.asarray(tr.hit_visit) == 1)
+    assert abs(first - 1 / 3) < 0.01
+
+
+def test_random_learner_10k_orderings_expectations():
+    learn = pytest.importorskip("jaxssl.learn")
+    _random_learner_check(learn.random_ranking(jax.random.key(5)))
+
+
+def test_flat_scores_rank_randomly(constant_learner):
+    _random_learner_check(constant_learner)
+
+
+def test_ranking_random_before_first_update(biased_learner):
+    X, rooms = _bank()
+    orders = _orders(10_000, len(rooms), seed=1)
+    tr = run_episodes(jax.random.key(2), biased_learner, X, rooms, orders, TRAVEL3)
+    first_room = np.asarray(tr.ranking)[:, 0, 0]
+    freq = np.bincount(first_room, minlength=3) / len(first_room)
+    np.testing.assert_allclose(freq, 1 / 3, atol=0.03)
+    # After one update the learner's own (biased) ranking is used: room 0 first.
+    assert np.all(np.asarray(tr.ranking)[:, 1:, 0] == 0)
+
+
+def test_travel_and_visit_sequence_hand_computed(nearest_learner):
+    X = np.array([[0.1, 0.1], [0.9, 0.9], [0.5, 0.1]], np.float32)
+    rooms = np.array([0, 1, 2], np.int32)
+    order = np.array([2, 0, 2, 1], np.int32)
+    tr = episode(jax.random.key(3), nearest_learner, X, rooms, order, TRAVEL3)
+    ranking, visits = np.asarray(tr.ranking), np.asarray(tr.visits)
+    nv = np.asarray(tr.n_visits)
+    for t in range(4):
+        path = [0] + [int(r) + 1 for r in visits[t] if r >= 0] + [0]
+        want = sum(TRAVEL3[a, b] for a, b in zip(path[:-1], path[1:]))
+        assert float(tr.travel[t]) == pytest.approx(want)
+        r = rooms[order[t]]
+        assert visits[t][nv[t] - 1] == r
+        assert list(visits[t][:nv[t]]) == list(ranking[t][:nv[t]])
+        assert int(tr.hit_visit[t]) == list(ranking[t]).index(r) + 1
+        assert int(tr.wrong_visits[t]) == nv[t] - 1
+    # Step 2 repeats sample 2, stored at step 0: found on the first visit.
+    assert int(tr.hit_visit[2]) == 1 and float(tr.travel[2]) == pytest.approx(2 * 7)
+
+
+def test_detector_never_fires_no_update_failure(biased_learner):
+    X, rooms = _bank()
+    orders = _orders(64, len(rooms))
+    tr = run_episodes(jax.random.key(0), biased_learner, X, rooms, orders, TRAVEL3,
+                      detector=Detector(p_detect=0.0, p_false=0.0))
+    assert not np.any(np.asarray(tr.found))
+    assert np.all(np.asarray(tr.label) == -1)
+    assert np.all(np.asarray(tr.n_visits) == 3) and np.all(np.asarray(tr.wrong_visits) == 3)
+    assert np.all(np.asarray(tr.hit_visit) == 0)
+    # No update ever happened: every ranking stays random (room 0 first ~1/3 of the time).
+    assert 0.15 < np.mean(np.asarray(tr.ranking)[..., 0] == 0) < 0.5
+    # Full round trip through every room each time.
+    assert np.all(np.asarray(tr.travel) > 0)
+
+
+def test_detector_false_detection_labels_first_room(nearest_learner):
+    X, rooms = _bank()
+    orders = _orders(64, len(rooms))
+    tr = run_episodes(jax.random.key(4), nearest_learner, X, rooms, orders, TRAVEL3,
+                      detector=Detector(p_detect=1.0, p_false=1.0))
+    ranking, label = np.asarray(tr.ranking), np.asarray(tr.label)
+    room = rooms[orders]
+    assert np.all(label == ranking[..., 0]) and np.all(np.asarray(tr.n_visits) == 1)
+    wrong = label != room
+    assert wrong.any()
+    assert np.all(np.asarray(tr.correct) == ~wrong)
+    assert np.all(np.asarray(tr.hit_visit)[wrong] == 0)
+    assert np.all(np.asarray(tr.wrong_visits)[wrong] == 1)
+    assert np.all(np.asarray(tr.found))
+
+
+def test_detector_miss_rate(constant_learner):
+    X, rooms = _bank()
+    orders = _orders(10_000, len(rooms))
+    tr = run_episodes(jax.random.key(9), constant_learner, X, rooms, orders, TRAVEL3,
+                      detector=Detector(p_detect=0.7, p_false=0.0))
+    found = np.asarray(tr.found)
+    assert abs(found.mean() - 0.7) < 0.01
+    assert np.all(np.asarray(tr.label)[found] == rooms[orders][found])
+    assert np.all(np.asarray(tr.label)[~found] == -1)
+    # Misses search every room.
+    assert np.all(np.asarray(tr.n_visits)[~found] == 3)
+
+
+def test_vmapped_equals_python_loop(nearest_learner):
+    X, rooms = _bank(seed=2)
+    X = np.clip(X + np.random.default_rng(0).uniform(-0.2, 0.2, X.shape), 0, 1).astype(np.float32)
+    orders = _orders(64, len(rooms), seed=5)
+    det = Detector(0.9, 0.05)
+    key = jax.random.key(11)
+    tr = run_episodes(key, nearest_learner, X, rooms, orders, TRAVEL3, detector=det)
+    keys = jax.random.split(key, len(orders))
+    one = jax.jit(lambda k, o: episode(k, nearest_learner, X, rooms, o, TRAVEL3, detector=det))
+    for i in range(0, len(orders), 8):
+        ref = one(keys[i], orders[i])
+        for name in ref._fields:
+            np.testing.assert_array_equal(np.asarray(getattr(tr, name))[i],
+                                          np.asarray(getattr(ref, name)), err_msg=name)
+
+
+def test_room_mask_and_stacked_layouts(nearest_learner):
+    # Layout A: 3 rooms; layout B: 2 rooms (room 2 masked, padded travel).
+    Xa, ra = _bank(n_per_room=4, dim=4, seed=0)
+    Xb, rb = _bank(n_per_room=6, dim=4, n_rooms=2, seed=1)
+    travel_b = TRAVEL3.copy()
+    travel_b[3, :] = travel_b[:, 3] = 0
+    X = np.stack([Xa, Xb])
+    rooms = np.stack([ra, rb])
+    mask = np.array([[True, True, True], [True, True, False]])
+    travel = np.stack([TRAVEL3, travel_b])
+    orders = np.stack([_orders(5, 12, seed=0), _orders(5, 12, seed=1)])
+    orders[0, :, 10:] = -1  # layout A streams only 10 samples: padding steps
+    key = jax.random.key(5)
+    tr = run_episodes(key, nearest_learner, X, rooms, orders, travel, room_mask=mask)
+    assert np.asarray(tr.valid).shape == (2, 5, 12)
+    assert not np.any(np.asarray(tr.visits)[1] == 2)
+    assert np.all(np.asarray(tr.ranking)[1, ..., 2] == 2)  # masked room ranked last
+    assert np.all(np.asarray(tr.n_visits)[1] <= 2)
+    assert not np.any(np.asarray(tr.valid)[0, :, 10:])
+    assert np.all(np.asarray(tr.n_visits)[0, :, 10:] == 0)
+    assert np.all(np.asarray(tr.travel)[0, :, 10:] == 0)
+    keys = jax.random.split(key, 10).reshape(2, 5)
+    one = jax.jit(lambda k, X, r, o, t, m: episode(k, nearest_learner, X, r, o, t, room_mask=m))
+    for l in range(2):
+        for o in range(5):
+            ref = one(keys[l, o], X[l], rooms[l], orders[l, o], travel[l], mask[l])
+            np.testing.assert_array_equal(np.asarray(tr.hit_visit)[l, o], np.asarray(ref.hit_visit))
+            np.testing.assert_allclose(np.asarray(tr.travel)[l, o], np.asarray(ref.travel))
+
+
+def test_no_recompile_per_ordering(nearest_learner):
+    X, rooms = _bank()
+    orders = _orders(64, 30)
+    run_episodes(jax.random.key(0), nearest_learner, X, rooms, orders, TRAVEL3)
+    from jaxssl.explore.episode import _batched
+    f = _batched(nearest_learner, 1, False)
+    before = f._cache_size()
+    run_episodes(jax.random.key(1), nearest_learner, X, rooms, _orders(64, 30, seed=4), TRAVEL3)
+    assert f._cache_size() == before
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(rooms=np.array([0, 1, 3])), "rooms"),
+    (dict(X=np.full((3, 2), 1.5, np.float32)), "X"),
+    (dict(orders=np.array([[0, 1, 3]])), "orders"),
+    (dict(travel=np.zeros((3, 4), np.float32)), "travel"),
+    (dict(detector=Detector(p_detect=1.2)), "p_detect"),
+    (dict(X=np.array([[np.nan, 0], [0, 0], [0, 0]], np.float32)), "X"),
+])
+def test_bad_inputs_raise_before_jit(constant_learner, kwargs, match):
+    args = dict(X=np.zeros((3, 2), np.float32), rooms=np.array([0, 1, 2]),
+                orders=np.array([[0, 1, 2]]), travel=TRAVEL3, detector=Detector())
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        run_episodes(jax.random.key(0), constant_learner, args["X"], args["rooms"],
+                     args["orders"], args["travel"], detector=args["detector"])
+
+
+def test_jnp_inputs_and_x64(nearest_learner, x64):
+    X, rooms = _bank(n_per_room=3, dim=3)
+    tr = run_episodes(jax.random.key(0), nearest_learner, jnp.asarray(X, jnp.float64), rooms,
+                      _orders(4, 9), TRAVEL3.astype(np.float64))
+    assert tr.travel.dtype == jnp.float64
