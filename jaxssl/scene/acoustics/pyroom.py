@@ -89,6 +89,8 @@ def to_pra_material(m, *, name: str = "material") -> pra.Material:
     """
     if isinstance(m, pra.Material):
         return m
+    if hasattr(m, "to_pyroomacoustics"):
+        return m.to_pyroomacoustics()
     if isinstance(m, str):
         return _material(m, None, name)
     if isinstance(m, numbers.Real):
