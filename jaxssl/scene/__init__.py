@@ -1,0 +1,67 @@
+"""Scenes and geometry: floor plans (TOML polygon plans and ROS maps), occupancy grids,
+room segmentation, the geometry feature, travel distances, random homes and plots.
+
+Acoustic rendering lives in ``jaxssl.scene.acoustics`` (not imported here)."""
+
+from jaxssl.scene.grid import (
+    Occupancy,
+    geodesic_distance,
+    geometry_feature,
+    shortest_path,
+    travel_distances,
+)
+from jaxssl.scene.plan import FloorPlan, rasterize
+from jaxssl.scene.rosmap import load_ros_map, read_pgm
+from jaxssl.scene.scene import (
+    Scene,
+    dumps_toml,
+    load_scene,
+    plan_to_spec,
+    scene_from_spec,
+    scene_to_spec,
+)
+from jaxssl.scene.segmentation import label_iou, segment_rooms
+from jaxssl.scene.spec import (
+    AcousticsSpec,
+    ArraySpec,
+    Door,
+    Furniture,
+    Material,
+    NoiseSpec,
+    Room,
+    RoomMaterials,
+    SceneError,
+    SegmentationSpec,
+    SpeechSpec,
+)
+
+__all__ = [
+    "AcousticsSpec",
+    "ArraySpec",
+    "Door",
+    "FloorPlan",
+    "Furniture",
+    "Material",
+    "NoiseSpec",
+    "Occupancy",
+    "Room",
+    "RoomMaterials",
+    "Scene",
+    "SceneError",
+    "SegmentationSpec",
+    "SpeechSpec",
+    "dumps_toml",
+    "geodesic_distance",
+    "geometry_feature",
+    "label_iou",
+    "load_ros_map",
+    "load_scene",
+    "plan_to_spec",
+    "rasterize",
+    "read_pgm",
+    "scene_from_spec",
+    "scene_to_spec",
+    "segment_rooms",
+    "shortest_path",
+    "travel_distances",
+]

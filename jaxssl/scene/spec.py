@@ -1,0 +1,247 @@
+"""Scene spec types: frozen dataclasses of plain Python values.
+
+Everything here is immutable and built from floats, ints, strings and tuples,
+so ``jaxssl.cache.hash_key(spec)`` gives a stable cache key and two specs
+compare equal exactly when they describe the same scene.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+__all__ = [
+    "Material",
+    "RoomMaterials",
+    "Room",
+    "Door",
+    "Furniture",
+    "ArraySpec",
+    "SpeechSpec",
+    "NoiseSpec",
+    "AcousticsSpec",
+    "SegmentationSpec",
+    "SceneError",
+]
+
+
+class SceneError(ValueError):
+    """A scene spec is invalid; the message names the file, the key and the reason."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Material:
+    """One surface material: a pyroomacoustics database name, or numbers.
+
+    Attributes:
+      name: pyroomacoustics material name (``pra.materials_data``), e.g. ``"brickwork"``;
+        ``None`` when ``absorption`` is given.
+      absorption: energy absorption coefficient(s): one value (flat) or one per band.
+      center_freqs: band centre frequencies in Hz when ``absorption`` has several values.
+      scattering: scattering coefficient(s) in [0, 1] (one value or per band).
+
+    References: pyroomacoustics ``Material(energy_absorption, scattering)``.
+    """
+
+    name: str | None = None
+    absorption: tuple[float, ...] | None = None
+    center_freqs: tuple[float, ...] | None = None
+    scattering: float | tuple[float, ...] = 0.0
+
+    def to_pyroomacoustics(self):
+        """The equivalent ``pyroomacoustics.Material``."""
+        import pyroomacoustics as pra
+
+        def bands(v, freqs):
+            if isinstance(v, tuple):
+                if len(v) == 1:
+                    return float(v[0])
+                d = {"coeffs": list(v)}
+                if freqs is not None:
+                    d["center_freqs"] = list(freqs)
+                return d
+            return float(v)
+
+        absorption = self.name if self.name is not None else bands(self.absorption,
+                                                                    self.center_freqs)
+        return pra.Material(absorption, bands(self.scattering, self.center_freqs))
+
+    def mean_absorption(self) -> float:
+        """Band-averaged energy absorption (database materials over their own bands)."""
+        if self.name is not None:
+            import pyroomacoustics as pra
+
+            return float(np.mean(pra.Material(self.name).absorption_coeffs))
+        return float(np.mean(self.absorption))
+
+
+@dataclasses.dataclass(frozen=True)
+class RoomMaterials:
+    """The wall, floor and ceiling materials of one room."""
+
+    wall: Material
+    floor: Material
+    ceiling: Material
+
+
+@dataclasses.dataclass(frozen=True)
+class Room:
+    """One room of a floor plan.
+
+    Attributes:
+      name: unique room name.
+      corners: polygon corners ``((x, y), ...)`` in metres, counter-clockwise. Polygon plans:
+        the wall centre-lines; map plans: the outline of the segment.
+      materials: the room's surfaces.
+    """
+
+    name: str
+    corners: tuple[tuple[float, float], ...]
+    materials: RoomMaterials
+
+    @property
+    def polygon(self) -> np.ndarray:
+        """float64 ``[k, 2]`` corners in metres."""
+        return np.asarray(self.corners, dtype=np.float64).reshape(-1, 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class Door:
+    """A door opening in the wall shared by two rooms.
+
+    Attributes:
+      p0, p1: the jamb endpoints on the wall centre-line, metres.
+      rooms: ``(a, b)`` indices into ``plan.rooms`` of the two rooms it joins.
+    """
+
+    p0: tuple[float, float]
+    p1: tuple[float, float]
+    rooms: tuple[int, int]
+
+    @property
+    def width(self) -> float:
+        """Opening width in metres."""
+        return math.dist(self.p0, self.p1)
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return ((self.p0[0] + self.p1[0]) / 2.0, (self.p0[1] + self.p1[1]) / 2.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Furniture:
+    """An axis-aligned box obstacle standing on the floor (blocks the robot's path).
+
+    Acoustic backends that take a single polygon room ignore furniture.
+
+    Attributes:
+      room: index into ``plan.rooms``.
+      box: ``(x0, y0, x1, y1)`` metres, ``x0 < x1``, ``y0 < y1``.
+      height: metres.
+    """
+
+    room: int
+    box: tuple[float, float, float, float]
+    height: float = 0.8
+
+
+@dataclasses.dataclass(frozen=True)
+class ArraySpec:
+    """The robot's microphone array.
+
+    Attributes:
+      kind: ``"uca"`` (uniform circular) or ``"ula"`` (uniform linear).
+      n_mics: number of microphones.
+      radius: UCA radius in metres (ignored for ULA).
+      spacing: ULA mic spacing in metres (ignored for UCA).
+      height: array height above the floor in metres.
+      heading: array rotation relative to the robot's yaw (radians, CCW); the array's
+        world heading is ``station yaw + heading``.
+    """
+
+    kind: str = "uca"
+    n_mics: int = 16
+    radius: float = 0.09
+    spacing: float = 0.05
+    height: float = 0.5
+    heading: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class SpeechSpec:
+    """The user's wake-word source (rendered by ``jaxssl.scene.sources``).
+
+    Attributes:
+      source: ``"arctic"`` (the CMU ARCTIC clips in ``scenes/speech/``), ``"synthetic"``
+        (the synthetic wake-word generator) or a directory of wav files (absolute, or
+        relative to the scene file).
+      segment_s: length of the speech segment cut after the VAD onset, seconds.
+      level_db: ``(lo, hi)`` range of the per-sample source level in dB (uniform).
+      vad_aggressiveness: WebRTC VAD mode 0..3.
+      vad_frame_ms: VAD frame length in ms (10, 20 or 30).
+    """
+
+    source: str = "synthetic"
+    segment_s: float = 0.5
+    level_db: tuple[float, float] = (-6.0, 0.0)
+    vad_aggressiveness: int = 3
+    vad_frame_ms: int = 20
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseSpec:
+    """Additive noise at the array (rendered by ``jaxssl.scene.noise``).
+
+    Attributes:
+      kind: ``"diffuse"`` (3-D diffuse field, sinc(kd) coherence) or ``"none"``.
+      snr_db: speech-to-diffuse-noise ratio at the array in dB.
+      sensor_noise_db: white, independent sensor noise level relative to the speech
+        power at the array, in dB (e.g. -60).
+    """
+
+    kind: str = "diffuse"
+    snr_db: float = 20.0
+    sensor_noise_db: float = -60.0
+
+
+@dataclasses.dataclass(frozen=True)
+class AcousticsSpec:
+    """Settings of the acoustic (RIR) backend.
+
+    Attributes:
+      backend: ``"pyroomacoustics"`` or ``"jax"``.
+      ism_order: image-source order (hybrid with ray tracing when ``ray_tracing``).
+      ray_tracing: enable pyroomacoustics' hybrid ray tracer.
+      n_rays: number of rays (``None`` = pyroomacoustics' default).
+      air_absorption: enable air absorption.
+      max_walls: upper bound on the number of walls of the acoustic polygon.
+      rir_max_len_s: RIRs are truncated to this length in seconds.
+    """
+
+    backend: str = "pyroomacoustics"
+    ism_order: int = 3
+    ray_tracing: bool = True
+    n_rays: int | None = 10000
+    air_absorption: bool = True
+    max_walls: int = 40
+    rir_max_len_s: float = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class SegmentationSpec:
+    """Parameters of the distance-transform room segmentation (metres).
+
+    Attributes:
+      min_area, max_area: a thresholded segment is a valid room when its area (m^2) lies in
+        ``[min_area, max_area]``.
+      thresholds: ``(start, stop, step)`` of the distance-transform threshold sweep, metres.
+
+    References: Bormann et al., "Room Segmentation: Survey, Implementation, and Analysis",
+    ICRA 2016 (ipa_room_segmentation, distance segmentation).
+    """
+
+    min_area: float = 2.0
+    max_area: float = 200.0
+    thresholds: tuple[float, float, float] = (0.1, 3.0, 0.05)
