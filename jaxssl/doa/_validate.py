@@ -7,6 +7,7 @@ on tracers too.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -16,11 +17,11 @@ from jaxssl._checks import check_array, check_finite, check_int, check_positive,
 def real_dtype_of(*xs):
     """The floating dtype the kernel computes in (float32, or float64 under x64)."""
     default = jnp.asarray(0.0).dtype  # float32, or float64 under x64
-    dts = [x.dtype for x in xs if hasattr(x, "dtype")]
-    dts = [d for d in dts if jnp.issubdtype(d, jnp.inexact)]
+    dts = [np.dtype(x.dtype) for x in xs if hasattr(x, "dtype")]
+    dts = [d for d in dts if d.kind in "fc"]
     if not dts:
         return jnp.dtype(default)
-    dt = jnp.result_type(*dts)
+    dt = jax.dtypes.canonicalize_dtype(np.result_type(*[np.dtype(d) for d in dts]))
     if jnp.issubdtype(dt, jnp.complexfloating):
         return jnp.dtype(jnp.finfo(dt).dtype)
     return jnp.dtype(dt)

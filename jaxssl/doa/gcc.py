@@ -20,7 +20,8 @@ def phat(X, axis=-1):
     """
     mag = jnp.abs(X)
     den = mag + 1e-10 * jnp.mean(mag, axis=axis, keepdims=True)
-    return jnp.where(den > 0, X / jnp.where(den > 0, den, 1), 0)
+    zero = den == 0  # NaN input stays NaN
+    return jnp.where(zero, 0, X / jnp.where(zero, 1, den))
 
 
 @partial(jax.jit, static_argnames=("max_lag", "interp"))
@@ -70,8 +71,8 @@ def gcc_phat(x1, x2, *, max_lag, interp=1):
     return _gcc_phat(x1, x2, max_lag=max_lag, interp=interp)
 
 
-@partial(jax.jit, static_argnames=("max_lag", "interp", "fs"))
-def _tdoa(x1, x2, *, fs, max_lag, interp):
+@partial(jax.jit, static_argnames=("max_lag", "interp"))
+def _tdoa(x1, x2, fs, *, max_lag, interp):
     r = _gcc_phat(x1, x2, max_lag=max_lag, interp=interp)
     k = jnp.argmax(jnp.abs(r))
     return (k.astype(r.dtype) / interp - max_lag) / fs
@@ -98,7 +99,7 @@ def tdoa(x1, x2, *, fs, max_lag, interp=1):
     """
     fs = v.sample_rate(fs)
     x1, x2, max_lag, interp = _pair_signals(x1, x2, max_lag, interp)
-    return _tdoa(x1, x2, fs=fs, max_lag=max_lag, interp=interp)
+    return _tdoa(x1, x2, jnp.asarray(fs, x1.dtype), max_lag=max_lag, interp=interp)
 
 
 def pair_azimuth(tau, d, c=343.0):
@@ -138,8 +139,8 @@ def _minmax(r, axis=-1):
     lo = jnp.min(r, axis=axis, keepdims=True)
     hi = jnp.max(r, axis=axis, keepdims=True)
     span = hi - lo
-    ok = span > 0
-    return jnp.where(ok, (r - lo) / jnp.where(ok, span, 1), 0)
+    flat = span == 0  # NaN input stays NaN
+    return jnp.where(flat, 0, (r - lo) / jnp.where(flat, 1, span))
 
 
 @partial(jax.jit, static_argnames=("max_lag",))
@@ -182,9 +183,7 @@ def _gccfb_weights(fs, nperseg, n_mels, fmin, fmax, dt):
     """Mel triangles on the rfft bins, each normalized to sum 1 (empty band → 0)."""
     from jaxssl.signal import mel_filterbank
 
-    w = jnp.asarray(mel_filterbank(n_mels=n_mels, n_fft=nperseg, fs=fs, fmin=fmin, fmax=fmax,
-                                   norm="sum"), dt)
-    return w
+    return jnp.asarray(mel_filterbank(n_mels, nperseg, fs, fmin, fmax, normalize="sum"), dt)
 
 
 @partial(jax.jit, static_argnames=("fs", "n_mels", "fmin", "fmax", "max_lag", "nperseg", "hop"))
@@ -203,7 +202,8 @@ def _gccfb(x, pairs, *, fs, n_mels, fmin, fmax, max_lag, nperseg, hop):
     def one(i, j):
         cpsd = X[i] * jnp.conj(X[j])  # [T, F]
         mag = jnp.abs(cpsd)
-        p = jnp.where(mag > 0, cpsd / jnp.where(mag > 0, mag, 1), 0)
+        zero = mag == 0
+        p = jnp.where(zero, 0, cpsd / jnp.where(zero, 1, mag))
         pbar = jnp.mean(p, axis=0)  # frames average (linear, so before the sum)
         # Re[p · e^{-j2πfd}] = Re p · cos + Im p · sin
         return (W * pbar.real) @ cos + (W * pbar.imag) @ sin  # [B, D]
@@ -259,6 +259,14 @@ def gccfb(x, pairs, *, fs, n_mels=40, fmin=100.0, fmax=8000.0, max_lag=25, npers
         raise ValueError(f"fmax: must be <= fs/2 = {fs / 2:g} Hz, got {fmax:g}")
     if fmin >= fmax:
         raise ValueError(f"fmin: must be < fmax = {fmax:g} Hz, got {fmin:g}")
+    if x.shape[1] < nperseg:
+        raise ValueError(f"x: signal length {x.shape[1]} is shorter than nperseg={nperseg}")
+    from jaxssl.signal import mel_filterbank
+
+    try:  # fail here, naming our argument, if a band holds no FFT bin
+        mel_filterbank(n_mels, nperseg, fs, fmin, fmax, normalize="sum")
+    except ValueError as e:
+        raise ValueError(f"nperseg/n_mels: {e}") from None
     dt = v.real_dtype_of(x)
     return _gccfb(jnp.asarray(x, dt), jnp.asarray(pairs, jnp.int32), fs=fs, n_mels=n_mels,
                   fmin=fmin, fmax=fmax, max_lag=max_lag, nperseg=nperseg, hop=hop)
