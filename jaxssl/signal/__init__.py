@@ -5,6 +5,7 @@ jit/vmap-able; sizes and sample rates are static Python numbers. Filterbanks
 are NumPy float64 constants.
 """
 
+from jaxssl.signal.cepstral import dct_matrix, deltas, gfcc, mfcc, power_frames
 from jaxssl.signal.filterbanks import (
     erb,
     erb_number_to_hz,
@@ -39,4 +40,10 @@ __all__ = [
     "erb_space",
     "hz_to_erb_number",
     "erb_number_to_hz",
+    "mfcc",
+    "gfcc",
+    "deltas",
+    "power_frames",
+    "dct_matrix",
 ]
+from jaxssl.signal.vad import NoSpeechError, speech_onset, vad_frames, vad_segment  # noqa: E402, F401  (engineer E)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.signal
@@ -164,9 +166,20 @@ def stft(
         x, nperseg, noverlap, nfft, window, boundary, padded
     )
     dt = _float_dtype(x)
-    x = jnp.asarray(x).astype(dt)
-    win = jnp.asarray(win).astype(dt)
-    frames = _frames(x, nperseg, nperseg - noverlap, boundary, padded)
+    return _stft_core(
+        jnp.asarray(x).astype(dt),
+        jnp.asarray(win).astype(dt),
+        nstep=nperseg - noverlap,
+        nfft=nfft,
+        boundary=boundary,
+        padded=padded,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("nstep", "nfft", "boundary", "padded"))
+def _stft_core(x, win, *, nstep, nfft, boundary, padded):
+    # One compiled program per configuration: eager calls avoid op-by-op dispatch.
+    frames = _frames(x, win.shape[0], nstep, boundary, padded)
     spec = jnp.fft.rfft(frames * win, n=nfft, axis=-1) / jnp.sum(win)
     return jnp.swapaxes(spec, -1, -2)
 
@@ -265,8 +278,10 @@ def log_spectrum(x, *, fs: float, preset="thesis"):
     zero-padded at the end (the padded frames then sit at the ``rel_floor``).
 
     Silence or a constant input gives all zeros, never NaN: magnitudes are
-    floored at ``rel_floor * max`` (or the dtype's tiny when everything is 0)
-    and a zero range maps to 0.
+    floored at ``rel_floor * max`` (or the dtype's tiny when everything is 0),
+    a zero range maps to 0, and an input whose used samples are all equal
+    (a DC offset, which would otherwise show the window's own spectrum) maps
+    to 0.
 
     Args:
       x: one channel ``[T]`` (leading axes ``[..., T]`` are allowed and each
@@ -290,10 +305,16 @@ def log_spectrum(x, *, fs: float, preset="thesis"):
         check_finite("x", x)
     elif x.ndim < 1:
         raise ValueError(f"x: expected rank >= 1, got shape {tuple(x.shape)}")
-    dt = _float_dtype(x)
-    x = jnp.asarray(x).astype(dt)
+    return _log_spectrum_core(jnp.asarray(x).astype(_float_dtype(x)), fs=fs, p=p)
+
+
+@functools.partial(jax.jit, static_argnames=("fs", "p"))
+def _log_spectrum_core(x, *, fs, p):
+    dt = x.dtype
     n = min(p.n_samples(fs), p.samples_used)  # samples past `samples_used` never reach the crop
     x = x[..., :n]
+    # A constant (DC) input carries no sound; its spectrum would only be the window's own.
+    const = jnp.max(x, axis=-1) == jnp.min(x, axis=-1)
     if x.shape[-1] < p.samples_used:
         x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, p.samples_used - x.shape[-1])])
     z = stft(x, nperseg=p.nperseg, noverlap=p.noverlap, nfft=p.nfft, window=p.window)
@@ -304,5 +325,6 @@ def log_spectrum(x, *, fs: float, preset="thesis"):
     lo = jnp.min(logm, axis=(-2, -1), keepdims=True)
     hi = jnp.max(logm, axis=(-2, -1), keepdims=True)
     rng = hi - lo
-    ok = rng > 0
-    return jnp.where(ok, (logm - lo) / jnp.where(ok, rng, 1.0), 0.0).astype(dt)
+    ok = (rng > 0) & ~const[..., None, None]
+    scaled = jnp.clip((logm - lo) / jnp.where(ok, rng, 1.0), 0.0, 1.0)  # fused ops may round past
+    return jnp.where(ok, scaled, 0.0).astype(dt)

@@ -79,12 +79,21 @@ def vad_frames(x, fs: int, *, aggressiveness: int = 2, frame_ms: int = 20) -> np
     n_frames = len(pcm) // n
     if np.max(np.abs(pcm), initial=0) == 0:
         return np.zeros(n_frames, dtype=bool)
-    return np.array([vad.is_speech(pcm[i * n : (i + 1) * n].tobytes(), vfs)
-                     for i in range(n_frames)], dtype=bool)
+    return np.array(
+        [vad.is_speech(pcm[i * n : (i + 1) * n].tobytes(), vfs) for i in range(n_frames)],
+        dtype=bool,
+    )
 
 
-def speech_onset(x, fs: int, *, aggressiveness: int = 2, frame_ms: int = 20,
-                 min_frames: int = 3, warmup_s: float = 0.2) -> float | None:
+def speech_onset(
+    x,
+    fs: int,
+    *,
+    aggressiveness: int = 2,
+    frame_ms: int = 20,
+    min_frames: int = 3,
+    warmup_s: float = 0.2,
+) -> float | None:
     """Time (s) where the first run of at least ``min_frames`` speech frames starts, or ``None``.
 
     WebRTC VAD flags the first few frames of any signal while its noise model settles;
@@ -103,9 +112,18 @@ def speech_onset(x, fs: int, *, aggressiveness: int = 2, frame_ms: int = 20,
     return None
 
 
-def vad_segment(x, fs: int, segment: float = 0.5, *, channel: int = 0, aggressiveness: int = 2,
-                frame_ms: int = 20, min_frames: int = 3, warmup_s: float = 0.2,
-                name: str = "recording"):
+def vad_segment(
+    x,
+    fs: int,
+    segment: float = 0.5,
+    *,
+    channel: int = 0,
+    aggressiveness: int = 2,
+    frame_ms: int = 20,
+    min_frames: int = 3,
+    warmup_s: float = 0.2,
+    name: str = "recording",
+):
     """Cut the first ``segment`` seconds after the speech onset of ``x``.
 
     Args:
@@ -124,8 +142,14 @@ def vad_segment(x, fs: int, segment: float = 0.5, *, channel: int = 0, aggressiv
     """
     x = np.asarray(x)
     one = x[channel] if x.ndim == 2 else x
-    t = speech_onset(one, fs, aggressiveness=aggressiveness, frame_ms=frame_ms,
-                     min_frames=min_frames, warmup_s=warmup_s)
+    t = speech_onset(
+        one,
+        fs,
+        aggressiveness=aggressiveness,
+        frame_ms=frame_ms,
+        min_frames=min_frames,
+        warmup_s=warmup_s,
+    )
     if t is None:
         raise NoSpeechError(
             f"{name}: WebRTC VAD (aggressiveness {aggressiveness}, {frame_ms} ms frames) found "
