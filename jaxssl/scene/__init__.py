@@ -11,6 +11,13 @@ from jaxssl.scene.grid import (
     travel_distances,
 )
 from jaxssl.scene.plan import FloorPlan, rasterize
+from jaxssl.scene.random_homes import (
+    GeneratorSpec,
+    RandomHomeSettings,
+    load_random_homes,
+    random_home,
+    random_home_spec,
+)
 from jaxssl.scene.rosmap import load_ros_map, read_pgm
 from jaxssl.scene.scene import (
     Scene,
@@ -40,6 +47,8 @@ __all__ = [
     "ArraySpec",
     "Door",
     "FloorPlan",
+    "GeneratorSpec",
+    "RandomHomeSettings",
     "Furniture",
     "Material",
     "NoiseSpec",
@@ -54,9 +63,12 @@ __all__ = [
     "geodesic_distance",
     "geometry_feature",
     "label_iou",
+    "load_random_homes",
     "load_ros_map",
     "load_scene",
     "plan_to_spec",
+    "random_home",
+    "random_home_spec",
     "rasterize",
     "read_pgm",
     "scene_from_spec",
