@@ -27,7 +27,7 @@ import numpy as np
 
 from jaxssl import cache
 
-__all__ = ["RirBank", "render_rirs", "sample_positions", "sample_keys", "sample_rng",
+__all__ = ["RirBank", "render_rirs", "rir_plan", "sample_positions", "sample_keys", "sample_rng",
            "scene_geometry", "TAG_POSITION", "TAG_SPEECH", "TAG_NOISE", "TAG_RT"]
 
 TAG_POSITION, TAG_SPEECH, TAG_NOISE, TAG_RT = 1, 2, 3, 4
@@ -97,8 +97,8 @@ def scene_geometry(scene):
     materials of the largest room.
     """
     plan = scene.plan
-    max_walls = getattr(scene.acoustics, "max_walls", None)
-    corners, wall_room = plan.acoustic_polygon(max_walls=max_walls)
+    max_walls = getattr(scene.acoustics, "max_walls", None) or 40
+    corners, wall_room = plan.acoustic_polygon(max_walls=int(max_walls))
     corners = np.asarray(corners, dtype=np.float64)
     wall_room = np.asarray(wall_room, dtype=np.int64)
     rooms = plan.rooms
@@ -129,6 +129,9 @@ def sample_positions(scene):
 
     sps = _samples_per_spot(scene)
     spot = np.repeat(np.arange(len(sps)), sps).astype(np.int32)
+    n_total = getattr(scene, "n_samples", None)
+    if n_total is not None:  # samples are taken spot-major and the tail is cut
+        spot = spot[: int(n_total)]
     n = len(spot)
     keys = sample_keys(scene.seed, n)
     corners = scene_geometry(scene)[0]
@@ -221,38 +224,30 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
       :class:`RirBank`; RIRs zero-padded to the longest position's length
       (each at most ``rir_max_len_s`` long).
     """
-    import pyroomacoustics as pra
-
-    settings = scene.acoustics
-    backend = backend or getattr(settings, "backend", None) or "pyroomacoustics"
-    if backend not in ("pyroomacoustics", "jax"):
-        raise ValueError(f"backend: expected 'pyroomacoustics' or 'jax', got {backend!r}")
+    plan = rir_plan(scene, backend=backend, cache_dir=cache_dir)
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
     if jobs < 1:
         raise ValueError(f"jobs: must be >= 1, got {jobs}")
-    fs = int(scene.fs)
-    corners, walls, floor, ceiling, height, wall_room = scene_geometry(scene)
-    mic_xyz = np.asarray(scene.mic_xyz(), dtype=np.float64)
-    positions, spot, room, keys = sample_positions(scene)
-    version = pra.__version__ if backend == "pyroomacoustics" else "jax"
-    base = cache.hash_key(
-        "rir-v1", corners, [_mat_canon(m) for m in walls], _mat_canon(floor),
-        _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings), backend, version,
-        "guard",
-    )
-    geom = (corners, walls, floor, ceiling, height)
-    paths, todo = [], []
-    for i, p in enumerate(positions):
-        seed = int(sample_rng(keys[i], TAG_RT).integers(2**31 - 1))
-        path = cache.entry_path("rirs", cache.hash_key(base, p, seed), ".npz", cache_dir)
-        paths.append(path)
-        if not path.exists():
-            todo.append((i, path, geom, mic_xyz, p, fs, settings, backend, seed))
+    fs, settings, backend = plan["fs"], plan["settings"], plan["backend"]
+    geom, mic_xyz, positions = plan["geom"], plan["mic_xyz"], plan["positions"]
+    paths = plan["paths"]
+    todo = [(i, paths[i], geom, mic_xyz, positions[i], fs, settings, backend, plan["seeds"][i])
+            for i in range(len(paths)) if not paths[i].exists()]
     t0 = time.perf_counter()
     seconds = []
     bar = _progress(len(todo), f"RIRs {scene.name}", not progress or not todo)
     try:
-        if jobs == 1 or len(todo) <= 1:
+        if backend == "jax" and todo:  # one batched, in-process call (jit + vmap inside)
+            from jaxssl.scene.acoustics import _dispatch_jax
+
+            corners, walls, floor, ceiling, height = geom
+            src = np.stack([a[4] for a in todo])
+            hs = _dispatch_jax(corners, height, walls, floor, ceiling, mic_xyz, src, fs=fs,
+                               settings=settings)
+            for a, h in zip(todo, hs, strict=True):
+                cache.save_npz(a[1], rir=h)
+                bar.update()
+        elif jobs == 1 or len(todo) <= 1:
             for a in todo:
                 seconds.append(_render_one(a)[2])
                 bar.update()
@@ -274,9 +269,42 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
     for i, h in enumerate(hs):
         rirs[i, :, : h.shape[-1]] = h
     meta = {
-        "backend": backend, "version": version, "key": base, "n_rendered": len(todo),
-        "render_seconds": wall, "cpu_seconds_per_position": float(np.mean(seconds)) if seconds else 0.0,
-        "jobs": jobs, "n_walls": int(len(corners)), "wall_room": wall_room.tolist(),
-        "keys": keys,
+        "backend": backend, "version": plan["version"], "key": plan["key"],
+        "n_rendered": len(todo), "render_seconds": wall,
+        "cpu_seconds_per_position": float(np.mean(seconds)) if seconds else 0.0,
+        "jobs": jobs, "n_walls": int(len(geom[0])), "wall_room": plan["wall_room"].tolist(),
+        "keys": plan["keys"],
     }
-    return RirBank(rirs, fs, positions.astype(np.float32), spot, room, meta)
+    return RirBank(rirs, fs, positions.astype(np.float32), plan["spot"], plan["room"], meta)
+
+
+def rir_plan(scene, *, backend=None, cache_dir=None) -> dict:
+    """Everything :func:`render_rirs` renders, and the cache paths, without rendering.
+
+    Returns a dict with ``key`` (hash of everything the RIRs depend on), ``paths``
+    (one cache entry per position), ``positions``, ``spot``, ``room``, ``keys``,
+    ``seeds`` (ray-tracing seeds), ``geom``, ``mic_xyz``, ``fs``, ``settings``, ``backend``.
+    """
+    import pyroomacoustics as pra
+
+    settings = scene.acoustics
+    backend = backend or getattr(settings, "backend", None) or "pyroomacoustics"
+    if backend not in ("pyroomacoustics", "jax"):
+        raise ValueError(f"backend: expected 'pyroomacoustics' or 'jax', got {backend!r}")
+    fs = int(scene.fs)
+    corners, walls, floor, ceiling, height, wall_room = scene_geometry(scene)
+    mic_xyz = np.asarray(scene.mic_xyz(), dtype=np.float64)
+    positions, spot, room, keys = sample_positions(scene)
+    version = pra.__version__ if backend == "pyroomacoustics" else "jax"
+    base = cache.hash_key(
+        "rir-v1", corners, [_mat_canon(m) for m in walls], _mat_canon(floor),
+        _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings), backend, version,
+        "guard",
+    )
+    seeds = [int(sample_rng(k, TAG_RT).integers(2**31 - 1)) for k in keys]
+    paths = [cache.entry_path("rirs", cache.hash_key(base, p, sd), ".npz", cache_dir)
+             for p, sd in zip(positions, seeds, strict=True)]
+    return {"key": base, "paths": paths, "positions": positions, "spot": spot, "room": room,
+            "keys": keys, "seeds": seeds, "geom": (corners, walls, floor, ceiling, height),
+            "wall_room": wall_room, "mic_xyz": mic_xyz, "fs": fs, "settings": settings,
+            "backend": backend, "version": version}
