@@ -9,7 +9,9 @@ from jaxssl.explore.episode import (
     EpisodeTrace,
     episode,
     run_episodes,
+    state_bytes,
     validate_episode_inputs,
 )
 
-__all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs"]
+__all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs",
+           "state_bytes"]

@@ -31,7 +31,8 @@ import numpy as np
 
 from jaxssl._checks import check_array, check_unit_interval, is_traced
 
-__all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs"]
+__all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs",
+           "state_bytes"]
 
 
 class Detector(NamedTuple):
@@ -111,7 +112,8 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
     Args:
       key: PRNG key for the step draws (tie-breaking uniforms, detector uniforms).
       learner: a ``jaxssl.learn.Learner`` (init, update, scores).
-      X: ``[n_samples, D]`` features in [0, 1].
+      X: ``[n_samples, D]`` features in [0, 1] (or uint8 = value*255 for
+        learners that accept it, e.g. quantized HARAM).
       rooms: ``[n_samples]`` int, the user's room of each sample (0..R-1).
       order: ``[n_steps]`` int, sample indices in streaming order; ``-1`` marks
         a padding step (no sample, no update, ``valid=False``) so orderings of
@@ -200,10 +202,14 @@ def validate_episode_inputs(X, rooms, orders, travel, *, detector=Detector(), ro
     ``travel [R+1, R+1]``, ``room_mask [R]``) or stacked layouts (a leading
     ``[L]`` axis on each; ``orders [L, O, T]``).
     """
-    X = check_array("X", X, ndim=(2, 3), dtype_kind="fiu")
+    X = check_array("X", X, ndim=(2, 3), dtype_kind="fu")
     stacked = X.ndim == 3
     lead = X.shape[:1] if stacked else ()
-    check_unit_interval("X", X)
+    if np.dtype(X.dtype).kind == "u":
+        if X.dtype != np.uint8:
+            raise ValueError(f"X: unsigned integer features must be uint8 (value/255), got {X.dtype}")
+    else:
+        check_unit_interval("X", X)
     rooms = check_array("rooms", rooms, ndim=len(lead) + 1, dtype_kind="iu")
     if rooms.shape != X.shape[:-1]:
         raise ValueError(f"rooms: expected shape {X.shape[:-1]} (one per sample of X), "
@@ -260,8 +266,16 @@ def _batched(learner, n_order_axes: int, stacked: bool):
     return jax.jit(f)
 
 
+def state_bytes(learner, dim: int, n_rooms: int) -> int:
+    """Bytes of one learner state (``learner.init(dim, n_rooms)``), without allocating it."""
+    shapes = jax.eval_shape(lambda: learner.init(dim, n_rooms))
+    return int(sum(np.prod(s.shape) * np.dtype(s.dtype).itemsize
+                   for s in jax.tree_util.tree_leaves(shapes)))
+
+
 def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
-                 room_mask=None, validate=True) -> EpisodeTrace:
+                 room_mask=None, validate=True, batch_size=None,
+                 memory_budget=512 * 2**20) -> EpisodeTrace:
     """Run :func:`episode` for many orderings (and layouts) at once, vmapped and jitted.
 
     Args:
@@ -276,6 +290,14 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
       detector: :class:`Detector`.
       room_mask: ``[R]`` / ``[L, R]`` bool, or None (all rooms exist).
       validate: check inputs first (:func:`validate_episode_inputs`).
+      batch_size: orderings per vmapped call (the ordering axis is processed in
+        equal chunks, the last one padded, so one compilation serves all
+        chunks). ``None``: as many as fit ``memory_budget`` bytes of learner
+        state (x4 for the scan's temporaries).
+      memory_budget: bytes, used when ``batch_size`` is None.
+
+    Key splitting does not depend on ``batch_size``: results are identical for
+    any chunking.
 
     Returns:
       :class:`EpisodeTrace` whose fields have leading axes ``orders.shape[:-1]``
@@ -283,12 +305,11 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
     """
     if validate:
         validate_episode_inputs(X, rooms, orders, travel, detector=detector, room_mask=room_mask)
-    X = jnp.asarray(X)
-    if not jnp.issubdtype(X.dtype, jnp.floating):
-        X = X.astype(jnp.float32)
+    X = jnp.asarray(X)  # uint8 (value/255) passes through to learners that take it
+    fdt = X.dtype if jnp.issubdtype(X.dtype, jnp.floating) else jnp.asarray(0.0).dtype
     stacked = X.ndim == 3
     orders = jnp.asarray(orders, jnp.int32)
-    travel = jnp.asarray(travel, X.dtype)
+    travel = jnp.asarray(travel, fdt)
     n_rooms = travel.shape[-1] - 1
     lead = orders.shape[:-1]
     if room_mask is None:
@@ -300,6 +321,28 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
         keys = keys.reshape(lead + keys.shape[1:])
     else:
         keys = key
-    detector = Detector(*(jnp.asarray(v, X.dtype) for v in detector))
+    detector = Detector(*(jnp.asarray(v, fdt) for v in detector))
+    rooms = jnp.asarray(rooms, jnp.int32)
     f = _batched(learner, n_order_axes, stacked)
-    return f(keys, X, jnp.asarray(rooms, jnp.int32), orders, travel, detector, room_mask)
+    if n_order_axes == 0:
+        return f(keys, X, rooms, orders, travel, detector, room_mask)
+    ax = 1 if stacked else 0  # the ordering axis that is chunked
+    n_o = orders.shape[ax]
+    if batch_size is None:
+        per = state_bytes(learner, X.shape[-1], n_rooms) * 4 * (lead[0] if stacked else 1)
+        per *= int(np.prod(lead[ax + 1:])) if len(lead) > ax + 1 else 1
+        batch_size = max(1, int(memory_budget // max(per, 1)))
+    batch_size = min(int(batch_size), n_o)
+    if batch_size >= n_o:
+        return f(keys, X, rooms, orders, travel, detector, room_mask)
+    n_chunks = -(-n_o // batch_size)
+    pad = n_chunks * batch_size - n_o
+    take = np.concatenate([np.arange(n_o), np.zeros(pad, int)])
+    outs = []
+    for c in range(n_chunks):
+        idx = take[c * batch_size:(c + 1) * batch_size]
+        outs.append(jax.device_get(f(jnp.take(keys, idx, axis=ax), X, rooms,
+                                     jnp.take(orders, idx, axis=ax), travel, detector,
+                                     room_mask)))
+    full = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=ax), *outs)
+    return jax.tree_util.tree_map(lambda a: np.take(a, np.arange(n_o), axis=ax), full)

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxssl.explore import Detector, episode, run_episodes
 from jaxssl.eval.metrics import wrong_visits_per_block
 from jaxssl.eval.stats import normal_ci
+from jaxssl.explore import Detector, episode, run_episodes
 
 TRAVEL3 = np.array([[0, 4, 5, 7],
                     [4, 0, 3, 6],
@@ -104,7 +104,7 @@ def test_travel_and_visit_sequence_hand_computed(nearest_learner):
     nv = np.asarray(tr.n_visits)
     for t in range(4):
         path = [0] + [int(r) + 1 for r in visits[t] if r >= 0] + [0]
-        want = sum(TRAVEL3[a, b] for a, b in zip(path[:-1], path[1:]))
+        want = sum(TRAVEL3[a, b] for a, b in zip(path[:-1], path[1:], strict=False))
         assert float(tr.travel[t]) == pytest.approx(want)
         r = rooms[order[t]]
         assert visits[t][nv[t] - 1] == r

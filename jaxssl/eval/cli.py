@@ -1,0 +1,78 @@
+"""``jaxssl run SPEC.toml``, ``jaxssl replicate`` (= evals/thesis.toml) and ``jaxssl figures RUN``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["register", "thesis_spec_path"]
+
+
+def thesis_spec_path() -> Path:
+    """``evals/thesis.toml`` of this checkout (the package is installed editable)."""
+    return Path(__file__).resolve().parents[2] / "evals" / "thesis.toml"
+
+
+def _common(p):
+    p.add_argument("--orderings", type=int, default=None,
+                   help="number of random sample orderings (default: the spec's)")
+    p.add_argument("--out", default=None, help="output folder (default: the spec's 'out')")
+    p.add_argument("--jobs", type=int, default=None, help="bank-building processes")
+    p.add_argument("--cache-dir", default=None,
+                   help="cache root (default $JAXSSL_CACHE, else ~/.cache/jaxssl)")
+    p.add_argument("--no-figures", action="store_true", help="skip drawing the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _run(args, spec_path) -> int:
+    from jaxssl.eval.runner import run_experiment
+    from jaxssl.eval.spec import load_spec
+
+    if args.orderings is not None and args.orderings < 1:
+        raise ValueError(f"--orderings: expected a positive integer, got {args.orderings}")
+    spec = load_spec(spec_path)
+    run_experiment(spec, orderings=args.orderings, out=args.out, jobs=args.jobs,
+                   cache_dir=args.cache_dir, figures=not args.no_figures,
+                   progress=not args.quiet)
+    return 0
+
+
+def _cmd_run(args) -> int:
+    return _run(args, args.spec)
+
+
+def _cmd_replicate(args) -> int:
+    path = thesis_spec_path()
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the thesis spec is missing from this checkout")
+    return _run(args, path)
+
+
+def _cmd_figures(args) -> int:
+    from jaxssl.eval.plots import draw_all
+
+    files = draw_all(args.run_dir, out_dir=args.out)
+    for name, path in files.items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``replicate``, ``run`` and ``figures`` to the ``jaxssl`` command."""
+    p = subparsers.add_parser(
+        "replicate", help="re-run the thesis's experiments (evals/thesis.toml): bank, "
+        "auto-encoder, all arms, figures",
+        description="Re-run the thesis's experiments (evals/thesis.toml) on scenes/thesis_lab.toml: "
+        "build or reuse the bank, train or reuse the auto-encoder, run every arm over the "
+        "orderings, write CSV/JSON/figures and print the headline table.")
+    _common(p)
+    p.set_defaults(func=_cmd_replicate)
+
+    p = subparsers.add_parser("run", help="run an experiment spec (evals/*.toml)")
+    p.add_argument("spec", help="experiment spec TOML")
+    _common(p)
+    p.set_defaults(func=_cmd_run)
+
+    p = subparsers.add_parser("figures", help="draw every figure and the table of a run folder")
+    p.add_argument("run_dir", help="folder written by 'jaxssl run' / 'jaxssl replicate'")
+    p.add_argument("--out", default=None, help="output folder (default RUN_DIR/figures)")
+    p.set_defaults(func=_cmd_figures)

@@ -1,0 +1,313 @@
+"""Experiment specs (TOML, ``evals/*.toml``): parsing and validation.
+
+A spec names a scene (with optional overrides of its TOML keys, e.g. a lower
+sample rate or image-source order for cheap runs), the auto-encoder training
+policy, the detector, the statistics settings and a list of arms. Each arm is a
+feature pipeline (auto-encoder embeddings of a mic subset, GCC-PHAT, GCCFB,
+the geometry feature) plus a learner with its hyper-parameters. Every error
+names the file, the key and the reason. The format is documented in
+``evals/README.md``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import numbers
+import tomllib
+from pathlib import Path
+
+__all__ = ["SpecError", "ArmSpec", "AESpec", "StatsSpec", "ExperimentSpec", "load_spec",
+           "spec_from_dict", "FEATURES", "LEARNERS", "FIGURE_GROUPS"]
+
+FEATURES = ("ae", "gcc", "gccfb", "geometry")
+LEARNERS = ("haram", "mlp", "random", "frequency")
+FIGURE_GROUPS = ("mics", "models", "boxplot", "keyframes")
+_TOP = {"name", "description", "scene", "scene_overrides", "orderings", "seed", "out",
+        "n_stream", "detector", "autoencoder", "stats", "bank", "keyframes", "arms"}
+_ARM = {"name", "features", "mics", "learner", "params", "groups"}
+_AE = {"policy", "n_train", "config", "steps", "batch_size", "lr", "seed", "val_fraction",
+       "patience", "eval_every", "freq_cutoff_hz", "max_time_s"}
+_STATS = {"level", "n_boot", "block", "seed"}
+_DET = {"p_detect", "p_false"}
+_BANK = {"jobs"}
+_KEYF = {"arm", "ordering", "steps"}
+_LEARNER_PARAMS = {
+    "haram": {"vigilance", "threshold", "capacity", "learning_rate", "choice_alpha",
+              "predict_alpha", "hierarchical", "cluster_vigilance", "top_clusters", "rule",
+              "quantized", "cluster_capacity", "gamma", "alpha_phi", "alpha_r", "rho_phi",
+              "rho_r", "lambda_phi", "lambda_r"},
+    "mlp": {"hidden", "learning_rate", "steps_per_sample", "replay", "seed"},
+    "random": {"seed"},
+    "frequency": set(),
+}
+
+
+class SpecError(ValueError):
+    """An invalid experiment spec; the message is ``<file>: <key>: <reason>``."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmSpec:
+    """One experiment arm.
+
+    Attributes:
+      name: unique label used in CSV rows and figure legends.
+      features: subset of ``FEATURES``, concatenated in this order.
+      mics: number of mics (a uniform subset, ``jaxssl.arrays.uniform_subset``);
+        ``None`` = all mics of the scene's array.
+      learner: one of ``LEARNERS``.
+      params: learner hyper-parameters (``jaxssl.learn`` keyword arguments;
+        ``seed`` seeds the MLP's / random ranker's key).
+      groups: figure groups this arm appears in (``FIGURE_GROUPS``).
+    """
+
+    name: str
+    features: tuple[str, ...]
+    mics: int | None
+    learner: str
+    params: tuple[tuple[str, object], ...]
+    groups: tuple[str, ...]
+
+    @property
+    def param_dict(self) -> dict:
+        return dict(self.params)
+
+
+@dataclasses.dataclass(frozen=True)
+class AESpec:
+    """Auto-encoder training policy and hyper-parameters (``jaxssl.nn.autoencoder.train``)."""
+
+    policy: str = "held_out"
+    n_train: int = 35
+    config: str = "compact"
+    steps: int = 1500
+    batch_size: int = 4
+    lr: float = 1e-4
+    seed: int = 0
+    val_fraction: float = 0.1
+    patience: int = 5
+    eval_every: int = 100
+    freq_cutoff_hz: float = 6000.0
+    max_time_s: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class StatsSpec:
+    """Interval settings: confidence level, bootstrap replicates, block length, seed."""
+
+    level: float = 0.95
+    n_boot: int = 2000
+    block: int = 10
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentSpec:
+    """A validated experiment spec (see the module docstring)."""
+
+    name: str
+    path: Path | None
+    scene: Path
+    scene_overrides: dict
+    orderings: int
+    seed: int
+    out: Path
+    n_stream: int | None
+    p_detect: float
+    p_false: float
+    autoencoder: AESpec
+    stats: StatsSpec
+    jobs: int | None
+    keyframes: dict
+    arms: tuple[ArmSpec, ...]
+    description: str = ""
+    raw: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def resolved(self) -> dict:
+        """The full resolved config as plain JSON-able data (for the run summary)."""
+        return {
+            "name": self.name, "description": self.description,
+            "spec_file": str(self.path) if self.path else None, "scene": str(self.scene),
+            "scene_overrides": self.scene_overrides, "orderings": self.orderings,
+            "seed": self.seed, "out": str(self.out), "n_stream": self.n_stream,
+            "detector": {"p_detect": self.p_detect, "p_false": self.p_false},
+            "autoencoder": dataclasses.asdict(self.autoencoder),
+            "stats": dataclasses.asdict(self.stats), "bank": {"jobs": self.jobs},
+            "keyframes": self.keyframes,
+            "arms": [{"name": a.name, "features": list(a.features), "mics": a.mics,
+                      "learner": a.learner, "params": a.param_dict, "groups": list(a.groups)}
+                     for a in self.arms],
+        }
+
+
+class _Ctx:
+    def __init__(self, where):
+        self.where = where
+
+    def err(self, key, reason):
+        return SpecError(f"{self.where}: {key}: {reason}")
+
+    def keys(self, table, allowed, prefix):
+        if not isinstance(table, dict):
+            raise self.err(prefix.rstrip("."), f"expected a table, got {type(table).__name__}")
+        for k in table:
+            if k not in allowed:
+                raise self.err(f"{prefix}{k}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+
+    def int(self, v, key, lo=None, allow_none=False):
+        if v is None and allow_none:
+            return None
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+            raise self.err(key, f"expected an integer, got {v!r}")
+        if lo is not None and v < lo:
+            raise self.err(key, f"expected an integer >= {lo}, got {v}")
+        return int(v)
+
+    def num(self, v, key, lo=None, hi=None, lo_open=False):
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            raise self.err(key, f"expected a number, got {v!r}")
+        v = float(v)
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise self.err(key, f"expected a number {'>' if lo_open else '>='} {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise self.err(key, f"expected a number <= {hi}, got {v}")
+        return v
+
+    def str(self, v, key, choices=None):
+        if not isinstance(v, str) or not v:
+            raise self.err(key, f"expected a non-empty string, got {v!r}")
+        if choices is not None and v not in choices:
+            raise self.err(key, f"expected one of {', '.join(choices)}, got {v!r}")
+        return v
+
+
+def _arm(ctx, a, i, seen):
+    p = f"arms[{i}]."
+    ctx.keys(a, _ARM, p)
+    for k in ("name", "features", "learner"):
+        if k not in a:
+            raise ctx.err(p + k, "missing (every arm needs name, features, learner)")
+    name = ctx.str(a["name"], p + "name")
+    if name in seen:
+        raise ctx.err(p + "name", f"duplicate arm name {name!r}")
+    seen.add(name)
+    feats = a["features"]
+    if not isinstance(feats, list) or not feats:
+        raise ctx.err(p + "features", f"expected a non-empty list of {', '.join(FEATURES)}")
+    for f in feats:
+        ctx.str(f, p + "features", FEATURES)
+    if len(set(feats)) != len(feats):
+        raise ctx.err(p + "features", "duplicate feature")
+    if feats == ["geometry"] and a["learner"] not in ("random", "frequency"):
+        raise ctx.err(p + "features", "the geometry feature alone is constant within a scene; "
+                      "add an acoustic feature (ae, gcc, gccfb)")
+    mics = ctx.int(a.get("mics"), p + "mics", lo=1, allow_none=True)
+    learner = ctx.str(a["learner"], p + "learner", LEARNERS)
+    params = a.get("params", {})
+    ctx.keys(params, _LEARNER_PARAMS[learner] or {"<none>"}, p + "params.")
+    for k, v in params.items():
+        if not isinstance(v, (bool, int, float, str)):
+            raise ctx.err(p + "params." + k, f"expected a number, bool or string, got {v!r}")
+    groups = a.get("groups", [])
+    if not isinstance(groups, list):
+        raise ctx.err(p + "groups", f"expected a list of {', '.join(FIGURE_GROUPS)}")
+    for g in groups:
+        ctx.str(g, p + "groups", FIGURE_GROUPS)
+    return ArmSpec(name, tuple(feats), mics, learner, tuple(sorted(params.items())), tuple(groups))
+
+
+def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
+    """Validate a parsed spec dict; relative paths resolve against ``base_dir`` (the file's folder)."""
+    path = Path(path) if path is not None else None
+    ctx = _Ctx(str(path) if path else "<spec>")
+    base = Path(base_dir) if base_dir else (path.parent if path else Path.cwd())
+    ctx.keys(d, _TOP, "")
+    name = ctx.str(d.get("name", path.stem if path else "experiment"), "name")
+    if "scene" not in d:
+        raise ctx.err("scene", "missing (path of a scene TOML, relative to the spec file)")
+    scene = (base / ctx.str(d["scene"], "scene")).resolve()
+    if not scene.is_file():
+        raise ctx.err("scene", f"scene file not found: {scene}")
+    over = d.get("scene_overrides", {})
+    if not isinstance(over, dict):
+        raise ctx.err("scene_overrides", "expected a table of scene TOML keys")
+    orderings = ctx.int(d.get("orderings", 100), "orderings", lo=1)
+    seed = ctx.int(d.get("seed", 0), "seed", lo=0)
+    out = Path(ctx.str(d.get("out", f"runs/{name}"), "out"))
+    n_stream = ctx.int(d.get("n_stream"), "n_stream", lo=1, allow_none=True)
+    det = d.get("detector", {})
+    ctx.keys(det, _DET, "detector.")
+    p_detect = ctx.num(det.get("p_detect", 1.0), "detector.p_detect", 0, 1)
+    p_false = ctx.num(det.get("p_false", 0.0), "detector.p_false", 0, 1)
+    ae = d.get("autoencoder", {})
+    ctx.keys(ae, _AE, "autoencoder.")
+    aes = AESpec(
+        policy=ctx.str(ae.get("policy", "held_out"), "autoencoder.policy", ("held_out",)),
+        n_train=ctx.int(ae.get("n_train", 35), "autoencoder.n_train", lo=1),
+        config=ctx.str(ae.get("config", "compact"), "autoencoder.config", ("compact", "thesis")),
+        steps=ctx.int(ae.get("steps", 1500), "autoencoder.steps", lo=1),
+        batch_size=ctx.int(ae.get("batch_size", 4), "autoencoder.batch_size", lo=1),
+        lr=ctx.num(ae.get("lr", 1e-4), "autoencoder.lr", 0, lo_open=True),
+        seed=ctx.int(ae.get("seed", 0), "autoencoder.seed", lo=0),
+        val_fraction=ctx.num(ae.get("val_fraction", 0.1), "autoencoder.val_fraction", 0, 0.9),
+        patience=ctx.int(ae.get("patience", 5), "autoencoder.patience", lo=0),
+        eval_every=ctx.int(ae.get("eval_every", 100), "autoencoder.eval_every", lo=1),
+        freq_cutoff_hz=ctx.num(ae.get("freq_cutoff_hz", 6000.0), "autoencoder.freq_cutoff_hz",
+                               0, lo_open=True),
+        max_time_s=(None if ae.get("max_time_s") is None else
+                    ctx.num(ae["max_time_s"], "autoencoder.max_time_s", 0, lo_open=True)),
+    )
+    st = d.get("stats", {})
+    ctx.keys(st, _STATS, "stats.")
+    stats = StatsSpec(
+        level=ctx.num(st.get("level", 0.95), "stats.level", 0, 1, lo_open=True),
+        n_boot=ctx.int(st.get("n_boot", 2000), "stats.n_boot", lo=10),
+        block=ctx.int(st.get("block", 10), "stats.block", lo=1),
+        seed=ctx.int(st.get("seed", 0), "stats.seed", lo=0))
+    if stats.level >= 1:
+        raise ctx.err("stats.level", f"expected a level in (0, 1), got {stats.level}")
+    bank = d.get("bank", {})
+    ctx.keys(bank, _BANK, "bank.")
+    jobs = ctx.int(bank.get("jobs"), "bank.jobs", lo=1, allow_none=True)
+    arms_raw = d.get("arms")
+    if not isinstance(arms_raw, list) or not arms_raw:
+        raise ctx.err("arms", "expected at least one [[arms]] table")
+    seen: set = set()
+    arms = tuple(_arm(ctx, a, i, seen) for i, a in enumerate(arms_raw))
+    kf = d.get("keyframes", {})
+    ctx.keys(kf, _KEYF, "keyframes.")
+    kf_arm = kf.get("arm", arms[0].name)
+    if kf_arm not in seen:
+        raise ctx.err("keyframes.arm", f"no arm named {kf_arm!r}")
+    kf_steps = kf.get("steps", [1, 2, 5, 20, 40, 120])
+    if not isinstance(kf_steps, list) or not kf_steps:
+        raise ctx.err("keyframes.steps", "expected a non-empty list of 1-based steps")
+    kf_steps = [ctx.int(s, "keyframes.steps", lo=1) for s in kf_steps]
+    keyframes = {"arm": kf_arm, "ordering": ctx.int(kf.get("ordering", 0), "keyframes.ordering",
+                                                     lo=0),
+                 "steps": kf_steps}
+    if keyframes["ordering"] >= orderings:
+        raise ctx.err("keyframes.ordering", f"expected < orderings ({orderings})")
+    return ExperimentSpec(
+        name=name, path=path, scene=scene, scene_overrides=copy.deepcopy(over),
+        orderings=orderings, seed=seed, out=out, n_stream=n_stream, p_detect=p_detect,
+        p_false=p_false, autoencoder=aes, stats=stats, jobs=jobs, keyframes=keyframes,
+        arms=arms, description=str(d.get("description", "")), raw=copy.deepcopy(d))
+
+
+def load_spec(path) -> ExperimentSpec:
+    """Load and validate an experiment spec TOML file.
+
+    Raises:
+      FileNotFoundError: no such file.
+      SpecError (a ValueError): invalid TOML or spec; the message names file, key, reason.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: experiment spec not found")
+    try:
+        d = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"{path}: invalid TOML: {e}") from None
+    return spec_from_dict(d, path=path)
