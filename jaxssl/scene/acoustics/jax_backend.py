@@ -1,0 +1,430 @@
+"""JAX acoustic backend: 2.5-D image sources with visibility plus a diffuse tail.
+
+``render`` takes the same arguments as pyroomacoustics' ``render_polygon``
+(:mod:`jaxssl.scene.acoustics.pyroom`) and returns RIRs with the same
+conventions (amplitude ``1 / d`` per path, every arrival delayed by 40
+samples, pyroomacoustics' 10 Hz high-pass, length policy of
+``render_polygon``). Inside, everything is a jittable kernel on one layout
+(:func:`render_layout`) that ``jax.vmap`` batches over layouts:
+
+* early part: exact image sources up to order ``K`` of the extruded polygon
+  (horizontal wall sequences with visibility, :mod:`.jax_ism`, times the
+  analytic floor/ceiling images), per-octave-band reflection coefficients
+  ``sqrt(1 - alpha)``, air absorption, pyroomacoustics' windowed-sinc
+  fractional delays and Antoni octave-band filters (:mod:`.jax_synth`);
+* late part (``settings.ray_tracing``): a diffuse noise tail per octave
+  band, Eyring decay of the whole volume, diffuse-field (sinc) coherence
+  between mics, level from the diffuse energy density, joined to the early
+  part by the expected fraction of paths with more than ``K`` reflections
+  (:func:`jax_synth.tail_envelope`). This is a single-volume model: coupled
+  rooms (a source behind a door) get the same decay as the whole plan.
+
+Materials are read with ``pyroom.to_pra_material`` (the same interpretation
+as the pyroomacoustics backend) and resampled to octave bands as
+pyroomacoustics does.
+
+References: J. B. Allen, D. A. Berkley, "Image method for efficiently
+simulating small-room acoustics", JASA 65(4), 1979; J. Borish, JASA 75(6),
+1984; R. Scheibler et al., "Pyroomacoustics", ICASSP 2018; C. F. Eyring,
+JASA 1, 1930; H. Kuttruff, "Room Acoustics", 2009.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxssl._checks import check_array, check_finite, check_positive
+from jaxssl.scene.acoustics import jax_ism, jax_synth
+
+__all__ = [
+    "Layout",
+    "RenderConfig",
+    "make_config",
+    "prepare_layout",
+    "stack_layouts",
+    "render_layout",
+    "render",
+    "t30",
+    "C_SOUND",
+]
+
+#: Speed of sound (m/s), pyroomacoustics' default.
+C_SOUND = 343.0
+_DELAY = (jax_synth.FDL - 1) // 2
+
+
+class Layout(NamedTuple):
+    """One room layout as arrays (stackable along a leading axis for ``vmap``).
+
+    Attributes:
+      walls: :class:`jax_ism.Walls` padded to ``W`` walls.
+      height: ceiling height (m).
+      wall_alpha, wall_scatter: ``[W, B]`` energy absorption / scattering.
+      floor_alpha, ceil_alpha, floor_scatter, ceil_scatter: ``[B]``.
+      air: ``[B]`` air energy absorption (1/m), zeros when disabled.
+      area: floor area (m^2); perimeter: total wall length (m).
+    """
+
+    walls: jax_ism.Walls
+    height: jax.Array
+    wall_alpha: jax.Array
+    wall_scatter: jax.Array
+    floor_alpha: jax.Array
+    ceil_alpha: jax.Array
+    floor_scatter: jax.Array
+    ceil_scatter: jax.Array
+    air: jax.Array
+    area: jax.Array
+    perimeter: jax.Array
+
+
+class RenderConfig(NamedTuple):
+    """Static settings of :func:`render_layout` (hashable)."""
+
+    fs: int
+    order: int
+    n_walls: int
+    n_bands: int
+    n_taps: int
+    cap: int
+    tail: bool
+    hybrid: bool
+    highpass: bool
+    c: float = C_SOUND
+
+
+def make_config(*, fs, order=3, n_walls, n_bands, n_taps, cap=512, tail=True, highpass=True,
+                hybrid=None, c=C_SOUND) -> RenderConfig:
+    """A :class:`RenderConfig` (``hybrid`` defaults to ``tail``: pyroomacoustics scales the
+    image sources by ``sqrt(1 - scattering)`` in its hybrid simulator)."""
+    return RenderConfig(int(fs), int(order), int(n_walls), int(n_bands), int(n_taps), int(cap),
+                        bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
+                        float(c))
+
+
+# ----------------------------------------------------------------------------- materials
+
+def _material_bands(m, centers, name):
+    """``(alpha [B], scatter [B], flat)`` of a material at the octave centres."""
+    from jaxssl.scene.acoustics.pyroom import to_pra_material
+
+    pm = to_pra_material(m, name=name)
+    ab = pm.energy_absorption
+    sc = pm.scattering
+    flat = len(ab["coeffs"]) == 1 and len(sc["coeffs"]) == 1
+    alpha = jax_synth.band_values(ab["coeffs"], ab.get("center_freqs", centers), centers)
+    scat = jax_synth.band_values(sc["coeffs"], sc.get("center_freqs", centers), centers)
+    return alpha, scat, flat
+
+
+def _resolve_materials(wall_materials, floor_material, ceiling_material, fs, air_absorption):
+    centers = jax_synth.octave_centers(fs)
+    mats = [_material_bands(m, centers, f"wall_materials[{i}]")
+            for i, m in enumerate(wall_materials)]
+    fl = _material_bands(floor_material, centers, "floor_material")
+    ce = _material_bands(ceiling_material, centers, "ceiling_material")
+    multi = air_absorption or not all(x[2] for x in mats + [fl, ce])
+    if not multi:
+        centers = centers[:1]
+    nb = len(centers)
+    wall_alpha = np.stack([m[0][:nb] for m in mats])
+    wall_scatter = np.stack([m[1][:nb] for m in mats])
+    if air_absorption:
+        air = jax_synth.band_values(jax_synth.AIR_ABSORPTION_20C, jax_synth._AIR_CENTERS,
+                                    centers)
+    else:
+        air = np.zeros(nb)
+    return wall_alpha, wall_scatter, fl[0][:nb], fl[1][:nb], ce[0][:nb], ce[1][:nb], air
+
+
+def _ccw(corners):
+    c = np.asarray(corners, np.float64)
+    x, y = c[:, 0], c[:, 1]
+    area2 = np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    # pyroomacoustics reverses clockwise corners (keeping the material list as given)
+    return (c[::-1].copy() if area2 <= 0 else c), abs(area2) / 2.0
+
+
+def prepare_layout(corners, height, wall_materials, floor_material, ceiling_material, *, fs,
+                   air_absorption=True, n_walls=None, n_bands=None) -> Layout:
+    """A :class:`Layout` (NumPy arrays) from ``render``'s plan arguments.
+
+    Args:
+      corners: ``[k, 2]`` metres (clockwise corners are reversed, as
+        pyroomacoustics does).
+      height: ceiling height (m).
+      wall_materials: ``k`` materials (anything ``pyroom.to_pra_material`` takes).
+      floor_material, ceiling_material: materials.
+      fs: sample rate (fixes the octave bands).
+      air_absorption: include air absorption.
+      n_walls: pad to this many walls (default ``k``).
+      n_bands: force the band count (``1`` only allowed for flat materials
+        without air absorption; default: 1 if so, else all octave bands).
+    """
+    corners = check_array("corners", corners, ndim=2, shape=(None, 2), dtype_kind="fiu")
+    check_finite("corners", corners)
+    if corners.shape[0] < 3:
+        raise ValueError(f"corners: need at least 3 corners, got {corners.shape[0]}")
+    check_positive("height", height)
+    if len(wall_materials) != corners.shape[0]:
+        raise ValueError(f"wall_materials: one material per wall edge needed "
+                         f"({corners.shape[0]}), got {len(wall_materials)}")
+    c, area = _ccw(corners)
+    wa, ws, fa, fsc, ca, csc, air = _resolve_materials(wall_materials, floor_material,
+                                                       ceiling_material, fs, air_absorption)
+    nb = wa.shape[1]
+    if n_bands is not None and n_bands != nb:
+        if nb != 1:
+            raise ValueError(f"n_bands: materials need {nb} bands, got {n_bands}")
+        wa, ws, fa, fsc, ca, csc, air = (np.repeat(v, n_bands, axis=-1)
+                                         for v in (wa, ws, fa, fsc, ca, csc, air))
+    walls = jax_ism.wall_segments(c, n_walls)
+    k = c.shape[0]
+    pad = walls.a.shape[0] - k
+    wa = np.concatenate([wa, np.zeros((pad, wa.shape[1]))])
+    ws = np.concatenate([ws, np.zeros((pad, ws.shape[1]))])
+    perim = float(np.sum(np.linalg.norm(np.roll(c, -1, 0) - c, axis=1)))
+    return Layout(walls, np.float64(height), wa, ws, fa, ca, fsc, csc, air, np.float64(area),
+                  np.float64(perim))
+
+
+def stack_layouts(layouts) -> Layout:
+    """Stack layouts (same ``W`` and ``B``) along a new leading axis for ``vmap``."""
+    return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *layouts)
+
+
+# ----------------------------------------------------------------------------- kernel
+
+def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
+    """Early-part band trains ``[n_taps, B]``, the longest arrival (s) and the overflow flag."""
+    walls = layout.walls
+    imgs, gen_ok = jax_ism.horizontal_images(src[:2], walls, seq, length)
+    idx, valid, overflow = jax_ism.visible_candidates(mic[:2], src[:2], imgs, gen_ok, walls,
+                                                      seq, length, cfg.cap)
+    img_xy = imgs[-1][idx]  # [cap, 2]
+    z, nf, nc = jax_ism.vertical_images(src[2], layout.height, cfg.order)  # [V]
+    v_order = nf + nc
+    h_order = jnp.asarray(length)[idx]
+    ok = valid[:, None] & (h_order[:, None] + v_order[None, :] <= cfg.order)  # [cap, V]
+    r_floor = jnp.sqrt(1.0 - layout.floor_alpha)
+    r_ceil = jnp.sqrt(1.0 - layout.ceil_alpha)
+    if cfg.hybrid:
+        r_floor = r_floor * jnp.where(layout.floor_scatter > 0,
+                                      jnp.sqrt(1.0 - layout.floor_scatter), 1.0)
+        r_ceil = r_ceil * jnp.where(layout.ceil_scatter > 0,
+                                    jnp.sqrt(1.0 - layout.ceil_scatter), 1.0)
+    r_v = r_floor[None] ** nf[:, None] * r_ceil[None] ** nc[:, None]  # [V, B]
+    dxy = jnp.sum((img_xy - mic[:2]) ** 2, axis=-1)  # [cap]
+    dist = jnp.sqrt(dxy[:, None] + (z[None, :] - mic[2]) ** 2)  # [cap, V]
+    dist = jnp.where(ok, dist, 1.0)
+    amp = r_h[idx][:, None, :] * r_v[None] / dist[..., None]
+    amp = amp * jnp.exp(-0.5 * layout.air * dist[..., None])
+    amp = jnp.where(ok[..., None], amp, 0.0)
+    tau = dist / cfg.c + _DELAY / cfg.fs
+    tau = jnp.where(ok, tau, 0.0)
+    trains = jax_synth.build_trains(tau.reshape(-1), amp.reshape(-1, amp.shape[-1]),
+                                    cfg.n_taps, cfg.fs)
+    t_max = jnp.max(jnp.where(ok, tau, 0.0))
+    return trains, t_max, overflow
+
+
+def _wall_reflection(layout: Layout, cfg: RenderConfig, seq, length):
+    """Per-candidate horizontal reflection amplitude ``[C, B]``."""
+    r = jnp.sqrt(1.0 - layout.wall_alpha)
+    if cfg.hybrid:
+        scat = layout.wall_scatter
+        r = r * jnp.where(jnp.max(scat, axis=-1, keepdims=True) > 0, jnp.sqrt(1.0 - scat), 1.0)
+    out = jnp.ones((seq.shape[0], r.shape[-1]), r.dtype)
+    for level in range(cfg.order):
+        w = np.maximum(seq[:, level], 0)
+        out = out * jnp.where((length > level)[:, None], r[w], 1.0)
+    return out
+
+
+def _room_stats(layout: Layout):
+    h = layout.height
+    volume = layout.area * h
+    surface = layout.perimeter * h + 2.0 * layout.area
+    seg_len = jnp.linalg.norm(layout.walls.b - layout.walls.a, axis=-1) * layout.walls.mask
+    absorbed = h * jnp.sum(seg_len[:, None] * layout.wall_alpha, axis=0)
+    absorbed = absorbed + layout.area * (layout.floor_alpha + layout.ceil_alpha)
+    return volume, surface, absorbed / surface
+
+
+def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
+    """RIRs of one layout (jittable; ``vmap`` over stacked layouts).
+
+    Args:
+      layout: :class:`Layout` (arrays), e.g. from :func:`prepare_layout`.
+      mic_xyz: ``[M, 3]`` metres.
+      src_xyz: ``[S, 3]`` metres.
+      key: PRNG key of the tail noise (ignored without tail).
+      cfg: static :class:`RenderConfig`.
+
+    Returns:
+      ``(rirs [S, M, n_taps], t_max [S, M] (s, last early arrival incl. the
+      filter delay), overflow [S, M] bool)``.
+    """
+    seq, length = jax_ism.sequence_table(cfg.n_walls, cfg.order)
+    r_h = _wall_reflection(layout, cfg, seq, length)
+    n_fft = 2 ** math.ceil(math.log2(2 * cfg.n_taps))
+    dtype = r_h.dtype
+    if cfg.tail:
+        volume, surface, mean_alpha = _room_stats(layout)
+        env = jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, mean_alpha,
+                                      layout.air, cfg.order, cfg.c, _DELAY)
+        mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, n_fft, cfg.c)
+
+    def one_source(args):
+        s, skey = args
+        trains, t_max, overflow = jax.vmap(
+            lambda m: _early(layout, m, s, cfg, seq, length, r_h))(mic_xyz)
+        if cfg.tail:
+            noise = jax_synth.coherent_noise(skey, mix, cfg.n_taps, n_fft, dtype)  # [M, T]
+            trains = trains + noise[..., None] * env[None]
+        return jax_synth.band_filter(trains, cfg.fs, n_fft), t_max, overflow
+
+    keys = jax.random.split(key, src_xyz.shape[0])
+    rirs, t_max, overflow = jax.lax.map(one_source, (src_xyz, keys))
+    if cfg.highpass:
+        rirs = jax_synth.sosfiltfilt(jax_synth.highpass_sos(float(cfg.fs)), rirs)
+    return rirs, t_max, overflow
+
+
+@functools.lru_cache(maxsize=16)
+def _jitted(cfg: RenderConfig):
+    return jax.jit(functools.partial(render_layout, cfg=cfg))
+
+
+def _setting(settings, name):
+    from jaxssl.scene.acoustics.pyroom import get_setting
+
+    return get_setting(settings, name)
+
+
+def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
+           *, fs, settings=None, key=None, cap=None, tail=None, highpass=None):
+    """RIRs from each source to each mic of an extruded polygon room (JAX backend).
+
+    Same arguments and output conventions as
+    ``jaxssl.scene.acoustics.render_polygon`` (backend ``'pyroomacoustics'``).
+
+    Args:
+      corners: ``[k, 2]`` metres, the floor polygon (simple, possibly non-convex).
+      height: ceiling height (m).
+      wall_materials: ``k`` materials (edge ``i`` joins corners ``i`` and ``i + 1``).
+      floor_material, ceiling_material: materials.
+      mic_xyz: ``[M, 3]``; src_xyz: ``[S, 3]`` metres.
+      fs: sample rate (Hz).
+      settings: ``AcousticsSpec``-like (``ism_order``, ``ray_tracing`` → the
+        diffuse tail, ``air_absorption``, ``rir_max_len_s``); missing fields
+        take ``pyroom.DEFAULTS``.
+      key: PRNG key of the tail noise (default ``PRNGKey(0)``).
+      cap: slots per (source, mic) for candidate images passing the hit test
+        (default 512; doubled automatically on overflow).
+      tail: override ``settings.ray_tracing``.
+      highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
+        ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
+
+    Returns:
+      ``[S, M, taps]`` float32 (float64 under x64), ``taps = round(rir_max_len_s
+      * fs)`` with the tail, else ``min`` of that and the pyroomacoustics
+      length of the longest early response.
+
+    References: see the module docstring.
+    """
+    check_positive("fs", fs)
+    mic_xyz = check_array("mic_xyz", mic_xyz, ndim=2, shape=(None, 3), dtype_kind="fiu")
+    src_xyz = check_array("src_xyz", src_xyz, ndim=2, shape=(None, 3), dtype_kind="fiu")
+    check_finite("mic_xyz", mic_xyz)
+    check_finite("src_xyz", src_xyz)
+    order = int(_setting(settings, "ism_order"))
+    if order < 0:
+        raise ValueError(f"settings.ism_order: must be >= 0, got {order}")
+    use_tail = bool(_setting(settings, "ray_tracing")) if tail is None else bool(tail)
+    air = bool(_setting(settings, "air_absorption"))
+    max_taps = int(round(float(_setting(settings, "rir_max_len_s")) * fs))
+    if max_taps <= _DELAY + 1:
+        raise ValueError(f"settings.rir_max_len_s: too short for fs={fs}")
+    layout = prepare_layout(corners, height, wall_materials, floor_material, ceiling_material,
+                            fs=fs, air_absorption=air)
+    _check_inside(layout, mic_xyz, "mic_xyz")
+    _check_inside(layout, src_xyz, "src_xyz")
+    cap = 512 if cap is None else int(cap)
+    n_cand = len(jax_ism.sequence_table(layout.walls.a.shape[0], order)[1])
+    cap = min(cap, n_cand)
+    key = jax.random.PRNGKey(0) if key is None else key
+    if highpass is None:
+        import pyroomacoustics as pra
+
+        hpf = bool(pra.constants.get("rir_hpf_enable"))
+    else:
+        hpf = bool(highpass)
+    dtype = jnp.zeros(()).dtype
+    arr = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), layout)
+    arr = arr._replace(walls=arr.walls._replace(mask=jnp.asarray(layout.walls.mask)))
+    while True:
+        cfg = make_config(fs=fs, order=order, n_walls=layout.walls.a.shape[0],
+                          n_bands=layout.wall_alpha.shape[1], n_taps=max_taps, cap=cap,
+                          tail=use_tail, highpass=hpf)
+        rirs, t_max, overflow = _jitted(cfg)(arr, jnp.asarray(mic_xyz, dtype),
+                                             jnp.asarray(src_xyz, dtype), key)
+        if not bool(jnp.any(overflow)) or cap >= n_cand:
+            break
+        cap = min(2 * cap, n_cand)
+    if use_tail:
+        n = max_taps
+    else:
+        # pyroomacoustics' ISM length: ceil(t_max fs + 40 + 1) + 1
+        n = min(max_taps, int(math.ceil(float(jnp.max(t_max)) * fs + _DELAY + 1)) + 1)
+    return np.asarray(rirs[..., :n])
+
+
+def _check_inside(layout: Layout, pts, name):
+    """ValueError when a point is outside the polygon or below floor / above ceiling."""
+    a = np.asarray(layout.walls.a)[np.asarray(layout.walls.mask)]
+    b = np.asarray(layout.walls.b)[np.asarray(layout.walls.mask)]
+    for i, p in enumerate(np.asarray(pts, np.float64)):
+        x, y = p[0], p[1]
+        cond = (a[:, 1] > y) != (b[:, 1] > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+        inside = np.sum(cond & (x < xc)) % 2 == 1
+        if not inside or not 0.0 < p[2] < float(layout.height):
+            raise ValueError(f"{name}[{i}] = {tuple(np.round(p, 3))} is outside the room")
+
+
+# ----------------------------------------------------------------------------- metrics
+
+def t30(rir, fs: float, *, soft: float = 0.5):
+    """Reverberation time from the Schroeder decay, fitted between -5 and -35 dB (differentiable).
+
+    The line is a least-squares fit of the energy decay curve (dB) with
+    smooth weights (logistic, width ``soft`` dB) selecting -5 ... -35 dB, so
+    gradients flow through the selection.
+
+    Args:
+      rir: ``[..., n]`` impulse responses.
+      fs: sample rate.
+
+    Returns:
+      ``[...]`` seconds, ``-60 / slope``.
+
+    References: M. R. Schroeder, "New method of measuring reverberation
+    time", JASA 37, 1965; ISO 3382-1.
+    """
+    e = jnp.cumsum((rir**2)[..., ::-1], axis=-1)[..., ::-1]
+    edc = 10.0 * jnp.log10(e / e[..., :1] + 1e-30)
+    w = jax.nn.sigmoid((-5.0 - edc) / soft) * jax.nn.sigmoid((edc + 35.0) / soft)
+    t = jnp.arange(rir.shape[-1]) / fs
+    sw = jnp.sum(w, axis=-1)
+    mt = jnp.sum(w * t, axis=-1) / sw
+    my = jnp.sum(w * edc, axis=-1) / sw
+    slope = jnp.sum(w * (t - mt) * (edc - my), axis=-1) / jnp.sum(w * (t - mt) ** 2, axis=-1)
+    return -60.0 / slope

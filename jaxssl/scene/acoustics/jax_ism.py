@@ -1,0 +1,307 @@
+"""Horizontal image sources with visibility for extruded (2.5-D) polygon rooms, in JAX.
+
+A room is a simple polygon (its walls are full-height vertical segments)
+extruded between a floor (z = 0) and a ceiling (z = H). Because the walls are
+vertical and the floor/ceiling horizontal, a 3-D image source factorises into
+a horizontal part (a sequence of wall reflections of the source's plan
+position) and a vertical part (an alternating floor/ceiling sequence, which is
+always valid), and a 3-D path is valid exactly when its plan-view projection
+is: the plan path's legs fold back into ``0 < z < H`` at every wall hit.
+
+Horizontal candidates are *all* wall sequences up to order ``K`` without
+immediate repeats, enumerated once as static NumPy index tables
+(:func:`sequence_table`). Each candidate is checked as in pyroomacoustics'
+depth-first non-convex image-source method (``Room::is_visible_dfs`` /
+``is_obstructed_dfs`` in libroom 0.10.1):
+
+* generation: the parent image must lie strictly on the room side of the next
+  reflecting wall (``Wall::reflect`` returning 1);
+* the receiver must see the last image *through* the last wall: the segment
+  receiver -> image hits the generating wall inside its extent, and so on
+  back to the source (every leg hits its reflecting segment);
+* no leg crosses another wall (intersections at the leg's end points and on
+  the generating wall itself do not count; touching a wall's end counts).
+
+Everything works on fixed-size candidate arrays with masks; candidates that
+pass the cheap hit test are compacted into ``cap`` slots (overflow is a flag)
+before the more expensive obstruction test.
+
+References: J. Borish, "Extension of the image model to arbitrary polyhedra",
+JASA 75(6), 1984; R. Scheibler et al., "Pyroomacoustics", ICASSP 2018
+(libroom ``image_sources_dfs``).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "Walls",
+    "wall_segments",
+    "sequence_table",
+    "vertical_table",
+    "horizontal_images",
+    "hit_test",
+    "visible_candidates",
+]
+
+#: Geometric tolerance in metres (pyroomacoustics' ``libroom_eps``).
+EPS = 1e-5
+
+
+class Walls(NamedTuple):
+    """Walls of a plan as padded 2-D segments.
+
+    Attributes:
+      a, b: ``[W, 2]`` metres, segment end points (edge ``i`` runs from corner
+        ``i`` to corner ``i + 1`` of a counter-clockwise polygon).
+      normal: ``[W, 2]`` outward unit normals.
+      mask: ``[W]`` bool, ``False`` for padding walls.
+    """
+
+    a: jax.Array
+    b: jax.Array
+    normal: jax.Array
+    mask: jax.Array
+
+
+def wall_segments(corners, n_walls: int | None = None) -> Walls:
+    """Walls of a counter-clockwise polygon, padded to ``n_walls`` (NumPy, float64).
+
+    Args:
+      corners: ``[k, 2]`` metres, counter-clockwise.
+      n_walls: padded wall count (``>= k``); default ``k``.
+
+    Returns:
+      :class:`Walls` of NumPy arrays (padding walls are far-away, zero-length
+      and masked).
+    """
+    c = np.asarray(corners, np.float64)
+    k = c.shape[0]
+    n = k if n_walls is None else int(n_walls)
+    if n < k:
+        raise ValueError(f"n_walls: {n} is less than the polygon's {k} walls")
+    a = c
+    b = np.roll(c, -1, axis=0)
+    e = b - a
+    length = np.linalg.norm(e, axis=1)
+    if np.any(length <= EPS):
+        raise ValueError("corners: repeated consecutive corners (zero-length wall)")
+    normal = np.stack([e[:, 1], -e[:, 0]], axis=1) / length[:, None]
+    pad = n - k
+    far = np.full((pad, 2), 1e6)
+    nrm = np.tile([[1.0, 0.0]], (pad, 1))
+    return Walls(
+        a=np.concatenate([a, far]),
+        b=np.concatenate([b, far]),
+        normal=np.concatenate([normal, nrm]),
+        mask=np.concatenate([np.ones(k, bool), np.zeros(pad, bool)]),
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def sequence_table(n_walls: int, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """All wall sequences of length ``0..order`` without immediate repeats.
+
+    Args:
+      n_walls: number of (padded) walls ``W``.
+      order: maximum horizontal reflection order ``K``.
+
+    Returns:
+      ``(seq, length)``: ``seq [C, max(K, 1)]`` int32 wall indices in
+      reflection order (source side first), ``-1`` past ``length``;
+      ``length [C]`` int32. ``C = 1 + W + W(W-1) + ... + W(W-1)^(K-1)``.
+    """
+    width = max(order, 1)
+    rows = [np.full((1, width), -1, np.int32)]
+    lengths = [np.zeros(1, np.int32)]
+    prev = np.full((1, 0), -1, np.int32)
+    for level in range(order):
+        w = np.arange(n_walls, dtype=np.int32)
+        if level == 0:
+            cur = w[:, None]
+        else:
+            rep = np.repeat(prev, n_walls, axis=0)
+            nxt = np.tile(w, prev.shape[0])
+            keep = rep[:, -1] != nxt
+            cur = np.concatenate([rep[keep], nxt[keep, None]], axis=1)
+        padded = np.full((cur.shape[0], width), -1, np.int32)
+        padded[:, : cur.shape[1]] = cur
+        rows.append(padded)
+        lengths.append(np.full(cur.shape[0], level + 1, np.int32))
+        prev = cur
+    seq = np.concatenate(rows)
+    seq.setflags(write=False)
+    length = np.concatenate(lengths)
+    length.setflags(write=False)
+    return seq, length
+
+
+@functools.lru_cache(maxsize=32)
+def vertical_table(order: int) -> tuple[tuple[str, ...], ...]:
+    """Floor/ceiling reflection sequences of length ``0..order`` ('F'/'C', alternating)."""
+    out = [()]
+    for v in range(1, order + 1):
+        for first in ("F", "C"):
+            s = [first]
+            while len(s) < v:
+                s.append("C" if s[-1] == "F" else "F")
+            out.append(tuple(s))
+    return tuple(out)
+
+
+def vertical_images(z0, height, order: int):
+    """Vertical image heights and floor/ceiling counts.
+
+    Args:
+      z0: source height (metres).
+      height: ceiling height (metres).
+      order: maximum order.
+
+    Returns:
+      ``(z [V], n_floor [V], n_ceil [V])`` with ``V = 2 * order + 1``.
+    """
+    zs, nf, nc = [], [], []
+    for s in vertical_table(order):
+        z = z0
+        for r in s:
+            z = -z if r == "F" else 2.0 * height - z
+        zs.append(z)
+        nf.append(s.count("F"))
+        nc.append(s.count("C"))
+    return jnp.stack(jnp.broadcast_arrays(*zs)), np.array(nf), np.array(nc)
+
+
+def _cross(u, v):
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _intersect(p, q, a, b):
+    """Crossing ``p + t (q - p) = a + s (b - a)``: ``(t, s, ok, tol_t, tol_s)``.
+
+    ``tol_t``/``tol_s`` are :data:`EPS` metres expressed in each segment's parameter.
+    """
+    d = q - p
+    e = b - a
+    den = _cross(d, e)
+    ok = jnp.abs(den) > 1e-12
+    safe = jnp.where(ok, den, 1.0)
+    ap = a - p
+    t = _cross(ap, e) / safe
+    s = _cross(ap, d) / safe
+    len_d = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    len_e = jnp.sqrt(jnp.sum(e * e, axis=-1))
+    tol_t = EPS / jnp.maximum(len_d, EPS)
+    tol_s = EPS / jnp.maximum(len_e, EPS)
+    return t, s, ok, tol_t, tol_s
+
+
+def horizontal_images(src_xy, walls: Walls, seq, length):
+    """Plan-view images of one source for every candidate sequence.
+
+    Args:
+      src_xy: ``[2]`` metres.
+      walls: :class:`Walls`.
+      seq, length: from :func:`sequence_table`.
+
+    Returns:
+      ``(imgs [K + 1, C, 2], gen_ok [C])``: ``imgs[l]`` is the image after
+      ``min(l, length)`` reflections; ``gen_ok`` is the generation condition
+      (each parent on the room side of the next wall, no padding walls).
+    """
+    n_cand, width = seq.shape
+    order = int(length.max()) if len(length) else 0
+    p = jnp.broadcast_to(src_xy, (n_cand, 2))
+    imgs = [p]
+    ok = jnp.ones(n_cand, bool)
+    for level in range(order):
+        act = length > level
+        w = np.maximum(seq[:, level], 0)
+        a = walls.a[w]
+        n = walls.normal[w]
+        dist = jnp.sum(n * (a - p), axis=-1)
+        new = p + 2.0 * dist[:, None] * n
+        ok = ok & (~act | ((dist > EPS) & walls.mask[w]))
+        p = jnp.where(act[:, None], new, p)
+        imgs.append(p)
+    while len(imgs) < width + 1:
+        imgs.append(p)
+    return jnp.stack(imgs), ok
+
+
+def hit_test(mic_xy, imgs, walls: Walls, seq, length, gen_ok):
+    """Receiver-to-source hit test of every candidate (no obstruction yet).
+
+    Args:
+      mic_xy: ``[2]`` metres.
+      imgs, gen_ok: from :func:`horizontal_images`.
+      walls, seq, length: as there.
+
+    Returns:
+      ``(ok [C], hits [K + 1, C, 2])``: ``hits[l]`` (``1 <= l <= length``) is
+      where the path reflects on its ``l``-th wall; ``hits[0]`` is unused.
+    """
+    n_cand, width = seq.shape
+    order = int(length.max()) if len(length) else 0
+    p = jnp.broadcast_to(mic_xy, (n_cand, 2))
+    ok = gen_ok
+    hits = [p] * (width + 1)
+    for level in range(order, 0, -1):
+        act = length >= level
+        w = np.maximum(seq[:, level - 1], 0)
+        img = imgs[level]
+        t, s, good, tt, ts = _intersect(p, img, walls.a[w], walls.b[w])
+        hit = good & (t >= -tt) & (t <= 1 + tt) & (s >= -ts) & (s <= 1 + ts)
+        ok = ok & (~act | hit)
+        x = p + t[:, None] * (img - p)
+        p = jnp.where(act[:, None], x, p)
+        hits[level] = p
+    return ok, jnp.stack(hits)
+
+
+def _blocked(pa, pb, walls: Walls, exclude):
+    """Whether open segments ``pa -> pb`` ``[N, 2]`` cross a wall other than ``exclude [N]``."""
+    t, s, good, tt, ts = _intersect(pa[:, None, :], pb[:, None, :], walls.a[None], walls.b[None])
+    cross = good & (t > tt) & (t < 1 - tt) & (s >= -ts) & (s <= 1 + ts) & walls.mask[None]
+    cross = cross & (jnp.arange(walls.a.shape[0])[None] != exclude[:, None])
+    return jnp.any(cross, axis=-1)
+
+
+def visible_candidates(mic_xy, src_xy, imgs, gen_ok, walls: Walls, seq, length, cap: int):
+    """Compacted indices of the horizontal candidates visible from one receiver.
+
+    Args:
+      mic_xy, src_xy: ``[2]`` metres.
+      imgs, gen_ok: from :func:`horizontal_images` for ``src_xy``.
+      walls, seq, length: as there.
+      cap: number of slots for candidates passing the hit test (static).
+
+    Returns:
+      ``(idx [cap] int32, valid [cap] bool, overflow bool)``: ``seq[idx[valid]]``
+      are the visible sequences; ``overflow`` is set when more than ``cap``
+      candidates passed the hit test (some images may then be missing).
+    """
+    ok, hits = hit_test(mic_xy, imgs, walls, seq, length, gen_ok)
+    count = jnp.sum(ok)
+    idx = jnp.nonzero(ok, size=cap, fill_value=0)[0].astype(jnp.int32)
+    valid = jnp.arange(cap) < count
+    h = hits[:, idx]  # [K + 1, cap, 2]
+    ln = jnp.asarray(length)[idx]
+    sq = jnp.asarray(seq)[idx]
+    width = seq.shape[1]
+    order = int(length.max()) if len(length) else 0
+    mic = jnp.broadcast_to(mic_xy, (cap, 2))
+    src = jnp.broadcast_to(src_xy, (cap, 2))
+    blocked = jnp.zeros(cap, bool)
+    for leg in range(order + 1):
+        act = ln >= leg
+        start = src if leg == 0 else h[leg]
+        end = jnp.where((ln >= leg + 1)[:, None], h[min(leg + 1, width)], mic)
+        excl = jnp.full(cap, -1, jnp.int32) if leg == 0 else sq[:, leg - 1]
+        blocked = blocked | (act & _blocked(start, end, walls, excl))
+    return idx, valid & ~blocked, count > cap

@@ -1,0 +1,321 @@
+"""Signal parts of the JAX acoustic backend: fractional delays, octave bands, high-pass, tail.
+
+The fractional-delay kernel, the octave-band filter bank and the high-pass
+filter follow pyroomacoustics 0.10.1 (``libroom.rir_builder``,
+``AntoniOctaveFilterBank``, ``design_highpass_filter_sos`` + ``sosfiltfilt``)
+so the two backends agree sample by sample; the diffuse tail is this
+backend's own (documented in :func:`tail_envelope`).
+
+References: R. Scheibler et al., "Pyroomacoustics", ICASSP 2018; J. Antoni,
+"Orthogonal-like fractional-octave-band filters", JASA 127(2), 2010;
+C. F. Eyring, "Reverberation time in 'dead' rooms", JASA 1, 1930;
+H. Kuttruff, "Room Acoustics", 5th ed., 2009 (diffuse-field energy density,
+mean free path 4V/S, reflection rate cS/4V).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.signal
+
+__all__ = [
+    "FDL",
+    "LUT_GRAN",
+    "AIR_ABSORPTION_20C",
+    "octave_centers",
+    "band_values",
+    "antoni_windows",
+    "frac_delay_kernel",
+    "build_trains",
+    "band_filter",
+    "highpass_sos",
+    "sosfiltfilt",
+    "coherence_mixing",
+    "coherent_noise",
+    "tail_envelope",
+]
+
+#: Fractional-delay filter length (pyroomacoustics ``frac_delay_length``).
+FDL = 81
+#: Points per unit of the sinc look-up table (``sinc_lut_granularity``).
+LUT_GRAN = 20
+#: Air absorption (energy, 1/m) at 20 °C, 30–50 % RH, octave bands 125 Hz … 8 kHz
+#: (Vorländer, "Auralization", 2008, annex; pyroomacoustics' default table).
+AIR_ABSORPTION_20C = (0.1e-3, 0.3e-3, 0.6e-3, 1.0e-3, 1.9e-3, 5.8e-3, 20.3e-3)
+_AIR_CENTERS = (125.0, 250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0)
+
+
+def octave_centers(fs: float, base: float = 125.0) -> np.ndarray:
+    """Octave-band centres ``base * 2**i`` for the ``floor(log2(fs / base))`` bands."""
+    n = math.floor(np.log2(fs / base))
+    return base * 2.0 ** np.arange(n)
+
+
+def band_values(coeffs, center_freqs, centers) -> np.ndarray:
+    """Coefficients resampled to octave bands: linear in log2 frequency, extrapolated, clipped to [0, 1].
+
+    Matches pyroomacoustics' ``OctaveBandsFactory.__call__`` (``interp1d``
+    with ``fill_value='extrapolate'``). One coefficient is flat.
+    """
+    coeffs = np.asarray(coeffs, np.float64).ravel()
+    centers = np.asarray(centers, np.float64)
+    if coeffs.size == 1:
+        return np.full(centers.shape, coeffs[0])
+    x = np.log2(np.asarray(center_freqs, np.float64)[: coeffs.size])
+    xq = np.log2(centers)
+    # piecewise-linear with the end segments extended
+    j = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, x.size - 2)
+    w = (xq - x[j]) / (x[j + 1] - x[j])
+    out = coeffs[j] + w * (coeffs[j + 1] - coeffs[j])
+    return np.clip(out, 0.0, 1.0)
+
+
+@functools.lru_cache(maxsize=32)
+def antoni_windows(fs: float, n_fft: int, n_bands: int, base: float = 125.0) -> np.ndarray:
+    """Antoni band windows ``G [n_bands, n_fft // 2 + 1]`` (overlap 0.5, slope 0).
+
+    Band ``b`` of a signal ``x`` is ``irfft(G[b]**2 * rfft(x, n_fft))``; the
+    squares sum to one over bands (perfect reconstruction).
+    """
+    centers = base * 2.0 ** np.arange(n_bands)
+    fd = 2.0**0.5
+    lo, hi = centers / fd, centers * fd
+    n_freq = n_fft // 2 + 1
+    k1 = np.round(lo / fs * n_fft).astype(int)
+    km = np.round(centers / fs * n_fft).astype(int)
+    k2 = np.round(hi / fs * n_fft).astype(int)
+    g = np.ones((n_bands, n_freq))
+    p_len = np.round(0.5 * (k2 - km)).astype(int)
+    k1[0] = 0
+    for band in range(1, n_bands):
+        p = p_len[band]
+        if p > 0:
+            phi = 0.5 * (np.arange(-p, p + 1) / p + 1)
+            sl = slice(k1[band] - p, k1[band] + p + 1)
+            g[band - 1, sl] = np.cos(np.pi / 2 * phi)
+            g[band, sl] = np.sin(np.pi / 2 * phi)
+        g[band - 1, k1[band] + p :] = 0.0
+        g[band, : k1[band] - p] = 0.0
+    g.setflags(write=False)
+    return g
+
+
+@functools.lru_cache(maxsize=1)
+def _sinc_lut() -> np.ndarray:
+    """pyroomacoustics' sinc table, built the same way (float32, accumulated abscissa)."""
+    half = (FDL - 1) // 2
+    size = (FDL + 2) * LUT_GRAN
+    delta = np.float32(1.0 / LUT_GRAN)
+    n = np.float32(-half - 1)
+    xs = np.empty(size, np.float32)
+    for i in range(size):
+        xs[i] = n
+        n = np.float32(n + delta)
+    pi = np.float32(np.pi)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lut = np.where(xs == 0, np.float32(1), np.sin(pi * xs) / (pi * xs)).astype(np.float32)
+    lut.setflags(write=False)
+    return lut
+
+
+def frac_delay_kernel(tau, fs: float):
+    """Windowed-sinc fractional-delay taps of arrivals at times ``tau``.
+
+    Same kernel as pyroomacoustics' ``rir_builder``: an 81-tap Hann-windowed
+    sinc read from a look-up table with 20 points per sample and linear
+    interpolation between table points.
+
+    Args:
+      tau: ``[...]`` arrival times in seconds (already including the
+        40-sample filter delay).
+      fs: sample rate in Hz.
+
+    Returns:
+      ``(first [...] int32, taps [..., 81])``: tap ``k`` goes to sample
+      ``first + k``.
+    """
+    half = (FDL - 1) // 2
+    frac = fs * tau
+    ip = jnp.floor(frac)
+    fp = frac - ip
+    x_off_frac = (1.0 - fp) * LUT_GRAN
+    gran_off = jnp.floor(x_off_frac)
+    x_off = x_off_frac - gran_off
+    lut = jnp.asarray(_sinc_lut(), tau.dtype)
+    pos = gran_off.astype(jnp.int32)[..., None] + LUT_GRAN * jnp.arange(FDL)
+    s0 = lut[pos]
+    s1 = lut[pos + 1]
+    hann = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(FDL) / (FDL - 1))
+    taps = hann * (s0 + x_off[..., None] * (s1 - s0))
+    return ip.astype(jnp.int32) - half, taps
+
+
+def build_trains(tau, amp, n_taps: int, fs: float):
+    """Sum of fractional-delay pulses per band.
+
+    Args:
+      tau: ``[N]`` arrival times (s, including the filter delay).
+      amp: ``[N, B]`` amplitudes per band (0 for masked arrivals).
+      n_taps: output length.
+      fs: sample rate.
+
+    Returns:
+      ``[n_taps, B]``; taps past the end are dropped.
+    """
+    first, taps = frac_delay_kernel(tau, fs)
+    pos = first[:, None] + jnp.arange(FDL)[None, :]
+    vals = taps[:, :, None] * amp[:, None, :]
+    pos = jnp.where(pos >= 0, pos, n_taps)  # out of range -> dropped
+    out = jnp.zeros((n_taps, amp.shape[1]), amp.dtype)
+    return out.at[pos.reshape(-1)].add(vals.reshape(-1, amp.shape[1]), mode="drop")
+
+
+def band_filter(x, fs: float, n_fft: int | None = None):
+    """Sum over bands of octave-band filtered signals (zero-phase, as pyroomacoustics).
+
+    Args:
+      x: ``[..., n_taps, B]`` one signal per band.
+      fs: sample rate.
+      n_fft: FFT size (default ``2**ceil(log2(2 n_taps))``, pyroomacoustics'
+        choice for a signal of that length).
+
+    Returns:
+      ``[..., n_taps]``; with ``B == 1`` the signal itself.
+    """
+    n_taps, n_bands = x.shape[-2], x.shape[-1]
+    if n_bands == 1:
+        return x[..., 0]
+    if n_fft is None:
+        n_fft = 2 ** math.ceil(math.log2(2 * n_taps))
+    g2 = jnp.asarray(antoni_windows(float(fs), int(n_fft), n_bands) ** 2, x.dtype)
+    spec = jnp.fft.rfft(jnp.swapaxes(x, -1, -2), n=n_fft, axis=-1)  # [..., B, F]
+    y = jnp.fft.irfft(jnp.sum(spec * g2, axis=-2), n=n_fft, axis=-1)
+    return y[..., :n_taps]
+
+
+@functools.lru_cache(maxsize=16)
+def highpass_sos(fs: float, fc: float = 10.0) -> np.ndarray:
+    """pyroomacoustics' RIR high-pass: 2nd-order Butterworth at ``fc`` Hz, SOS form."""
+    return scipy.signal.iirfilter(2, Wn=2.0 * fc / fs, rp=5.0, rs=60.0, btype="highpass",
+                                  ftype="butter", output="sos")
+
+
+def _sosfilt(sos, x, zi):
+    """Direct-form-II-transposed biquads along the last axis; ``zi [n_sec, ..., 2]``."""
+    def step(z, xt):
+        out = xt
+        new = []
+        for i in range(sos.shape[0]):
+            b0, b1, b2, _, a1, a2 = (float(v) for v in sos[i])
+            zi0, zi1 = z[i][..., 0], z[i][..., 1]
+            y = b0 * out + zi0
+            n0 = b1 * out - a1 * y + zi1
+            n1 = b2 * out - a2 * y
+            new.append(jnp.stack([n0, n1], axis=-1))
+            out = y
+        return jnp.stack(new), out
+
+    _, y = jax.lax.scan(step, zi, jnp.moveaxis(x, -1, 0))
+    return jnp.moveaxis(y, 0, -1)
+
+
+def sosfiltfilt(sos, x):
+    """``scipy.signal.sosfiltfilt(sos, x, axis=-1)`` (odd padding, default padlen) in JAX."""
+    sos = np.asarray(sos, np.float64)
+    n_sec = sos.shape[0]
+    padlen = 3 * (2 * n_sec + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum())))
+    if x.shape[-1] <= padlen:
+        raise ValueError(f"x: needs more than {padlen} samples for sosfiltfilt")
+    left = 2 * x[..., :1] - x[..., padlen:0:-1]
+    right = 2 * x[..., -1:] - x[..., -2 : -padlen - 2 : -1]
+    ext = jnp.concatenate([left, x, right], axis=-1)
+    zi = jnp.asarray(scipy.signal.sosfilt_zi(sos), x.dtype)  # [n_sec, 2]
+    zi = zi.reshape((n_sec,) + (1,) * (x.ndim - 1) + (2,))
+    y = _sosfilt(sos, ext, zi * ext[..., 0][None, ..., None])
+    y = y[..., ::-1]
+    y = _sosfilt(sos, y, zi * y[..., 0][None, ..., None])
+    return y[..., ::-1][..., padlen:-padlen]
+
+
+def coherence_mixing(mic_xyz, fs: float, n_fft: int, c: float, n_coarse: int = 257):
+    """Mixing matrices imposing the diffuse-field coherence ``sinc(k d_ij)`` between mics.
+
+    Args:
+      mic_xyz: ``[M, 3]`` metres.
+      fs, n_fft: the frequency grid ``rfftfreq(n_fft, 1 / fs)``.
+      c: speed of sound (m/s).
+      n_coarse: frequencies at which the matrices are computed (nearest
+        neighbour in between; the coherence varies on a scale of ``c / d``).
+
+    Returns:
+      ``[n_fft // 2 + 1, M, M]`` real ``L(f)`` with ``L L^T = Gamma(f)``.
+    """
+    d = jnp.linalg.norm(mic_xyz[:, None, :] - mic_xyz[None, :, :], axis=-1)
+    fc = jnp.linspace(0.0, fs / 2.0, n_coarse, dtype=mic_xyz.dtype)
+    gamma = jnp.sinc(2.0 * fc[:, None, None] * d[None] / c)
+    lam, vec = jnp.linalg.eigh(gamma)
+    mix = vec * jnp.sqrt(jnp.clip(lam, 0.0, None))[:, None, :]
+    f = np.fft.rfftfreq(n_fft, 1.0 / fs)
+    near = np.clip(np.round(f / (fs / 2.0) * (n_coarse - 1)).astype(int), 0, n_coarse - 1)
+    return mix[near]
+
+
+def coherent_noise(key, mix, n_taps: int, n_fft: int, dtype=jnp.float32):
+    """Unit-variance Gaussian noise ``[M, n_taps]`` whose cross-spectra are ``mix mix^T``.
+
+    Args:
+      key: PRNG key.
+      mix: ``[F, M, M]`` from :func:`coherence_mixing`.
+      n_taps: output length; n_fft: the FFT size of ``mix``'s grid.
+    """
+    m = mix.shape[-1]
+    z = jax.random.normal(key, (m, n_fft), dtype)
+    spec = jnp.fft.rfft(z, axis=-1)  # [M, F]
+    mixed = jnp.einsum("fij,jf->if", mix.astype(dtype), spec)
+    return jnp.fft.irfft(mixed, n=n_fft, axis=-1)[:, :n_taps]
+
+
+def tail_envelope(n_taps: int, fs: float, volume, surface, mean_alpha, air, order: int,
+                  c: float, delay: int):
+    """Standard deviation per sample and band of the diffuse late tail.
+
+    Single-volume model: the expected energy per sample of a diffuse
+    reverberant field driven by a unit impulse, with pyroomacoustics'
+    amplitude convention (direct path ``1 / d``), is
+    ``4 pi c / (V fs) * exp(-delta_b t)`` (image-source density
+    ``4 pi r^2 dr / V``), with the Eyring decay rate
+    ``delta_b = c S (-ln(1 - alpha_b)) / (4 V) + c m_b``. The image sources
+    rendered explicitly (orders ``<= K``) are removed on average by the
+    factor ``1 - P(N <= K)``, ``N ~ Poisson(c S t / (4 V))`` (reflections
+    met by a path of length ``c t``), so the tail joins the early part
+    without a gap or a double count.
+
+    Args:
+      n_taps, fs: output grid.
+      volume, surface: room volume (m^3) and surface (m^2).
+      mean_alpha: ``[B]`` area-weighted mean energy absorption.
+      air: ``[B]`` air energy absorption (1/m).
+      order: image-source order already rendered.
+      c: speed of sound.
+      delay: samples of delay of every arrival (the fractional filter centre).
+
+    Returns:
+      ``[n_taps, B]`` standard deviations.
+    """
+    t = (jnp.arange(n_taps, dtype=volume.dtype) - delay) / fs
+    tp = jnp.clip(t, 0.0, None)
+    delta = c * surface * -jnp.log1p(-mean_alpha) / (4.0 * volume) + c * air  # [B]
+    nu = c * surface / (4.0 * volume) * tp
+    cdf = jnp.zeros_like(tp)
+    term = jnp.exp(-nu)
+    for n in range(order + 1):
+        cdf = cdf + term
+        term = term * nu / (n + 1)
+    weight = jnp.clip(1.0 - cdf, 0.0, 1.0) * (t > 0)
+    energy = 4.0 * jnp.pi * c / (volume * fs) * weight[:, None] * jnp.exp(-delta[None] * tp[:, None])
+    return jnp.sqrt(energy + 1e-30) * (t > 0)[:, None]
