@@ -11,6 +11,7 @@ from jaxssl.scene.grid import (
     travel_distances,
 )
 from jaxssl.scene.plan import FloorPlan, rasterize
+from jaxssl.scene.plot import plot_scene
 from jaxssl.scene.random_homes import (
     GeneratorSpec,
     RandomHomeSettings,
@@ -67,6 +68,7 @@ __all__ = [
     "load_ros_map",
     "load_scene",
     "plan_to_spec",
+    "plot_scene",
     "random_home",
     "random_home_spec",
     "rasterize",

@@ -157,7 +157,7 @@ def _polyline_length(p: np.ndarray) -> float:
 
 
 def _path_between(occupancy: Occupancy, mcp, a_cell, b_cell, a_xy, b_xy) -> np.ndarray:
-    cells = np.asarray(mcp.traceback(tuple(int(v) for v in b_cell)))[::-1]  # from a to b
+    cells = np.asarray(mcp.traceback(tuple(int(v) for v in b_cell)))  # from a to b
     taut = _string_pull(occupancy.free, cells)
     xy = occupancy.xy_of(taut)
     xy[0] = a_xy
