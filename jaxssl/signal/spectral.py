@@ -218,6 +218,8 @@ class SpectrumPreset:
     rel_floor: float = 1e-8
 
     def __post_init__(self):
+        if not isinstance(self.window, (str, tuple)):
+            raise ValueError(f"preset.window: expected a name or tuple, got {self.window!r}")
         get_window(self.window, self.nperseg)
         check_int("preset.nperseg", self.nperseg, min_value=1)
         check_int("preset.noverlap", self.noverlap, min_value=0, max_value=self.nperseg - 1)
@@ -305,18 +307,19 @@ def log_spectrum(x, *, fs: float, preset="thesis"):
         check_finite("x", x)
     elif x.ndim < 1:
         raise ValueError(f"x: expected rank >= 1, got shape {tuple(x.shape)}")
-    return _log_spectrum_core(jnp.asarray(x).astype(_float_dtype(x)), fs=fs, p=p)
-
-
-@functools.partial(jax.jit, static_argnames=("fs", "p"))
-def _log_spectrum_core(x, *, fs, p):
-    dt = x.dtype
-    n = min(p.n_samples(fs), p.samples_used)  # samples past `samples_used` never reach the crop
-    x = x[..., :n]
+    x = jnp.asarray(x).astype(_float_dtype(x))
+    x = x[..., : min(p.n_samples(fs), p.samples_used)]  # later samples never reach the crop
     # A constant (DC) input carries no sound; its spectrum would only be the window's own.
     const = jnp.max(x, axis=-1) == jnp.min(x, axis=-1)
     if x.shape[-1] < p.samples_used:
         x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, p.samples_used - x.shape[-1])])
+    return _log_spectrum_core(x, const, p=p)
+
+
+@functools.partial(jax.jit, static_argnames=("p",))
+def _log_spectrum_core(x, const, *, p):
+    # x: [..., p.samples_used], so every input length shares one compiled program.
+    dt = x.dtype
     z = stft(x, nperseg=p.nperseg, noverlap=p.noverlap, nfft=p.nfft, window=p.window)
     mag = jnp.abs(z[..., : p.n_freq, : p.n_frames])
     peak = jnp.max(mag, axis=(-2, -1), keepdims=True)

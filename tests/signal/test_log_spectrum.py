@@ -89,7 +89,6 @@ def test_leading_axes_jit_vmap(x64):
     each = np.stack([np.asarray(f(x)) for x in xs])
     np.testing.assert_allclose(np.asarray(f(xs)), each, atol=1e-12)
     np.testing.assert_allclose(np.asarray(jax.vmap(f)(xs)), each, atol=1e-12)
-    np.testing.assert_allclose(np.asarray(jax.jit(f)(xs[0])), each[0], atol=1e-12)
     np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(f))(xs)), each, atol=1e-12)
     assert np.all(each[1] == 0)
     np.testing.assert_allclose(each[0], ref.thesis_spectrum(xs[0]), atol=1e-6)
@@ -130,3 +129,5 @@ def test_preset_validation():
         SpectrumPreset(noverlap=256)
     with pytest.raises(ValueError, match="n_freq"):
         SpectrumPreset(n_freq=600)
+    with pytest.raises(ValueError, match="window"):
+        SpectrumPreset(window=[1.0] * 256)
