@@ -129,3 +129,18 @@ def test_gammatone_order_and_norm():
         gammatone_filterbank(4, 1024, 16000, order=0)
     with pytest.raises(ValueError, match="fmax"):
         gammatone_filterbank(4, 1024, 16000, 100, 9000)
+
+
+def test_gammatone_matches_impulse_response_spectrum():
+    """|FFT| of the sampled real gammatone t^3 exp(-2 pi b t) cos(2 pi fc t) (seeds/002 eq. 17)."""
+    fs, n_fft = 16000, 8192
+    fc = erb_space(5, 500.0, 5000.0)
+    h = gammatone_filterbank(5, n_fft, fs, 500.0, 5000.0)
+    t = np.arange(n_fft) / fs
+    for i, f0 in enumerate(fc):
+        b = 1.019 * erb(f0)
+        g = t**3 * np.exp(-2 * np.pi * b * t) * np.cos(2 * np.pi * f0 * t)
+        mag = np.abs(np.fft.rfft(g))
+        mag /= mag.max()
+        band = h[i] > 1e-2  # within 40 dB of the peak
+        np.testing.assert_allclose(h[i][band], mag[band], atol=5e-3)
