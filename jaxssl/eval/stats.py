@@ -74,11 +74,21 @@ def normal_ci(values, mask=None, *, level: float = 0.95, axes: int = 1) -> Inter
     return Interval(mean, mean - half, mean + half, n.astype(np.int64))
 
 
+def _counts(draws, n):
+    """``[B, k]`` integer draws in ``[0, n)`` -> ``[B, n]`` float counts (resampling weights)."""
+    b = draws.shape[0]
+    flat = (np.arange(b)[:, None] * n + draws.reshape(b, -1)).ravel()
+    return np.bincount(flat, minlength=b * n).reshape(b, n).astype(np.float64)
+
+
 def _percentiles(num, den, level):
     with np.errstate(invalid="ignore", divide="ignore"):
         boot = num / den
     a = (1 - level) / 2
-    lo, hi = np.nanquantile(boot, [a, 1 - a], axis=0)
+    if np.isnan(boot).any():  # nanquantile is slow: only where some replicate is empty
+        lo, hi = np.nanquantile(boot, [a, 1 - a], axis=0)
+    else:
+        lo, hi = np.quantile(boot, [a, 1 - a], axis=0)
     return lo, hi
 
 
@@ -86,7 +96,7 @@ def bootstrap_ci(values, mask=None, *, level: float = 0.95, n_boot: int = 2000,
                  seed: int = 0) -> Interval:
     """Percentile bootstrap of the mean over the ordering axis (axis 0).
 
-    Each replicate resamples the ``O`` orderings with replacement (multinomial
+    Each replicate resamples the ``O`` orderings with replacement (as count
     weights, so ``[B, O] @ [O, T]`` does all replicates at once) and takes the
     (masked) mean; the interval is the ``(1-level)/2`` and ``(1+level)/2``
     quantiles of the replicates.
@@ -104,7 +114,7 @@ def bootstrap_ci(values, mask=None, *, level: float = 0.95, n_boot: int = 2000,
     rest = v.shape[1:]
     v2, m2 = v.reshape(n_o, -1), m.reshape(n_o, -1)
     rng = np.random.default_rng(seed)
-    w = rng.multinomial(n_o, np.full(n_o, 1.0 / n_o), size=n_boot).astype(np.float64)
+    w = _counts(rng.integers(0, n_o, size=(n_boot, n_o)), n_o)
     lo, hi = _percentiles(w @ v2, w @ m2, level)
     n = m2.sum(0)
     mean = np.divide(v2.sum(0), n, out=np.full(n.shape, np.nan), where=n > 0)
@@ -129,19 +139,11 @@ def hierarchical_bootstrap_ci(values, mask=None, *, level: float = 0.95, n_boot:
     rest = v.shape[2:]
     v2, m2 = v.reshape(n_l * n_o, -1), m.reshape(n_l * n_o, -1)
     rng = np.random.default_rng(seed)
-    layout_counts = rng.multinomial(n_l, np.full(n_l, 1.0 / n_l), size=n_boot)  # [B, L]
-    w = np.zeros((n_boot, n_l, n_o))
-    p = np.full(n_o, 1.0 / n_o)
-    for l in range(n_l):
-        # Each time layout l is drawn it gets its own ordering resample.
-        c = layout_counts[:, l]
-        total = int(c.sum())
-        if total == 0:
-            continue
-        draws = rng.multinomial(n_o, p, size=total).astype(np.float64)  # [total, O]
-        owner = np.repeat(np.arange(n_boot), c)
-        np.add.at(w[:, l, :], owner, draws)
-    w = w.reshape(n_boot, n_l * n_o)
+    # Stage 1: L layout draws per replicate; stage 2: each drawn layout instance gets its
+    # own resample of O orderings. Weight of (layout, ordering) = times it was drawn.
+    lay = rng.integers(0, n_l, size=(n_boot, n_l))
+    ords = rng.integers(0, n_o, size=(n_boot, n_l, n_o))
+    w = _counts(lay[:, :, None] * n_o + ords, n_l * n_o)
     lo, hi = _percentiles(w @ v2, w @ m2, level)
     n = m2.sum(0)
     mean = np.divide(v2.sum(0), n, out=np.full(n.shape, np.nan), where=n > 0)
