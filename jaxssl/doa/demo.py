@@ -94,7 +94,7 @@ def simulate(azimuth_deg, *, seed=0, clip=None, fs=16000, distance=2.0, rt60=0.3
     center[:2] += rng.uniform(-0.3, 0.3, size=2)
     az = math.radians(azimuth_deg)
     src = center + distance * np.array([math.cos(az), math.sin(az), 0.0])
-    if not all(0.2 <= s <= d - 0.2 for s, d in zip(src[:2], room_dim[:2])):
+    if not all(0.2 <= s <= d - 0.2 for s, d in zip(src[:2], room_dim[:2], strict=True)):
         raise ValueError(f"distance: a source {distance} m away at {azimuth_deg}° leaves the "
                          f"{room_dim[0]} x {room_dim[1]} m room")
     e_abs, order = pra.inverse_sabine(rt60, list(room_dim))
