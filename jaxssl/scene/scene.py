@@ -105,14 +105,15 @@ def _range(ctx, v, key) -> tuple[float, float]:
 def _material(ctx, v, key) -> Material:
     import pyroomacoustics as pra
 
-    if isinstance(v, str):
+    given_as_name = isinstance(v, str)
+    if given_as_name:
         v = {"name": v}
     _check_keys(ctx, v, {"name", "absorption", "center_freqs", "scattering"}, key)
     name = v.get("name")
     known = {m for group in pra.materials_data["absorption"].values() for m in group}
     if name is not None:
         if name not in known:
-            raise ctx.error(f"{key}.name" if isinstance(v, dict) else key,
+            raise ctx.error(key if given_as_name else f"{key}.name",
                             f"unknown pyroomacoustics material {name!r}")
         if "absorption" in v:
             raise ctx.error(f"{key}.absorption", "give either a material name or absorption")
