@@ -145,8 +145,21 @@ def _minmax(r, axis=-1):
 
 @partial(jax.jit, static_argnames=("max_lag",))
 def _gcc_features(x, pairs, *, max_lag):
-    f = jax.vmap(lambda i, j: _gcc_phat(x[i], x[j], max_lag=max_lag, interp=1))
-    return _minmax(f(pairs[:, 0], pairs[:, 1]))
+    # Same numbers as gcc_phat per pair, but each channel's whitened spectrum is
+    # computed once and only the 2*max_lag+1 lags are evaluated (a DFT matmul
+    # instead of one full-length inverse FFT per pair).
+    n = 2 * x.shape[-1] - 1
+    P = phat(jnp.fft.rfft(x, n=n, axis=-1))  # [M, F]
+    Y = P[pairs[:, 0]] * jnp.conj(P[pairs[:, 1]])  # [n_pairs, F]
+    k = np.arange(n // 2 + 1)
+    lags = np.arange(-max_lag, max_lag + 1)
+    ang = 2 * np.pi * (np.outer(k, lags) % n) / n  # exact phase: integer k·l mod n
+    w = np.where((k == 0) | (2 * k == n), 1.0, 2.0)[:, None] / n  # Hermitian weights
+    dt = x.dtype
+    cos = jnp.asarray(w * np.cos(ang), dt)
+    sin = jnp.asarray(w * np.sin(ang), dt)
+    r = Y.real @ cos - Y.imag @ sin  # Re[Y e^{+j2πkl/n}] summed over the one-sided bins
+    return _minmax(r)
 
 
 def gcc_features(x, pairs, *, max_lag):
