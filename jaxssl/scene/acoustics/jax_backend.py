@@ -49,6 +49,7 @@ __all__ = [
     "prepare_layout",
     "stack_layouts",
     "render_layout",
+    "visible_images",
     "render",
     "t30",
     "C_SOUND",
@@ -201,8 +202,13 @@ def stack_layouts(layouts) -> Layout:
 
 # ----------------------------------------------------------------------------- kernel
 
-def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
-    """Early-part band trains ``[n_taps, B]``, the longest arrival (s) and the overflow flag."""
+def _images(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
+    """Visible 3-D images of one (mic, source) pair.
+
+    Returns:
+      ``(pos [N, 3], order [N], amp [N, B], dist [N], ok [N], overflow)`` with
+      ``N = cap * (2 K + 1)``; ``amp`` includes ``1 / dist`` and air absorption.
+    """
     walls = layout.walls
     imgs, gen_ok = jax_ism.horizontal_images(src[:2], walls, seq, length)
     idx, valid, overflow = jax_ism.visible_candidates(mic[:2], src[:2], imgs, gen_ok, walls,
@@ -211,13 +217,14 @@ def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
     z, nf, nc = jax_ism.vertical_images(src[2], layout.height, cfg.order)  # [V]
     v_order = nf + nc
     h_order = jnp.asarray(length)[idx]
-    ok = valid[:, None] & (h_order[:, None] + v_order[None, :] <= cfg.order)  # [cap, V]
+    order = h_order[:, None] + v_order[None, :]
+    ok = valid[:, None] & (order <= cfg.order)  # [cap, V]
     r_floor = jnp.sqrt(1.0 - layout.floor_alpha)
     r_ceil = jnp.sqrt(1.0 - layout.ceil_alpha)
     if cfg.hybrid:
-        r_floor = r_floor * jnp.where(layout.floor_scatter > 0,
+        r_floor = r_floor * jnp.where(jnp.max(layout.floor_scatter) > 0,
                                       jnp.sqrt(1.0 - layout.floor_scatter), 1.0)
-        r_ceil = r_ceil * jnp.where(layout.ceil_scatter > 0,
+        r_ceil = r_ceil * jnp.where(jnp.max(layout.ceil_scatter) > 0,
                                     jnp.sqrt(1.0 - layout.ceil_scatter), 1.0)
     r_v = r_floor[None] ** nf[:, None] * r_ceil[None] ** nc[:, None]  # [V, B]
     dxy = jnp.sum((img_xy - mic[:2]) ** 2, axis=-1)  # [cap]
@@ -226,12 +233,37 @@ def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
     amp = r_h[idx][:, None, :] * r_v[None] / dist[..., None]
     amp = amp * jnp.exp(-0.5 * layout.air * dist[..., None])
     amp = jnp.where(ok[..., None], amp, 0.0)
-    tau = dist / cfg.c + _DELAY / cfg.fs
-    tau = jnp.where(ok, tau, 0.0)
-    trains = jax_synth.build_trains(tau.reshape(-1), amp.reshape(-1, amp.shape[-1]),
-                                    cfg.n_taps, cfg.fs)
-    t_max = jnp.max(jnp.where(ok, tau, 0.0))
-    return trains, t_max, overflow
+    pos = jnp.concatenate([jnp.broadcast_to(img_xy[:, None, :], z.shape[:0] + (cfg.cap,)
+                                            + z.shape + (2,)),
+                           jnp.broadcast_to(z[None, :, None], (cfg.cap,) + z.shape + (1,))],
+                          axis=-1)
+    n = ok.size
+    return (pos.reshape(n, 3), order.reshape(n), amp.reshape(n, -1), dist.reshape(n),
+            ok.reshape(n), overflow)
+
+
+def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
+    """Early-part band trains ``[n_taps, B]``, the longest arrival (s) and the overflow flag."""
+    _, _, amp, dist, ok, overflow = _images(layout, mic, src, cfg, seq, length, r_h)
+    tau = jnp.where(ok, dist / cfg.c + _DELAY / cfg.fs, 0.0)
+    trains = jax_synth.build_trains(tau, amp, cfg.n_taps, cfg.fs)
+    return trains, jnp.max(tau), overflow
+
+
+def visible_images(layout: Layout, mic, src, cfg: RenderConfig):
+    """The visible image sources of one (mic, source) pair (jittable; for checks and plots).
+
+    Args:
+      layout: :class:`Layout`; mic, src: ``[3]`` metres; cfg: :class:`RenderConfig`.
+
+    Returns:
+      ``(pos [N, 3] metres, order [N] int, amp [N, B], ok [N] bool, overflow)``;
+      only entries with ``ok`` are images.
+    """
+    seq, length = jax_ism.sequence_table(cfg.n_walls, cfg.order)
+    r_h = _wall_reflection(layout, cfg, seq, length)
+    pos, order, amp, _, ok, overflow = _images(layout, mic, src, cfg, seq, length, r_h)
+    return pos, order, amp, ok, overflow
 
 
 def _wall_reflection(layout: Layout, cfg: RenderConfig, seq, length):

@@ -288,7 +288,12 @@ def visible_candidates(mic_xy, src_xy, imgs, gen_ok, walls: Walls, seq, length, 
     """
     ok, hits = hit_test(mic_xy, imgs, walls, seq, length, gen_ok)
     count = jnp.sum(ok)
-    idx = jnp.nonzero(ok, size=cap, fill_value=0)[0].astype(jnp.int32)
+    n_cand = ok.shape[0]
+    # first `cap` passing candidates in index order (top_k compiles far faster than nonzero)
+    rank = jnp.where(ok, n_cand - jnp.arange(n_cand, dtype=jnp.int32), 0)
+    idx = jax.lax.top_k(rank, min(cap, n_cand))[1].astype(jnp.int32)
+    if cap > n_cand:
+        idx = jnp.concatenate([idx, jnp.zeros(cap - n_cand, jnp.int32)])
     valid = jnp.arange(cap) < count
     h = hits[:, idx]  # [K + 1, cap, 2]
     ln = jnp.asarray(length)[idx]
