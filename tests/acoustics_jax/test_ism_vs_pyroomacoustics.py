@@ -58,7 +58,7 @@ def _pra_visible(room, s):
     out = []
     for m in range(vis.shape[0]):
         pos = np.round(src.images[:, vis[m]].T.astype(np.float64), 3)
-        out.append({(*p, int(o)) for p, o in zip(pos.tolist(), src.orders[vis[m]])})
+        out.append({(*p, int(o)) for p, o in zip(pos.tolist(), src.orders[vis[m]], strict=True)})
     return out
 
 
@@ -75,7 +75,7 @@ def _jax_visible(corners, materials, floor, ceiling, mic, src, order):
     assert not bool(overflow)
     ok = np.asarray(ok)
     pos = np.round(np.asarray(pos, np.float64)[ok], 3)
-    return {(*p, int(o)) for p, o in zip(pos.tolist(), np.asarray(od)[ok])}
+    return {(*p, int(o)) for p, o in zip(pos.tolist(), np.asarray(od)[ok], strict=True)}
 
 
 def _energy_err(ref, est):
