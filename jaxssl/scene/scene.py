@@ -482,12 +482,39 @@ class Scene:
         return np.concatenate([self.spots, np.full((len(self.spots), 1), self.head_height)],
                               axis=1)
 
+    @property
+    def waypoints(self) -> np.ndarray:
+        """float64 ``[R+1, 2]``: the station, then each candidate room's viewpoint (metres)."""
+        return np.concatenate([np.asarray(self.station)[None, :2], self.viewpoints[:, :2]])
+
     @cached_property
     def travel(self) -> np.ndarray:
         """float64 ``[R+1, R+1]`` geodesic travel distances in metres (0 = station,
         i+1 = candidate room i's viewpoint)."""
-        pts = np.concatenate([np.asarray(self.station)[None, :2], self.viewpoints[:, :2]])
-        return travel_distances(self.plan.occupancy, pts)
+        return travel_distances(self.plan.occupancy, self.waypoints)
+
+    def travel_path(self, i: int, j: int) -> np.ndarray:
+        """float64 ``[n, 2]`` the shortest path from waypoint ``i`` to waypoint ``j``
+        (indices as in ``travel``: 0 = station, r+1 = candidate room r); its length is
+        ``travel[i, j]``."""
+        from jaxssl.scene.grid import shortest_path
+
+        w = self.waypoints
+        for name, k in (("i", i), ("j", j)):
+            if not 0 <= int(k) < len(w):
+                raise ValueError(f"{name}: expected a waypoint index in [0, {len(w)}), got {k}")
+        i, j = int(i), int(j)
+        if i > j:  # the same path as travel[j, i], reversed
+            return shortest_path(self.plan.occupancy, w[j], w[i])[::-1].copy()
+        return shortest_path(self.plan.occupancy, w[i], w[j])
+
+    def visit_path(self, rooms) -> np.ndarray:
+        """float64 ``[n, 2]`` the robot's path from the station through the viewpoints of
+        ``rooms`` (candidate room indices, in visit order) and back to the station."""
+        stops = [0, *[int(r) + 1 for r in rooms], 0]
+        parts = [self.travel_path(a, b) for a, b in zip(stops[:-1], stops[1:], strict=True)]
+        return np.concatenate([parts[0], *[p[1:] for p in parts[1:]]]) if parts else \
+            self.waypoints[:1]
 
     @cached_property
     def geometry(self) -> np.ndarray:

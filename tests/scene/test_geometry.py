@@ -221,3 +221,32 @@ def test_thesis_lab_acoustic_polygon(thesis_lab):
     assert set(wall_room) == {0, 1, 2, 3}
     fewer, _ = thesis_lab.plan.acoustic_polygon(25)
     assert len(fewer) <= 25
+
+
+def test_thesis_lab_geometry_and_travel(thesis_lab):
+    occ = thesis_lab.plan.occupancy
+    g = thesis_lab.geometry
+    assert g.shape == (132,) and g.dtype == np.float32 and 0 <= g.min() and g.max() <= 1
+    sy, sx = np.nonzero(occ.known_mask())
+    h, w = sy.max() - sy.min() + 1, sx.max() - sx.min() + 1
+    assert (h, w) == (311, 285)  # ~15.5 x 14.3 m crop, ~26 x 26 cells per block
+    c = occ.cell_of(thesis_lab.station[:2])
+    robot_block = ((c[0] - sy.min()) * 12 // h, (c[1] - sx.min()) * 11 // w)
+    assert np.unravel_index(np.argmax(g.reshape(12, 11)), (12, 11)) == robot_block
+    t = thesis_lab.travel
+    assert t.shape == (4, 4) and np.all(np.isfinite(t))
+    np.testing.assert_array_equal(t, t.T)
+    euclid = np.linalg.norm(thesis_lab.waypoints[:, None] - thesis_lab.waypoints[None], axis=-1)
+    assert np.all(t >= euclid - 1e-9)
+    p = thesis_lab.travel_path(0, 2)
+    assert np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) == pytest.approx(t[0, 2])
+
+
+def test_visit_path(test_home):
+    p = test_home.visit_path([2, 0])
+    np.testing.assert_array_equal(p[0], test_home.station[:2])
+    np.testing.assert_array_equal(p[-1], test_home.station[:2])
+    length = np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))
+    t = test_home.travel
+    assert length == pytest.approx(t[0, 3] + t[3, 1] + t[1, 0])
+    assert np.all(test_home.plan.occupancy.is_free(p))
