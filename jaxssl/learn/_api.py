@@ -12,7 +12,8 @@ localization in complex indoor environment" (thesis, seeds/000), section 3.
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -89,15 +90,25 @@ def validate(X, rooms, n_rooms, *, dim=None, order=None):
     return X, rooms.astype(np.int32)
 
 
+# Chunk the scan (below) only for states at least this big (elements of the
+# prototype matrix): each chunk is another compiled scan body, which is not worth
+# it for small problems.
+_CHUNK_MIN_ELEMENTS = 1 << 18
+
+
 def _chunks(n_steps: int, capacity: int):
-    """Static step chunks ``(start, stop, size)``: ``size >= stop`` bounds the fill."""
-    out, a, size = [], 0, 16
+    """Static step chunks ``(start, stop, size)``: ``size >= stop`` bounds the fill.
+
+    Sizes double from 32 (each chunk is one more compiled scan body, so few
+    chunks keep compile time low; the work stays within ~1.5x of the exact
+    filled prefix).
+    """
+    out, a, size = [], 0, 32
     while a < n_steps:
         size = min(size, capacity)
         b = n_steps if size >= capacity else min(n_steps, size)
         out.append((a, b, size))
-        a = b
-        size = -(-(size * 3) // 16) * 8  # x1.5, rounded up to a multiple of 8
+        a, size = b, size * 2
     return out
 
 
@@ -114,13 +125,13 @@ def _scan(learner, X, rooms, order, state):
 def _run_ordering(learner, X, rooms, order, n_rooms):
     state = learner.init(X.shape[1], n_rooms)
     n_steps = order.shape[0]
-    if not hasattr(state, "narrow") or n_steps == 0:
+    size = sum(leaf.size for leaf in jax.tree.leaves(state))
+    if not hasattr(state, "narrow") or n_steps == 0 or size < _CHUNK_MIN_ELEMENTS:
         state, s = _scan(learner, X, rooms, order, state)
         return s, state
     # Only the filled prefix of a fixed-capacity state can be non-empty: after
     # t steps at most t nodes exist. Chunk the scan so each chunk works on a
-    # statically narrowed state (geometric sizes, so the work is within ~1.5x
-    # of the exact prefix) instead of the whole capacity.
+    # statically narrowed state instead of the whole capacity.
     outs = []
     for a, b, size in _chunks(n_steps, state.capacity):
         sub, s = _scan(learner, X, rooms, order[a:b], state.narrow(size))

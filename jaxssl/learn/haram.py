@@ -41,6 +41,7 @@ Neural Networks 1991; thesis seeds/000 eqs. 3.1–3.4.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -179,6 +180,21 @@ def haram(
     References: Tan 1995; Benites & Sapozhnikova 2015; scikit-multilearn-ng
     ``MLARAM``; thesis seeds/000 eqs. 3.1–3.4.
     """
+    # Equal settings give the same Learner object, so jitted runners that take
+    # the learner as a static argument compile once per configuration.
+    try:
+        return _haram(vigilance, threshold, capacity, learning_rate, choice_alpha,
+                      predict_alpha, hierarchical, cluster_vigilance, top_clusters, rule,
+                      quantized, cluster_capacity, tuple(sorted(thesis_kwargs.items())))
+    except TypeError as e:  # unhashable argument
+        raise ValueError(f"haram: arguments must be Python scalars ({e})") from None
+
+
+@functools.lru_cache(maxsize=256)
+def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_alpha,
+           hierarchical, cluster_vigilance, top_clusters, rule, quantized, cluster_capacity,
+           thesis_items) -> Learner:
+    thesis_kwargs = dict(thesis_items)
     rule = check_choice("rule", rule, ("mlaram", "thesis"))
     vigilance = _unit("vigilance", vigilance)
     threshold = float(check_positive("threshold", threshold, allow_zero=True))

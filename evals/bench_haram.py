@@ -1,0 +1,182 @@
+"""Benchmark: HARAM over many sample orderings vs scikit-multilearn-ng MLARAM.
+
+The thesis-sized problem: 120 samples, D = 16*256 + 132 = 4228, 3 rooms,
+vigilance 0.965, 1,000 orderings. Features are synthetic (13 source spots in 3
+rooms, a centre per spot plus noise), stored as 8-bit values (multiples of
+1/255) so the float and the uint8 (quantized) paths see identical inputs.
+
+Peer: MLARAM, one fresh model per ordering, ``fit`` over the ordering plus
+``predict_proba`` on every sample (the work of scores + update per step).
+jaxssl: ``run_orderings`` (scores before each update, vmapped over orderings in
+batches). Prints orderings/s, the ratio, peak memory, achieved memory
+bandwidth against a measured copy bandwidth, and checks that the final
+prototypes, labels and rankings agree with MLARAM on the orderings it ran.
+
+Usage: python evals/bench_haram.py [--orderings 1000] [--mlaram 8] [--batch 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import time
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxssl.learn import Learner, haram, run_orderings  # noqa: E402
+
+
+def make_data(seed=0, n=120, dim=16 * 256 + 132, n_rooms=3, n_spots=13, noise=0.02):
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(0.1, 0.9, (n_spots, dim))
+    spot_room = np.arange(n_spots) % n_rooms
+    spot = rng.integers(0, n_spots, n)
+    X = np.clip(centres[spot] + noise * rng.standard_normal((n, dim)), 0, 1)
+    Xq = np.round(X * 255).astype(np.uint8)
+    return Xq.astype(np.float64) / 255, Xq, spot_room[spot].astype(np.int32)
+
+
+def peak_rss_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def copy_bandwidth_gbs(n_bytes=1 << 28, reps=5):
+    a = np.ones(n_bytes, np.uint8)
+    b = np.empty_like(a)
+    best = np.inf
+    for _ in range(reps):
+        t = time.perf_counter()
+        np.copyto(b, a)
+        best = min(best, time.perf_counter() - t)
+    return 2 * n_bytes / best / 1e9  # read + write
+
+
+def run_mlaram(X, rooms, orders, vigilance, threshold):
+    from skmultilearn.adapt import MLARAM, mlaram
+
+    class StableNumpy:  # stable ties, as in tests/learn (see test_haram.py)
+        def __getattr__(self, name):
+            return getattr(np, name)
+
+        @staticmethod
+        def argsort(a, *args, **kwargs):
+            return np.argsort(a, kind="stable")
+
+    mlaram.numpy = StableNumpy()
+    Y = np.eye(int(rooms.max()) + 1, dtype=np.int64)[rooms]
+    models, probas = [], []
+    t = time.perf_counter()
+    for o in orders:
+        m = MLARAM(vigilance=vigilance, threshold=threshold)
+        m.fit(X[o], Y[o].copy())
+        probas.append(m.predict_proba(X[o]))
+        models.append(m)
+    return time.perf_counter() - t, models, probas
+
+
+def final_scores(learner, data, states):
+    """Scores of every sample under each final state, ``[n_orderings, n, n_rooms]``."""
+    d = jnp.asarray(data)
+    return jax.vmap(lambda s: jax.vmap(lambda x: learner.scores(s, x))(d))(states)
+
+
+def fill_counts(learner, X, rooms, orders):
+    """Nodes present before each step, ``[n_orderings, n_steps]``."""
+    probe = Learner(learner.init, learner.update,
+                    lambda st, x: jnp.broadcast_to(st.n, (1,)).astype(jnp.float32))
+    s, _ = run_orderings(probe, X, rooms, orders, n_rooms=3, batch_size=64)
+    return np.asarray(s[..., 0])
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--orderings", type=int, default=1000)
+    p.add_argument("--mlaram", type=int, default=8, help="orderings timed for MLARAM")
+    p.add_argument("--batch", type=int, default=8, help="orderings vmapped per batch")
+    p.add_argument("--vigilance", type=float, default=0.965)
+    args = p.parse_args(argv)
+
+    X, Xq, rooms = make_data()
+    n, dim = X.shape
+    rng = np.random.default_rng(1)
+    orders = np.stack([rng.permutation(n) for _ in range(args.orderings)]).astype(np.int32)
+    print(f"problem: {n} samples, D = {dim}, 3 rooms, vigilance {args.vigilance}, "
+          f"{args.orderings} orderings; nproc = {os.cpu_count()}, jax {jax.__version__} "
+          f"{jax.devices()[0].platform}")
+    bw = copy_bandwidth_gbs()
+    print(f"measured copy bandwidth (numpy, 256 MiB): {bw:.1f} GB/s")
+
+    t_ml, models, probas = run_mlaram(X, rooms, orders[: args.mlaram], args.vigilance, 0.02)
+    ml_rate = args.mlaram / t_ml
+    print(f"MLARAM: {args.mlaram} orderings in {t_ml:.2f} s = {ml_rate:.2f} orderings/s "
+          f"(peak RSS so far {peak_rss_mb():.0f} MB)")
+
+    rows = []
+    for name, learner, data, itemsize in [
+        ("float32", haram(vigilance=args.vigilance, hierarchical=False), X.astype(np.float32), 4),
+        ("uint8 (quantized)", haram(vigilance=args.vigilance, hierarchical=False,
+                                     quantized=True), Xq, 1),
+        ("uint8 + hierarchical", haram(vigilance=args.vigilance, hierarchical=True,
+                                        quantized=True), Xq, 1),
+    ]:
+        t = time.perf_counter()
+        jax.block_until_ready(run_orderings(learner, data, rooms, orders[: args.batch],
+                                            batch_size=args.batch))
+        t_compile = time.perf_counter() - t
+        t = time.perf_counter()
+        scores, st = jax.block_until_ready(
+            run_orderings(learner, data, rooms, orders, batch_size=args.batch))
+        dt = time.perf_counter() - t
+        rate = args.orderings / dt
+        # agreement with MLARAM on the orderings it ran
+        k = args.mlaram
+        ok_proto = ok_rank = True
+        fin = final_scores(learner, data, jax.tree.map(lambda a, k=k: a[:k], st))
+        for i in range(k):
+            m = models[i]
+            nn = int(st.n[i])
+            w = np.asarray(st.w[i, :nn]).astype(np.float64)
+            if itemsize == 1:
+                w = np.concatenate([w[:, :dim] / 255, 1 - (255 - w[:, dim:]) / 255], 1)
+            ok_proto &= nn == len(m.neurons) and np.array_equal(
+                w, np.stack([q.vc for q in m.neurons]))
+            ok_proto &= np.array_equal(np.asarray(st.labels[i, :nn]),
+                                       np.stack([q.label for q in m.neurons]))
+            mine = np.asarray(fin[i])[orders[i]]
+            ok_rank &= np.array_equal(np.argsort(-mine, 1, kind="stable"),
+                                      np.argsort(-probas[i], 1, kind="stable"))
+        fills = fill_counts(learner, data, rooms, orders[:64]).mean(0)
+        useful = fills.sum() * 2 * dim * itemsize  # one read of the filled prototypes per step
+        if "hier" in name:
+            useful *= 2  # cluster prototypes too (upper bound: as many clusters as nodes)
+        rows.append((name, rate, rate / ml_rate, rate * 60, t_compile,
+                     useful * args.orderings / dt / 1e9, ok_proto, ok_rank,
+                     float(np.asarray(st.n).mean()), int(np.asarray(st.overflow).sum())))
+        print(f"jaxssl {name}: {rate:.0f} orderings/s ({rate / ml_rate:.0f}x MLARAM, "
+              f"{rate * 60:.0f}/min), compile {t_compile:.1f} s, "
+              f"useful bandwidth {rows[-1][5]:.1f} GB/s, mean nodes {rows[-1][8]:.1f}, "
+              f"prototypes==MLARAM {ok_proto}, rankings==MLARAM {ok_rank}, "
+              f"peak RSS {peak_rss_mb():.0f} MB")
+        del scores, st
+
+    print()
+    print("| path | orderings/s | x MLARAM | orderings/min | compile s | useful GB/s "
+          f"(copy {bw:.1f}) | == MLARAM (prototypes / rankings) |")
+    print("|---|---|---|---|---|---|---|")
+    print(f"| MLARAM (skmultilearn-ng) | {ml_rate:.2f} | 1 | {ml_rate * 60:.0f} | - | - | - |")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]:.0f} | {r[2]:.0f} | {r[3]:.0f} | {r[4]:.1f} | {r[5]:.1f} | "
+              f"{r[6]} / {r[7]} |")
+    print(f"peak RSS {peak_rss_mb():.0f} MB; mean nodes per ordering {rows[0][8]:.1f}, "
+          f"overflows {rows[0][9]}")
+    return 0 if all(r[6] and r[7] for r in rows[:2]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
