@@ -232,14 +232,13 @@ def test_quantized_equals_float(x64, rule, kw, hier):
 def test_unseen_rooms_score_finite_and_zero():
     X, rooms = clustered(51, 10, 8)
     rooms = np.zeros(10, np.int32)
-    for learner in (haram(), haram(rule="thesis", gamma=0.5), haram(quantized=True)):
-        st = learner.init(8, 5)
-        s0 = learner.scores(st, jnp.asarray(X[0]))
-        np.testing.assert_array_equal(np.asarray(s0), np.zeros(5))
+    for learner in (haram(capacity=16), haram(rule="thesis", gamma=0.5, capacity=16)):
         scores, _ = run_ordering(learner, X, rooms, np.arange(10), n_rooms=5)
-        assert np.all(np.isfinite(np.asarray(scores)))
-        np.testing.assert_array_equal(np.asarray(scores[1:, 1:]), 0)
-        assert np.all(np.asarray(scores[1:, 0]) > 0)
+        scores = np.asarray(scores)
+        assert np.all(np.isfinite(scores))
+        np.testing.assert_array_equal(scores[0], 0)  # before the first update
+        np.testing.assert_array_equal(scores[1:, 1:], 0)  # rooms never seen
+        assert np.all(scores[1:, 0] > 0)
 
 
 def test_bad_parameters():

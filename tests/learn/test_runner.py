@@ -20,21 +20,19 @@ def test_vmap_equals_python_loop():
     X, rooms = data()
     learner = haram(vigilance=0.9, capacity=32)
     rng = np.random.default_rng(1)
-    orders = np.stack([rng.permutation(24) for _ in range(5)]).astype(np.int32)
+    orders = np.stack([rng.permutation(24) for _ in range(4)]).astype(np.int32)
     vs, vst = jax.vmap(lambda o: run_ordering(learner, X, rooms, o))(orders)
-    bs, bst = run_orderings(learner, X, rooms, orders, batch_size=2)
-    for i, o in enumerate(orders):
-        s, st = run_ordering(learner, X, rooms, o)
-        np.testing.assert_array_equal(np.asarray(vs[i]), np.asarray(s))
-        np.testing.assert_array_equal(np.asarray(bs[i]), np.asarray(s))
-        for a, b in zip(jax.tree.leaves(st), jax.tree.leaves(vst), strict=True):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b[i]))
-    # scores are taken before each update: replay one ordering by hand
+    bs, bst = run_orderings(learner, X, rooms, orders, batch_size=3)  # lax.map of vmaps
+    np.testing.assert_array_equal(np.asarray(bs), np.asarray(vs))
+    # a Python loop over orderings and steps, scores taken before each update
     scores, update = jax.jit(learner.scores), jax.jit(learner.update)
-    state = learner.init(10, 3)
-    for t, j in enumerate(orders[0]):
-        np.testing.assert_array_equal(np.asarray(scores(state, X[j])), np.asarray(vs[0, t]))
-        state = update(state, X[j], rooms[j])
+    for i, o in enumerate(orders):
+        state = learner.init(10, 3)
+        for t, j in enumerate(o):
+            np.testing.assert_array_equal(np.asarray(scores(state, X[j])), np.asarray(vs[i, t]))
+            state = update(state, X[j], rooms[j])
+        for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(vst), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b[i]))
 
 
 def test_vmap_does_not_recompile():
