@@ -69,7 +69,7 @@ def _jax_visible(corners, materials, floor, ceiling, mic, src, order):
     lay = jb.prepare_layout(corners, HEIGHT, materials, floor, ceiling, fs=FS,
                             air_absorption=False)
     cfg = jb.make_config(fs=FS, order=order, n_walls=lay.walls.a.shape[0], n_bands=1,
-                         n_taps=64, cap=1024, tail=False, highpass=False)
+                         n_taps=64, caps=1024, tail=False, highpass=False)
     arr = jax.tree_util.tree_map(jnp.asarray, lay)
     pos, od, _, ok, overflow = jb.visible_images(arr, jnp.asarray(mic), jnp.asarray(src), cfg)
     assert not bool(overflow)

@@ -50,6 +50,7 @@ __all__ = [
     "stack_layouts",
     "render_layout",
     "visible_images",
+    "suggest_caps",
     "render",
     "t30",
     "C_SOUND",
@@ -93,18 +94,30 @@ class RenderConfig(NamedTuple):
     n_walls: int
     n_bands: int
     n_taps: int
-    cap: int
+    caps: tuple
     tail: bool
     hybrid: bool
     highpass: bool
     c: float = C_SOUND
 
 
-def make_config(*, fs, order=3, n_walls, n_bands, n_taps, cap=512, tail=True, highpass=True,
+def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
                 hybrid=None, c=C_SOUND) -> RenderConfig:
-    """A :class:`RenderConfig` (``hybrid`` defaults to ``tail``: pyroomacoustics scales the
-    image sources by ``sqrt(1 - scattering)`` in its hybrid simulator)."""
-    return RenderConfig(int(fs), int(order), int(n_walls), int(n_bands), int(n_taps), int(cap),
+    """A :class:`RenderConfig`.
+
+    ``caps``: slots per horizontal order for candidate images passing the hit
+    test (an int for all orders, or ``K + 1`` ints; clipped to the number of
+    candidates). ``hybrid`` defaults to ``tail``: pyroomacoustics scales the
+    image sources by ``sqrt(1 - scattering)`` in its hybrid simulator.
+    """
+    _, length = jax_ism.sequence_table(int(n_walls), int(order))
+    n_per = [b - a for a, b in jax_ism.order_ranges(length)]
+    if isinstance(caps, int):
+        caps = (caps,) * len(n_per)
+    if len(caps) != len(n_per):
+        raise ValueError(f"caps: need {len(n_per)} values (orders 0..{order}), got {len(caps)}")
+    caps = tuple(max(1, min(int(c_), n)) for c_, n in zip(caps, n_per, strict=True))
+    return RenderConfig(int(fs), int(order), int(n_walls), int(n_bands), int(n_taps), caps,
                         bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
                         float(c))
 
@@ -207,18 +220,14 @@ def _images(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
 
     Returns:
       ``(pos [N, 3], order [N], amp [N, B], dist [N], ok [N], overflow)`` with
-      ``N = cap * (2 K + 1)``; ``amp`` includes ``1 / dist`` and air absorption.
+      ``N = sum_k caps[k] (2 (K - k) + 1)``; ``amp`` includes ``1 / dist`` and air
+      absorption.
     """
     walls = layout.walls
     imgs, gen_ok = jax_ism.horizontal_images(src[:2], walls, seq, length)
     idx, valid, overflow = jax_ism.visible_candidates(mic[:2], src[:2], imgs, gen_ok, walls,
-                                                      seq, length, cfg.cap)
-    img_xy = imgs[-1][idx]  # [cap, 2]
-    z, nf, nc = jax_ism.vertical_images(src[2], layout.height, cfg.order)  # [V]
-    v_order = nf + nc
-    h_order = jnp.asarray(length)[idx]
-    order = h_order[:, None] + v_order[None, :]
-    ok = valid[:, None] & (order <= cfg.order)  # [cap, V]
+                                                      seq, length, cfg.caps)
+    z_all, nf_all, nc_all = jax_ism.vertical_images(src[2], layout.height, cfg.order)  # [V]
     r_floor = jnp.sqrt(1.0 - layout.floor_alpha)
     r_ceil = jnp.sqrt(1.0 - layout.ceil_alpha)
     if cfg.hybrid:
@@ -226,20 +235,31 @@ def _images(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
                                       jnp.sqrt(1.0 - layout.floor_scatter), 1.0)
         r_ceil = r_ceil * jnp.where(jnp.max(layout.ceil_scatter) > 0,
                                     jnp.sqrt(1.0 - layout.ceil_scatter), 1.0)
-    r_v = r_floor[None] ** nf[:, None] * r_ceil[None] ** nc[:, None]  # [V, B]
-    dxy = jnp.sum((img_xy - mic[:2]) ** 2, axis=-1)  # [cap]
-    dist = jnp.sqrt(dxy[:, None] + (z[None, :] - mic[2]) ** 2)  # [cap, V]
-    dist = jnp.where(ok, dist, 1.0)
-    amp = r_h[idx][:, None, :] * r_v[None] / dist[..., None]
-    amp = amp * jnp.exp(-0.5 * layout.air * dist[..., None])
-    amp = jnp.where(ok[..., None], amp, 0.0)
-    pos = jnp.concatenate([jnp.broadcast_to(img_xy[:, None, :], z.shape[:0] + (cfg.cap,)
-                                            + z.shape + (2,)),
-                           jnp.broadcast_to(z[None, :, None], (cfg.cap,) + z.shape + (1,))],
-                          axis=-1)
-    n = ok.size
-    return (pos.reshape(n, 3), order.reshape(n), amp.reshape(n, -1), dist.reshape(n),
-            ok.reshape(n), overflow)
+    r_v_all = r_floor[None] ** nf_all[:, None] * r_ceil[None] ** nc_all[:, None]  # [V, B]
+    out = ([], [], [], [], [])
+    start = 0
+    for k, cap in enumerate(cfg.caps):
+        n_v = 2 * (cfg.order - k) + 1  # vertical images with order <= K - k
+        ix = idx[start : start + cap]
+        ok = jnp.broadcast_to(valid[start : start + cap, None], (cap, n_v))
+        start += cap
+        z, r_v = z_all[:n_v], r_v_all[:n_v]
+        img_xy = imgs[-1][ix]  # [cap, 2]
+        dxy = jnp.sum((img_xy - mic[:2]) ** 2, axis=-1)
+        dist = jnp.sqrt(dxy[:, None] + (z[None, :] - mic[2]) ** 2)  # [cap, n_v]
+        dist = jnp.where(ok, dist, 1.0)
+        amp = r_h[ix][:, None, :] * r_v[None] / dist[..., None]
+        amp = amp * jnp.exp(-0.5 * layout.air * dist[..., None])
+        amp = jnp.where(ok[..., None], amp, 0.0)
+        pos = jnp.concatenate([jnp.broadcast_to(img_xy[:, None, :], (cap, n_v, 2)),
+                               jnp.broadcast_to(z[None, :, None], (cap, n_v, 1))], axis=-1)
+        order = k + nf_all[None, :n_v] + nc_all[None, :n_v] + jnp.zeros((cap, 1), jnp.int32)
+        for lst, v in zip(out, (pos.reshape(-1, 3), order.reshape(-1),
+                                amp.reshape(-1, amp.shape[-1]), dist.reshape(-1),
+                                ok.reshape(-1)), strict=True):
+            lst.append(v)
+    pos, order, amp, dist, ok = (jnp.concatenate(v) for v in out)
+    return pos, order, amp, dist, ok, overflow
 
 
 def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
@@ -341,7 +361,7 @@ def _setting(settings, name):
 
 
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
-           *, fs, settings=None, key=None, cap=None, tail=None, highpass=None):
+           *, fs, settings=None, key=None, caps=None, tail=None, highpass=None):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -358,8 +378,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         diffuse tail, ``air_absorption``, ``rir_max_len_s``); missing fields
         take ``pyroom.DEFAULTS``.
       key: PRNG key of the tail noise (default ``PRNGKey(0)``).
-      cap: slots per (source, mic) for candidate images passing the hit test
-        (default 512; doubled automatically on overflow).
+      caps: slots per horizontal order for candidate images passing the hit
+        test (default: :func:`suggest_caps` from a cheap counting pass).
       tail: override ``settings.ray_tracing``.
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
@@ -388,9 +408,6 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
                             fs=fs, air_absorption=air)
     _check_inside(layout, mic_xyz, "mic_xyz")
     _check_inside(layout, src_xyz, "src_xyz")
-    cap = 512 if cap is None else int(cap)
-    n_cand = len(jax_ism.sequence_table(layout.walls.a.shape[0], order)[1])
-    cap = min(cap, n_cand)
     key = jax.random.PRNGKey(0) if key is None else key
     if highpass is None:
         import pyroomacoustics as pra
@@ -401,21 +418,51 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     dtype = jnp.zeros(()).dtype
     arr = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), layout)
     arr = arr._replace(walls=arr.walls._replace(mask=jnp.asarray(layout.walls.mask)))
-    while True:
-        cfg = make_config(fs=fs, order=order, n_walls=layout.walls.a.shape[0],
-                          n_bands=layout.wall_alpha.shape[1], n_taps=max_taps, cap=cap,
-                          tail=use_tail, highpass=hpf)
-        rirs, t_max, overflow = _jitted(cfg)(arr, jnp.asarray(mic_xyz, dtype),
-                                             jnp.asarray(src_xyz, dtype), key)
-        if not bool(jnp.any(overflow)) or cap >= n_cand:
-            break
-        cap = min(2 * cap, n_cand)
+    mic_j = jnp.asarray(mic_xyz, dtype)
+    src_j = jnp.asarray(src_xyz, dtype)
+    n_walls = layout.walls.a.shape[0]
+    if caps is None:
+        caps = suggest_caps(arr, mic_j, src_j, n_walls=n_walls, order=order)
+    cfg = make_config(fs=fs, order=order, n_walls=n_walls, n_bands=layout.wall_alpha.shape[1],
+                      n_taps=max_taps, caps=caps, tail=use_tail, highpass=hpf)
+    rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
+    if bool(jnp.any(overflow)):
+        raise ValueError(f"caps: {cfg.caps} slots overflowed; pass larger caps")
     if use_tail:
         n = max_taps
     else:
         # pyroomacoustics' ISM length: ceil(t_max fs + 40 + 1) + 1
         n = min(max_taps, int(math.ceil(float(jnp.max(t_max)) * fs + _DELAY + 1)) + 1)
     return np.asarray(rirs[..., :n])
+
+
+@functools.lru_cache(maxsize=16)
+def _count_fn(n_walls: int, order: int):
+    seq, length = jax_ism.sequence_table(n_walls, order)
+
+    def count(walls, mic_xyz, src_xyz):
+        per_mic = jax.vmap(lambda m, s: jax_ism.hit_counts(m[:2], s[:2], walls, seq, length),
+                           in_axes=(0, None))
+        return jnp.max(jax.vmap(lambda s: per_mic(mic_xyz, s))(src_xyz), axis=(0, 1))
+
+    return jax.jit(count)
+
+
+def suggest_caps(layout: Layout, mic_xyz, src_xyz, *, n_walls: int, order: int) -> tuple:
+    """Slots per horizontal order that hold every hit-test survivor (powers of two).
+
+    Args:
+      layout: :class:`Layout` (or stacked layouts: the maximum over them).
+      mic_xyz: ``[M, 3]``; src_xyz: ``[S, 3]`` (or ``[L, S, 3]`` with stacked layouts).
+      n_walls, order: as in :class:`RenderConfig`.
+    """
+    fn = _count_fn(int(n_walls), int(order))
+    if layout.walls.a.ndim == 3:
+        src = jnp.broadcast_to(src_xyz, (layout.walls.a.shape[0],) + src_xyz.shape[-2:])
+        counts = jax.vmap(fn, in_axes=(0, None, 0))(layout.walls, mic_xyz, src).max(axis=0)
+    else:
+        counts = fn(layout.walls, mic_xyz, src_xyz)
+    return tuple(int(2 ** math.ceil(math.log2(max(int(c_), 1)))) for c_ in np.asarray(counts))
 
 
 def _check_inside(layout: Layout, pts, name):

@@ -47,6 +47,8 @@ __all__ = [
     "vertical_table",
     "horizontal_images",
     "hit_test",
+    "order_ranges",
+    "hit_counts",
     "visible_candidates",
 ]
 
@@ -272,41 +274,72 @@ def _blocked(pa, pb, walls: Walls, exclude):
     return jnp.any(cross, axis=-1)
 
 
-def visible_candidates(mic_xy, src_xy, imgs, gen_ok, walls: Walls, seq, length, cap: int):
+def order_ranges(length) -> list[tuple[int, int]]:
+    """``[(start, stop)]`` per horizontal order: candidates of order ``k`` are contiguous."""
+    length = np.asarray(length)
+    return [(int(np.searchsorted(length, k, "left")), int(np.searchsorted(length, k, "right")))
+            for k in range(int(length.max()) + 1)]
+
+
+def hit_counts(mic_xy, src_xy, walls: Walls, seq, length):
+    """Number of candidates of each horizontal order passing the hit test, ``[K + 1]`` int32.
+
+    Cheap (no obstruction test); used to size the ``caps`` of :func:`visible_candidates`.
+    """
+    imgs, gen_ok = horizontal_images(src_xy, walls, seq, length)
+    ok, _ = hit_test(mic_xy, imgs, walls, seq, length, gen_ok)
+    return jnp.stack([jnp.sum(ok[a:b]) for a, b in order_ranges(length)]).astype(jnp.int32)
+
+
+def visible_candidates(mic_xy, src_xy, imgs, gen_ok, walls: Walls, seq, length, caps):
     """Compacted indices of the horizontal candidates visible from one receiver.
 
     Args:
       mic_xy, src_xy: ``[2]`` metres.
       imgs, gen_ok: from :func:`horizontal_images` for ``src_xy``.
       walls, seq, length: as there.
-      cap: number of slots for candidates passing the hit test (static).
+      caps: static slots per horizontal order ``k = 0..K`` for the candidates
+        passing the hit test (an int: the same for every order).
 
     Returns:
-      ``(idx [cap] int32, valid [cap] bool, overflow bool)``: ``seq[idx[valid]]``
-      are the visible sequences; ``overflow`` is set when more than ``cap``
-      candidates passed the hit test (some images may then be missing).
+      ``(idx [N] int32, valid [N] bool, overflow bool)`` with ``N = sum(caps)``,
+      slots grouped by order: ``seq[idx[valid]]`` are the visible sequences;
+      ``overflow`` is set when more candidates of some order passed the hit
+      test than it has slots (images may then be missing).
     """
     ok, hits = hit_test(mic_xy, imgs, walls, seq, length, gen_ok)
-    count = jnp.sum(ok)
-    n_cand = ok.shape[0]
-    # first `cap` passing candidates in index order (top_k compiles far faster than nonzero)
-    rank = jnp.where(ok, n_cand - jnp.arange(n_cand, dtype=jnp.int32), 0)
-    idx = jax.lax.top_k(rank, min(cap, n_cand))[1].astype(jnp.int32)
-    if cap > n_cand:
-        idx = jnp.concatenate([idx, jnp.zeros(cap - n_cand, jnp.int32)])
-    valid = jnp.arange(cap) < count
-    h = hits[:, idx]  # [K + 1, cap, 2]
+    ranges = order_ranges(length)
+    if isinstance(caps, int):
+        caps = (caps,) * len(ranges)
+    idx_parts, valid_parts = [], []
+    overflow = jnp.zeros((), bool)
+    for (a, b), cap in zip(ranges, caps, strict=True):
+        okk = ok[a:b]
+        n_k = b - a
+        count = jnp.sum(okk)
+        # first `cap` passing candidates in index order (top_k compiles far faster than nonzero)
+        rank = jnp.where(okk, n_k - jnp.arange(n_k, dtype=jnp.int32), 0)
+        ix = jax.lax.top_k(rank, min(cap, n_k))[1].astype(jnp.int32) + a
+        if cap > n_k:
+            ix = jnp.concatenate([ix, jnp.full(cap - n_k, a, jnp.int32)])
+        idx_parts.append(ix)
+        valid_parts.append(jnp.arange(cap) < count)
+        overflow = overflow | (count > cap)
+    idx = jnp.concatenate(idx_parts)
+    valid = jnp.concatenate(valid_parts)
+    n_slots = idx.shape[0]
+    h = hits[:, idx]  # [K + 1, N, 2]
     ln = jnp.asarray(length)[idx]
     sq = jnp.asarray(seq)[idx]
     width = seq.shape[1]
-    order = int(length.max()) if len(length) else 0
-    mic = jnp.broadcast_to(mic_xy, (cap, 2))
-    src = jnp.broadcast_to(src_xy, (cap, 2))
-    blocked = jnp.zeros(cap, bool)
+    order = len(ranges) - 1
+    mic = jnp.broadcast_to(mic_xy, (n_slots, 2))
+    src = jnp.broadcast_to(src_xy, (n_slots, 2))
+    blocked = jnp.zeros(n_slots, bool)
     for leg in range(order + 1):
         act = ln >= leg
         start = src if leg == 0 else h[leg]
         end = jnp.where((ln >= leg + 1)[:, None], h[min(leg + 1, width)], mic)
-        excl = jnp.full(cap, -1, jnp.int32) if leg == 0 else sq[:, leg - 1]
+        excl = jnp.full(n_slots, -1, jnp.int32) if leg == 0 else sq[:, leg - 1]
         blocked = blocked | (act & _blocked(start, end, walls, excl))
-    return idx, valid & ~blocked, count > cap
+    return idx, valid & ~blocked, overflow
