@@ -62,7 +62,13 @@ def segment_rooms(free_mask, resolution: float, *, min_area: float = 2.0,
 
     check_positive("obstacle_area", float(obstacle_area), allow_zero=True)
     n_cells = int(np.floor(float(obstacle_area) / (res * res)))
-    clean = remove_small_holes(free, max_size=n_cells) if n_cells > 0 else free
+    if n_cells > 0:
+        try:
+            clean = remove_small_holes(free, max_size=n_cells)
+        except TypeError:  # scikit-image < 0.26
+            clean = remove_small_holes(free, area_threshold=n_cells + 1)
+    else:
+        clean = free
     padded = np.pad(clean, 1, constant_values=False)
     dist = ndimage.distance_transform_edt(padded)[1:-1, 1:-1] * res
     cell_area = res * res
