@@ -29,6 +29,7 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import hashlib
 import json
 import os
 import platform
@@ -143,7 +144,15 @@ def arm_features(arm: ArmSpec, bank, embeddings=None) -> np.ndarray:
             if v.shape[1] != (len(pairs) if pairs is not None else n_mics * (n_mics - 1) // 2):
                 raise ValueError(f"bank feature {f!r}: {v.shape[1]} pairs, expected all pairs "
                                  f"of {n_mics} mics")
-            parts.append(v[:, rows].reshape(len(v), -1))
+            v = v[:, rows]
+            if f == "gccfb" and arm.gccfb_bands is not None:
+                nb = v.shape[2]
+                if not 1 <= arm.gccfb_bands <= nb:
+                    raise ValueError(f"arms '{arm.name}': gccfb_bands = {arm.gccfb_bands}, "
+                                     f"the bank has {nb} mel bands")
+                groups = np.array_split(np.arange(nb), arm.gccfb_bands)
+                v = np.stack([v[:, :, g].mean(2) for g in groups], axis=2)
+            parts.append(v.reshape(len(v), -1))
         elif f == "geometry":
             parts.append(np.asarray(bank.feature("geometry")).reshape(len(bank.room), -1))
     X = np.concatenate([np.asarray(p, np.float32) for p in parts], axis=1)
@@ -185,7 +194,7 @@ def _embeddings(spec: ExperimentSpec, bank, train_idx, *, cache_dir, progress):
                       groups=groups, cache_dir=cache_dir, progress=progress,
                       max_time_s=a.max_time_s)
     pbytes = ae.to_bytes(params)
-    ekey = cache.hash_key("embeddings-v1", cache.hash_key(pbytes), np.asarray(spectra))
+    ekey = cache.hash_key("embeddings-v1", hashlib.sha256(pbytes).hexdigest(), np.asarray(spectra))
     path = cache.entry_path("embeddings", ekey, ".npz", cache_dir)
     if path.exists():
         return cache.load_npz(path)["emb"], {"embeddings": str(path), "cached": True}
@@ -301,7 +310,8 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     t = time.perf_counter()
     feats = _needed_bank_features(spec.arms)
     _say(f"[jaxssl] sample bank ({', '.join(feats)})", progress)
-    bank = build_bank(scene, features=feats, jobs=jobs or spec.jobs, cache_dir=cache_dir)
+    bank = build_bank(scene, features=feats, jobs=jobs or spec.jobs, cache_dir=cache_dir,
+                      progress=progress)
     timings["bank_s"] = time.perf_counter() - t
     n_samples = int(len(bank.room))
     rooms = np.asarray(bank.room, np.int32)

@@ -25,7 +25,7 @@ LEARNERS = ("haram", "mlp", "random", "frequency")
 FIGURE_GROUPS = ("mics", "models", "boxplot", "keyframes")
 _TOP = {"name", "description", "scene", "scene_overrides", "orderings", "seed", "out",
         "n_stream", "detector", "autoencoder", "stats", "bank", "keyframes", "arms"}
-_ARM = {"name", "features", "mics", "learner", "params", "groups"}
+_ARM = {"name", "features", "mics", "learner", "params", "groups", "gccfb_bands"}
 _AE = {"policy", "n_train", "config", "steps", "batch_size", "lr", "seed", "val_fraction",
        "patience", "eval_every", "freq_cutoff_hz", "max_time_s"}
 _STATS = {"level", "n_boot", "block", "seed"}
@@ -60,6 +60,9 @@ class ArmSpec:
       params: learner hyper-parameters (``jaxssl.learn`` keyword arguments;
         ``seed`` seeds the MLP's / random ranker's key).
       groups: figure groups this arm appears in (``FIGURE_GROUPS``).
+      gccfb_bands: GCCFB mel bands after pooling the bank's bands into this many
+        equal groups (mean); ``None`` = all. The original pipeline used a 2-band
+        filterbank (``n_mels=2``), which also keeps HARAM's input small.
     """
 
     name: str
@@ -68,6 +71,7 @@ class ArmSpec:
     learner: str
     params: tuple[tuple[str, object], ...]
     groups: tuple[str, ...]
+    gccfb_bands: int | None = None
 
     @property
     def param_dict(self) -> dict:
@@ -136,7 +140,8 @@ class ExperimentSpec:
             "stats": dataclasses.asdict(self.stats), "bank": {"jobs": self.jobs},
             "keyframes": self.keyframes,
             "arms": [{"name": a.name, "features": list(a.features), "mics": a.mics,
-                      "learner": a.learner, "params": a.param_dict, "groups": list(a.groups)}
+                      "learner": a.learner, "params": a.param_dict, "groups": list(a.groups),
+                      "gccfb_bands": a.gccfb_bands}
                      for a in self.arms],
         }
 
@@ -214,7 +219,9 @@ def _arm(ctx, a, i, seen):
         raise ctx.err(p + "groups", f"expected a list of {', '.join(FIGURE_GROUPS)}")
     for g in groups:
         ctx.str(g, p + "groups", FIGURE_GROUPS)
-    return ArmSpec(name, tuple(feats), mics, learner, tuple(sorted(params.items())), tuple(groups))
+    bands = ctx.int(a.get("gccfb_bands"), p + "gccfb_bands", lo=1, allow_none=True)
+    return ArmSpec(name, tuple(feats), mics, learner, tuple(sorted(params.items())), tuple(groups),
+                   bands)
 
 
 def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:

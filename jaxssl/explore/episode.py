@@ -269,8 +269,13 @@ def _batched(learner, n_order_axes: int, stacked: bool):
 def state_bytes(learner, dim: int, n_rooms: int) -> int:
     """Bytes of one learner state (``learner.init(dim, n_rooms)``), without allocating it."""
     shapes = jax.eval_shape(lambda: learner.init(dim, n_rooms))
-    return int(sum(np.prod(s.shape) * np.dtype(s.dtype).itemsize
-                   for s in jax.tree_util.tree_leaves(shapes)))
+
+    def nbytes(s):
+        if jnp.issubdtype(s.dtype, jax.dtypes.prng_key):
+            return int(np.prod(s.shape)) * 8  # a threefry key: 2 x uint32
+        return int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize
+
+    return int(sum(nbytes(s) for s in jax.tree_util.tree_leaves(shapes)))
 
 
 def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),

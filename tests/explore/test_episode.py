@@ -61,27 +61,37 @@ def test_identical_room_bank_toy_learner(nearest_learner):
     assert np.all(np.asarray(tr.wrong_visits)[seen] == 0)
 
 
-def _random_learner_check(learner, n_orderings=10_000):
-    X, rooms = _bank()  # 30 samples, 3 rooms
+def _random_episodes(learner, X, rooms, n_orderings=10_000):
     orders = _orders(n_orderings, len(rooms), seed=3)
-    tr = run_episodes(jax.random.key(7), learner, X, rooms, orders, TRAVEL3)
-    blocks = wrong_visits_per_block(tr, 10)  # [O, 3]
-    ci = normal_ci(blocks.mean(1), level=0.999)
+    tr = run_episodes(jax.random.key(0), learner, X, rooms, orders, TRAVEL3)
+    return wrong_visits_per_block(tr, 10), np.asarray(tr.hit_visit)
+
+
+def test_flat_scores_rank_randomly(constant_learner):
+    # Flat scores: the episode's per-ordering, per-step random tie-breaking is the random guess.
+    X, rooms = _bank()  # 30 samples, 3 rooms
+    blocks, hv = _random_episodes(constant_learner, X, rooms)  # blocks [O, 3]
+    ci = normal_ci(blocks.mean(1))
     assert ci.low <= 10.0 <= ci.high, (ci.low, ci.high)
-    assert abs(float(blocks.mean()) - 10.0) < 0.15
-    second = np.mean(np.asarray(tr.hit_visit) <= 2)
-    assert abs(second - 2 / 3) < 0.01
-    first = np.mean(np.asarray(tr.hit_visit) == 1)
-    assert abs(first - 1 / 3) < 0.01
+    assert abs(np.mean(hv <= 2) - 2 / 3) < 0.005
+    assert abs(np.mean(hv == 1) - 1 / 3) < 0.005
 
 
 def test_random_learner_10k_orderings_expectations():
     learn = pytest.importorskip("jaxssl.learn")
-    _random_learner_check(learn.random_ranking(jax.random.key(5)))
-
-
-def test_flat_scores_rank_randomly(constant_learner):
-    _random_learner_check(constant_learner)
+    # jaxssl.learn.random_ranking draws from (key, update count, sample bits): orderings share
+    # those draws, so its 10,000-ordering mean carries the noise of ~n_samples * n_steps
+    # independent rankings (sd ~0.3 per 10 here) on top of the orderings' CI; distinct
+    # samples are needed (identical samples would share one ranking per step).
+    X, rooms = _bank()
+    X = np.clip(X + np.random.default_rng(0).uniform(-0.05, 0.05, X.shape), 0, 1)
+    blocks, hv = _random_episodes(learn.random_ranking(jax.random.key(5)), X.astype(np.float32),
+                                  rooms)
+    ci = normal_ci(blocks.mean(1))
+    shared = 10 * 0.8165 / np.sqrt(X.shape[0] * X.shape[0])  # sd from the shared draws
+    assert ci.low - 3 * shared <= 10.0 <= ci.high + 3 * shared, (ci.low, ci.high)
+    assert abs(np.mean(hv <= 2) - 2 / 3) < 0.02
+    assert abs(np.mean(hv == 1) - 1 / 3) < 0.02
 
 
 def test_ranking_random_before_first_update(biased_learner):
