@@ -40,6 +40,7 @@ and seed ⇒ bit-identical bank.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -242,27 +243,36 @@ def _speech_files(scene):
     return [(f.name, f.stat().st_size) for f in sorted(d.glob("*.wav"))]
 
 
-def _compute_features(cuts, features, scene, mic_xyz, params, progress):
+@functools.lru_cache(maxsize=16)
+def _feature_fns(features, fs, n_mics, max_lag, gccfb_items):
+    """Jitted per-chunk feature functions (cached so repeated banks compile once)."""
     import jax
     import jax.numpy as jnp
-    from tqdm.auto import tqdm
 
     from jaxssl import arrays, doa
     from jaxssl.signal import log_spectrum
 
-    fs = int(scene.fs)
-    n, m = cuts.shape[0], cuts.shape[1]
-    pairs = arrays.mic_pairs(m)
-    out = {}
+    pairs = arrays.mic_pairs(n_mics)
+    g = dict(gccfb_items)
     fns = {}
     if "spectrum" in features:
         fns["spectrum"] = jax.jit(lambda x: jnp.round(log_spectrum(x, fs=fs) * 255.0))
-    if "gcc" in features and m > 1:
-        fns["gcc"] = jax.jit(jax.vmap(lambda x: doa.gcc_features(x, pairs,
-                                                                  max_lag=params["max_lag"])))
-    if "gccfb" in features and m > 1:
-        g = params["gccfb"]
+    if "gcc" in features and n_mics > 1:
+        fns["gcc"] = jax.jit(jax.vmap(lambda x: doa.gcc_features(x, pairs, max_lag=max_lag)))
+    if "gccfb" in features and n_mics > 1:
         fns["gccfb"] = jax.jit(jax.vmap(lambda x: doa.gccfb(x, pairs, fs=fs, **g)))
+    return fns
+
+
+def _compute_features(cuts, features, scene, mic_xyz, params, progress):
+    import jax.numpy as jnp
+    from tqdm.auto import tqdm
+
+    fs = int(scene.fs)
+    n, m = cuts.shape[0], cuts.shape[1]
+    out = {}
+    fns = _feature_fns(tuple(features), fs, m, params["max_lag"],
+                       tuple(sorted(params["gccfb"].items())))
     dtypes = {"spectrum": np.uint8, "gcc": np.float32, "gccfb": np.float16}
     parts = {k: [] for k in fns}
     bar = tqdm(total=n, desc="features", unit="sample", disable=not progress, leave=False)

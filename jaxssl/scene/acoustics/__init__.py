@@ -36,8 +36,8 @@ def _dispatch_jax(corners, height, wall_materials, floor_material, ceiling_mater
     """Call ``jax_backend.render`` with ``render_polygon``'s arguments (clear error if absent)."""
     try:
         from jaxssl.scene.acoustics import jax_backend
-    except ModuleNotFoundError as e:
-        if e.name in ("jaxssl.scene.acoustics.jax_backend",):
+    except ImportError as e:
+        if e.name in ("jaxssl.scene.acoustics.jax_backend", None):
             raise ValueError(
                 "backend: 'jax' needs jaxssl.scene.acoustics.jax_backend, which is not "
                 "installed in this build; use backend='pyroomacoustics'"

@@ -1,0 +1,84 @@
+"""``jaxssl build-bank SCENE.toml [--features ...] [--jobs N] [--layouts N] [--backend B]
+[--cache-dir DIR]``: build (or find in the cache) a scene's SampleBank and say where it is.
+
+A random-home settings file (``scenes/random_homes.toml``, with a ``[generator]`` table)
+builds ``--layouts`` banks, layouts ``0 .. N-1`` (default: the file's ``n_layouts``).
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+
+__all__ = ["register", "main"]
+
+
+def register(subparsers):
+    p = subparsers.add_parser(
+        "build-bank", help="render a scene's recordings and features into a cached SampleBank",
+        description=__doc__.split("\n\n")[0].replace("``", ""),
+    )
+    p.add_argument("scene", help="scene TOML (or a random-home settings TOML)")
+    p.add_argument("--features", default="spectrum,gcc,gccfb,geometry",
+                   help="comma-separated subset of spectrum,gcc,gccfb,geometry (default: all)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="RIR worker processes (default: all cores)")
+    p.add_argument("--layouts", type=int, default=None,
+                   help="number of random layouts (random-home settings files only)")
+    p.add_argument("--backend", choices=("pyroomacoustics", "jax"), default=None,
+                   help="acoustic backend (default: the scene's acoustics.backend)")
+    p.add_argument("--cache-dir", default=None,
+                   help="cache directory (default: $JAXSSL_CACHE, else ~/.cache/jaxssl)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=main)
+
+
+def _scenes(path: Path, layouts):
+    from jaxssl.scene import load_scene
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: scene file not found")
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{path}: invalid TOML: {e}") from None
+    if "generator" in raw:
+        from jaxssl.scene.random_homes import load_random_homes, random_home
+
+        settings = load_random_homes(path)
+        n = int(getattr(settings, "n_layouts", 1)) if layouts is None else int(layouts)
+        if n < 1:
+            raise ValueError(f"--layouts: must be >= 1, got {n}")
+        return (random_home(settings, i) for i in range(n)), n
+    if layouts not in (None, 1):
+        raise ValueError(f"--layouts: {path} is a fixed scene, not random-home settings")
+    return iter([load_scene(path)]), 1
+
+
+def _mb(n_bytes):
+    return f"{n_bytes / 2**20:.1f} MiB"
+
+
+def main(args) -> int:
+    from jaxssl.data.bank import _check_features, build_bank
+
+    features = _check_features(args.features)
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError(f"--jobs: must be >= 1, got {args.jobs}")
+    scenes, n = _scenes(Path(args.scene), args.layouts)
+    total = 0
+    for i, scene in enumerate(scenes):
+        bank = build_bank(scene, features, jobs=args.jobs, cache_dir=args.cache_dir,
+                          backend=args.backend, progress=not args.quiet)
+        size = os.path.getsize(bank.meta["path"])
+        total += size
+        shapes = ", ".join(f"{k} {tuple(v.shape)} {v.dtype}" for k, v in bank.features.items())
+        hit = " (cached)" if bank.meta.get("cache_hit") else ""
+        prefix = f"[{i + 1}/{n}] " if n > 1 else ""
+        print(f"{prefix}{scene.name}: {bank.n_samples} samples, {len(bank.room_names)} rooms, "
+              f"{bank.meta['n_dropped']} dropped; {shapes}")
+        print(f"{prefix}bank: {bank.meta['path']} ({_mb(size)}){hit}")
+    if n > 1:
+        print(f"{n} banks, {_mb(total)} in all")
+    return 0
