@@ -90,8 +90,9 @@ def load_ros_map(yaml_path) -> Occupancy:
     if not image.is_file():
         raise FileNotFoundError(f"{yaml_path}: key 'image': map image {image} not found")
     mode = meta.get("mode", "trinary")
-    if mode not in ("trinary", "scale", "raw"):
-        raise ValueError(f"{yaml_path}: key 'mode': expected trinary/scale/raw, got {mode!r}")
+    if mode not in ("trinary", "scale"):
+        raise ValueError(f"{yaml_path}: key 'mode': expected 'trinary' or 'scale' (raw maps are "
+                         f"not supported), got {mode!r}")
     if image.suffix.lower() in (".pgm", ".pnm"):
         img = read_pgm(image)
     else:
@@ -103,14 +104,10 @@ def load_ros_map(yaml_path) -> Occupancy:
     img = np.asarray(img, dtype=np.float64)
     maxval = 255.0 if img.max() <= 255 else 65535.0
     negate = int(meta.get("negate", 0))
-    if mode == "raw":
-        occ = img
-        occupied = occ >= 65 if maxval == 255.0 else occ > 0.65 * maxval
-        free = (occ >= 0) & (occ < 20)
-    else:
-        p = img / maxval if negate else (maxval - img) / maxval
-        occupied = p > float(meta.get("occupied_thresh", 0.65))
-        free = p < float(meta.get("free_thresh", 0.196))
+    # trinary and scale modes classify free/occupied cells with the same thresholds
+    p = img / maxval if negate else (maxval - img) / maxval
+    occupied = p > float(meta.get("occupied_thresh", 0.65))
+    free = p < float(meta.get("free_thresh", 0.196))
     origin = meta["origin"]
     if not isinstance(origin, (list, tuple)) or len(origin) < 2:
         raise ValueError(f"{yaml_path}: key 'origin': expected [x, y, yaw], got {origin!r}")
