@@ -125,5 +125,5 @@ def plot_scene(scene, ax=None, *, paths=None, show_acoustic: bool = True,
     ax.set_ylabel("y (m)")
     ax.set_title(scene.name)
     if legend:
-        ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
+        ax.legend(loc="best", fontsize=7, framealpha=0.8)
     return ax
