@@ -49,15 +49,10 @@ def test_travel_distances_hand_computed(test_home):
     np.testing.assert_array_equal(np.diag(dist), 0.0)
 
 
-def test_travel_bounded_by_grid_dijkstra(test_home):
-    """Taut lengths lie between the straight-line distance and the 8-connected Dijkstra
-    length of an independent scipy.sparse.csgraph graph."""
+def _grid_graph(occ):
+    """Independent reference: the 8-connected free-cell graph as a scipy sparse matrix."""
     from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
 
-    occ = test_home.plan.occupancy
-    pts = np.concatenate([np.asarray(test_home.station)[None, :2], test_home.viewpoints[:, :2]])
-    ours = travel_distances(occ, pts)
     h, w = occ.shape
     idx = np.arange(h * w).reshape(h, w)
     ys, xs = np.nonzero(occ.free)
@@ -71,6 +66,18 @@ def test_travel_bounded_by_grid_dijkstra(test_home):
         vals.append(np.full(ok.sum(), math.hypot(dy, dx) * occ.resolution))
     g = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                    shape=(h * w, h * w)).tocsr()
+    return g, idx
+
+
+def test_travel_bounded_by_grid_dijkstra(test_home):
+    """Taut lengths lie between the straight-line distance and the 8-connected Dijkstra
+    length of an independent scipy.sparse.csgraph graph."""
+    from scipy.sparse.csgraph import dijkstra
+
+    occ = test_home.plan.occupancy
+    pts = np.concatenate([np.asarray(test_home.station)[None, :2], test_home.viewpoints[:, :2]])
+    ours = travel_distances(occ, pts)
+    g, idx = _grid_graph(occ)
     cells = occ.cell_of(pts)
     ref = dijkstra(g, directed=False, indices=idx[cells[:, 0], cells[:, 1]])
     ref = ref[:, idx[cells[:, 0], cells[:, 1]]]
@@ -78,6 +85,28 @@ def test_travel_bounded_by_grid_dijkstra(test_home):
     assert np.all(ours <= ref + 2 * occ.resolution)
     assert np.all(ours >= euclid - 1e-9)
     np.testing.assert_allclose(test_home.travel, ours)
+
+
+def test_geodesic_distance_matches_csgraph(test_home):
+    """The geodesic map behind the geometry feature equals scipy's Dijkstra exactly."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from jaxssl.scene import geodesic_distance
+
+    occ = test_home.plan.occupancy
+    xy = test_home.station[:2]
+    ours = geodesic_distance(occ, xy)
+    g, idx = _grid_graph(occ)
+    c = occ.cell_of(xy)
+    ref = dijkstra(g, directed=False, indices=idx[c[0], c[1]]).reshape(occ.shape)
+    ref = np.where(occ.free, ref, np.inf)
+    np.testing.assert_allclose(ours, ref, rtol=1e-12)
+    # and the feature's diffusion map is exp(-d / 1.45) of it, cropped to the map
+    _, m = geometry_feature(occ, xy, return_map=True)
+    sy, sx = np.nonzero(occ.known_mask())
+    crop = ref[sy.min():sy.max() + 1, sx.min():sx.max() + 1]
+    np.testing.assert_allclose(m, np.where(np.isfinite(crop), np.exp(-crop / 1.45), 0.0),
+                               rtol=1e-12)
 
 
 def test_unreachable_is_inf_and_bad_waypoint():
