@@ -102,3 +102,20 @@ def test_segmentation_validation():
     with pytest.raises(ValueError, match="max_area"):
         segment_rooms(np.ones((5, 5), bool), 0.05, min_area=3.0, max_area=1.0)
     assert segment_rooms(np.zeros((5, 5), bool), 0.05).max() == 0
+
+
+def test_pillars_ignored_small_alcove_absorbed():
+    res = 0.1
+    free = np.zeros((60, 100), dtype=bool)
+    free[5:55, 5:45] = True     # room A, 5 x 4 m
+    free[5:55, 55:95] = True    # room B
+    free[28:36, 45:55] = True   # 0.8 m door passage
+    free[20:60:10, 15:45:10] = False  # single-cell pillars in room A
+    lab = segment_rooms(free, res, min_area=4.0, thresholds=(0.1, 2.0, 0.1))
+    assert lab.max() == 2
+    assert lab[40, 10] == lab[10, 40] != lab[40, 90]
+    assert (lab[free] > 0).all()
+    # a 0.6 m^2 alcove is too small to seed a room: it is grown into room B
+    free[55:58, 70:72] = True
+    lab = segment_rooms(free, res, min_area=4.0, thresholds=(0.1, 2.0, 0.1))
+    assert lab.max() == 2 and lab[57, 71] == lab[40, 90]
