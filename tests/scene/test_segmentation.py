@@ -115,7 +115,7 @@ def test_pillars_ignored_small_alcove_absorbed():
     assert lab.max() == 2
     assert lab[40, 10] == lab[10, 40] != lab[40, 90]
     assert (lab[free] > 0).all()
-    # a 0.6 m^2 alcove is too small to seed a room: it is grown into room B
+    # a 0.06 m^2 alcove is too small to seed a room: it is grown into room B
     free[55:58, 70:72] = True
     lab = segment_rooms(free, res, min_area=4.0, thresholds=(0.1, 2.0, 0.1))
     assert lab.max() == 2 and lab[57, 71] == lab[40, 90]
