@@ -6,6 +6,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxssl.doa import _validate as v
 from jaxssl.doa.steering import _steering
@@ -41,6 +42,11 @@ def _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c):
             jnp.asarray(azimuths, dt), num_src, jnp.asarray(freq_bins, jnp.int32), c)
 
 
+def _cov(Xk):
+    """``Σ_t x_t x_t^H`` per bin, ``[K, M, M]``, from ``Xk [M, K, T]``."""
+    return jnp.einsum("mkt,nkt->kmn", Xk, jnp.conj(Xk))
+
+
 def _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c):
     dt = mic_xyz.dtype
     freqs = freq_bins.astype(dt) * (fs / nfft)
@@ -51,14 +57,24 @@ def _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c):
 def _music(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, num_src, c, normalize):
     Xk = X[:, freq_bins, :]  # [M, K, T]
     n_frames = Xk.shape[-1]
-    R = jnp.einsum("mkt,nkt->kmn", Xk, jnp.conj(Xk)) / n_frames  # [K, M, M]
+    R = _cov(Xk) / n_frames  # [K, M, M] time-averaged covariance
     _, vecs = jnp.linalg.eigh(R)  # ascending eigenvalues
-    En = vecs[..., : Xk.shape[0] - num_src]  # noise subspace [K, M, M - Ns]
     a = _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c)  # [A, K, M]
-    # a^H (I - Es Es^H) a = ||En^H a||^2 (no cancellation near the peak)
-    proj = jnp.einsum("akm,kmn->akn", jnp.conj(a), En)
-    den = jnp.sum(proj.real**2 + proj.imag**2, axis=-1)  # [A, K]
-    P = 1.0 / jnp.maximum(den, jnp.finfo(den.dtype).tiny)
+    n_mics = Xk.shape[0]
+    if num_src <= n_mics - num_src:
+        # a^H (I - Es Es^H) a = ||a||^2 - ||Es^H a||^2 through the smaller signal
+        # subspace, as pyroomacoustics does. In float32 this cancels at a very
+        # sharp peak (relative error ~ M·eps / den there); x64 is exact.
+        Es = vecs[..., n_mics - num_src:]  # [K, M, Ns]
+        coef = jnp.einsum("akm,kmn->akn", jnp.conj(a), Es)
+        norm2 = jnp.sum(a.real**2 + a.imag**2, axis=-1)  # ||a||^2 (= M up to rounding)
+        den = norm2 - jnp.sum(coef.real**2 + coef.imag**2, axis=-1)  # [A, K]
+    else:
+        En = vecs[..., : n_mics - num_src]  # noise subspace [K, M, M - Ns]
+        r = jnp.einsum("akm,kmn->akn", jnp.conj(a), En)
+        den = jnp.sum(r.real**2 + r.imag**2, axis=-1)
+    # rounding can leave a (near-)zero or negative denominator at an exact match
+    P = 1.0 / jnp.maximum(den, n_mics * jnp.finfo(den.dtype).eps)
     if normalize:
         P = P / jnp.max(P, axis=0, keepdims=True)
     return jnp.mean(P, axis=1)
@@ -126,14 +142,17 @@ def _srp(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, c):
     n_bins = Xk.shape[1]
     mag = jnp.abs(Xk)
     pX = Xk / jnp.maximum(mag, _PRA_TOL)  # PHAT (pyroomacoustics: |X| < tol -> tol)
-    CC = jnp.einsum("mkt,nkt->kmn", pX, jnp.conj(pX))  # [K, M, M], summed over frames
+    CC = _cov(pX)  # [K, M, M], summed over frames
+    iu, ju = np.triu_indices(n_mics, k=1)
+    cc = CC[:, iu, ju]  # [K, P] the pairs i < j
     a = _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c)  # [A, K, M]
-    quad = jnp.einsum("akm,kmn,akn->a", jnp.conj(a), CC, a).real  # Σ_k a^H CC a
-    # pyroomacoustics keeps only the off-diagonal terms and adds T·M·K instead of
-    # the diagonal (= T·M·K exactly unless a bin is below tol): cost stays >= 0.
-    diag = jnp.trace(CC, axis1=1, axis2=2).real.sum()
+    pair_phase = jnp.conj(a[..., iu]) * a[..., ju]  # [A, K, P] = e^{jω(τ_j - τ_i)}
+    # Σ_k Σ_{i<j} Re(C_ij conj(a_i) a_j) as one real matrix product over (k, pair)
+    s = (pair_phase.real.reshape(len(azimuths), -1) @ cc.real.reshape(-1)
+         - pair_phase.imag.reshape(len(azimuths), -1) @ cc.imag.reshape(-1))
     n_pairs = n_mics * (n_mics - 1) / 2
-    return (quad - diag + n_frames * n_mics * n_bins) / (n_frames * n_bins * n_pairs)
+    # pyroomacoustics adds the constant T·M·K (the diagonal of unit-modulus PHAT terms)
+    return (2.0 * s + n_frames * n_mics * n_bins) / (n_frames * n_bins * n_pairs)
 
 
 def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
