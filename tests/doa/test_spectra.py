@@ -120,9 +120,13 @@ def test_jit_vmap_invariance(scenario):
         batched = jax.jit(jax.vmap(g))(Xs)
         for i in range(3):
             one = np.asarray(g(Xs[i]))
-            np.testing.assert_allclose(np.asarray(batched[i]), one, rtol=5e-3)
+            b = np.asarray(batched[i])
+            np.testing.assert_allclose(b, one, rtol=5e-3)
+            # away from the peak: 1e-4 of the spectrum's range (SRP's troughs are
+            # themselves a cancellation, 2·Σ Re(...) + T·M·K ≈ 0)
             off_peak = one < 1e-3 * one.max()
-            np.testing.assert_allclose(np.asarray(batched[i])[off_peak], one[off_peak], rtol=1e-4)
+            np.testing.assert_allclose(b[off_peak], one[off_peak], rtol=1e-4,
+                                       atol=1e-4 * (one.max() - one.min()))
             assert int(np.argmax(batched[i])) == int(np.argmax(one))
     gs = jax.vmap(lambda az: doa.steering(mic, az, BINS * FS / NFFT))(np.stack([GRID, -GRID]))
     np.testing.assert_allclose(np.asarray(gs[1]),
