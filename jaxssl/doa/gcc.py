@@ -132,7 +132,12 @@ def pair_azimuth(tau, d, c=343.0):
     tau = jnp.asarray(tau)
     if not jnp.issubdtype(tau.dtype, jnp.floating):
         tau = tau.astype(jnp.asarray(0.0).dtype)
-    return jnp.arcsin(jnp.clip(c * tau / jnp.asarray(d, tau.dtype), -1.0, 1.0))
+    return _pair_azimuth(tau, jnp.asarray(d, tau.dtype), c=c)
+
+
+@partial(jax.jit, static_argnames=("c",))
+def _pair_azimuth(tau, d, *, c):
+    return jnp.arcsin(jnp.clip(c * tau / d, -1.0, 1.0))
 
 
 def _minmax(r, axis=-1):

@@ -112,12 +112,14 @@ def test_jit_vmap_invariance():
 
 
 def test_silence_gives_zeros_not_nan():
-    z = np.zeros(64, np.float32)
-    r = np.asarray(doa.gcc_phat(z, z, max_lag=5))
-    assert np.array_equal(r, np.zeros(11))
-    assert float(doa.tdoa(z, z, fs=16000.0, max_lag=5)) == pytest.approx(-5 / 16000.0)
-    f = np.asarray(doa.gcc_features(np.zeros((3, 64)), np.array([[0, 1], [1, 2]]), max_lag=5))
-    assert np.array_equal(f, np.zeros((2, 11)))
+    # shapes as in test_jit_vmap_invariance (compiled once)
+    z = np.zeros(128, np.float32)
+    r = np.asarray(doa.gcc_phat(z, z, max_lag=9, interp=2))
+    assert np.array_equal(r, np.zeros(37))
+    assert float(doa.tdoa(z, z, fs=16000.0, max_lag=9)) == pytest.approx(-9 / 16000.0)
+    f = np.asarray(doa.gcc_features(np.zeros((2, 128), np.float32), np.array([[0, 1]]),
+                                    max_lag=9))
+    assert np.array_equal(f, np.zeros((1, 19)))
 
 
 def test_nan_input_inside_jit_propagates():
