@@ -1,0 +1,25 @@
+"""The spectrum auto-encoder (flax + optax): 255 x 255 log spectra -> 256-d embeddings in [0, 1]."""
+
+from jaxssl.nn import autoencoder
+from jaxssl.nn.autoencoder import (
+    CONFIGS,
+    AEConfig,
+    AEParams,
+    decode,
+    encode,
+    freq_weights,
+    init,
+    load,
+    macs,
+    param_count,
+    reconstruct,
+    save,
+    select_training,
+    spectra_of,
+    train,
+    weighted_loss,
+)
+
+__all__ = ["autoencoder", "AEConfig", "AEParams", "CONFIGS", "init", "train", "encode", "decode",
+           "reconstruct", "freq_weights", "weighted_loss", "macs", "param_count", "save", "load",
+           "select_training", "spectra_of"]
