@@ -586,7 +586,7 @@ def _train_loop(cfg, data, train_idx, val_idx, weights, k_init, k_batch, *, lr, 
     chunk = 8
     log, best, best_val, bad = [], None, np.inf, 0
     run_loss, run_n, t0 = 0.0, 0, time.perf_counter()
-    stopped_at = steps
+    stopped_at, compile_s = steps, 0.0
     bar = tqdm(total=steps, desc=f"autoencoder[{cfg.name}]", disable=not progress, leave=False)
     perm = None
     for i in range(steps):
@@ -598,6 +598,8 @@ def _train_loop(cfg, data, train_idx, val_idx, weights, k_init, k_batch, *, lr, 
         params, stats, opt_state, loss = step_fn(params, stats, opt_state, dev_data, idx)
         run_loss += float(loss)
         run_n += 1
+        if i == 0:  # the clock (and the time budget) starts after the first step's compile
+            compile_s, t0 = time.perf_counter() - t0, time.perf_counter()
         bar.update(1)
         timed_out = max_time_s is not None and time.perf_counter() - t0 > max_time_s
         if (i + 1) % eval_every == 0 or i + 1 == steps or timed_out:
@@ -619,7 +621,7 @@ def _train_loop(cfg, data, train_idx, val_idx, weights, k_init, k_batch, *, lr, 
                 break
     bar.close()
     summary = {"best_val_loss": float(best_val), "stopped_at_step": int(stopped_at),
-               "train_time_s": time.perf_counter() - t0,
+               "train_time_s": time.perf_counter() - t0, "compile_s": compile_s,
                "best_step": int(next((r[0] for r in log if r[2] == best_val), stopped_at))}
     return params, best, log, summary
 

@@ -106,15 +106,15 @@ def test_macs_by_hand_and_ratio():
     assert mt["total"] / mc["total"] >= 20 and mt["encoder"] / mc["encoder"] >= 20
 
 
-def test_macs_agree_with_xla_cost_analysis():
-    # XLA counts 2 flops per multiply-accumulate of a convolution (+ small BN/activation terms).
-    p = ae.init(jax.random.key(0), "compact")
-    lowered = jax.jit(lambda p, x: ae._encode_flat(p, x)).lower(
-        p, jax.ShapeDtypeStruct((1, 255, 255), jnp.float32))
-    ca = lowered.compile().cost_analysis()
+@pytest.mark.parametrize("name", ["compact", "thesis"])
+def test_macs_agree_with_xla_cost_analysis(name):
+    # XLA's HLO cost analysis (no compile) counts 2 flops per multiply-accumulate of a
+    # convolution, plus small BatchNorm/activation terms.
+    p = jax.eval_shape(lambda: ae.init(jax.random.key(0), name))
+    ca = ae._encode_flat.lower(p, jax.ShapeDtypeStruct((1, 255, 255), jnp.float32)).cost_analysis()
     ca = ca[0] if isinstance(ca, (list, tuple)) else ca
-    flops = ca["flops"]
-    assert 2 * ae.macs("compact")["encoder"] <= flops <= 1.1 * 2 * ae.macs("compact")["encoder"]
+    two_macs = 2 * ae.macs(name)["encoder"]
+    assert two_macs <= ca["flops"] <= 1.1 * two_macs
 
 
 # ------------------------------------------------------------------ loss weights
@@ -186,7 +186,7 @@ def test_same_key_bit_identical(trained):
 
 
 def test_cache_hit_reuses_checkpoint(tmp_cache, monkeypatch):
-    x = _toy_spectra(3, 8)
+    x = _toy_spectra(0, 24)  # the fixture's shape: the jitted step is reused, no compile
     kw = dict(config=TINY, lr=1e-2, steps=4, eval_every=2, val_fraction=0.25, progress=False)
     p1 = ae.train(jax.random.key(5), x, **kw)
     files = sorted(f.name for f in (tmp_cache / "autoencoder").iterdir())
@@ -204,7 +204,7 @@ def test_cache_hit_reuses_checkpoint(tmp_cache, monkeypatch):
     for a, b in zip(jax.tree_util.tree_leaves(p1), jax.tree_util.tree_leaves(p2), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(AssertionError, match="retrained"):  # other data -> other key -> trains
-        ae.train(jax.random.key(5), x[:7], **kw)
+        ae.train(jax.random.key(5), x[::-1], **kw)
 
 
 # ------------------------------------------------------------------ encode
