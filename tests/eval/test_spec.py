@@ -1,0 +1,77 @@
+"""Experiment specs: the built-in specs load; bad specs fail with file, key and reason."""
+
+from pathlib import Path
+
+import pytest
+
+from jaxssl.cli import main
+from jaxssl.eval import SpecError, load_spec, spec_from_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = Path(__file__).with_name("data") / "tiny.toml"
+
+
+def test_thesis_spec_arms():
+    s = load_spec(ROOT / "evals" / "thesis.toml")
+    names = [a.name for a in s.arms]
+    assert names == ["HARAM+AE 16 mics", "HARAM+AE 8 mics", "HARAM+AE 4 mics",
+                     "HARAM+AE 2 mics", "HARAM+GCC", "HARAM+GCCFB", "MLP+AE", "random"]
+    assert [a.mics for a in s.arms[:4]] == [16, 8, 4, 2]
+    assert s.orderings == 100 and s.n_stream == 120 and s.autoencoder.n_train == 35
+    assert s.arms[0].param_dict == {"vigilance": 0.965, "threshold": 0.02}
+    assert s.arms[5].param_dict["vigilance"] == 0.999
+    assert s.scene.name == "thesis_lab.toml" and s.scene.is_file()
+    r = s.resolved()
+    assert r["arms"][6]["learner"] == "mlp" and r["detector"] == {"p_detect": 1.0, "p_false": 0.0}
+
+
+def _base():
+    return {"scene": str(ROOT / "scenes" / "test_home.toml"),
+            "arms": [{"name": "a", "features": ["gcc"], "learner": "haram"}]}
+
+
+@pytest.mark.parametrize("patch, key", [
+    ({"orderngs": 3}, "orderngs: unknown key"),
+    ({"orderings": 0}, "orderings: expected an integer >= 1"),
+    ({"scene": "nope.toml"}, "scene: scene file not found"),
+    ({"detector": {"p_detect": 1.5}}, "detector.p_detect: expected a number <= 1"),
+    ({"arms": []}, "arms: expected at least one"),
+    ({"arms": [{"name": "a", "features": ["mfcc"], "learner": "haram"}]}, "arms[0].features"),
+    ({"arms": [{"name": "a", "features": ["gcc"], "learner": "svm"}]}, "arms[0].learner"),
+    ({"arms": [{"name": "a", "features": ["gcc"], "learner": "haram",
+                "params": {"vigilence": 0.9}}]}, "arms[0].params.vigilence: unknown key"),
+    ({"arms": [{"name": "a", "features": ["gcc"], "learner": "haram", "mics": "16"}]},
+     "arms[0].mics: expected an integer"),
+    ({"arms": [{"name": "a", "features": ["gcc"], "learner": "haram"},
+               {"name": "a", "features": ["ae"], "learner": "mlp"}]}, "arms[1].name: duplicate"),
+    ({"autoencoder": {"policy": "magic"}}, "autoencoder.policy"),
+    ({"stats": {"level": 1.0}}, "stats.level"),
+    ({"keyframes": {"arm": "zzz"}}, "keyframes.arm"),
+])
+def test_bad_specs_name_key(patch, key):
+    d = _base()
+    d.update(patch)
+    with pytest.raises(SpecError) as e:
+        spec_from_dict(d, path="x.toml", base_dir=ROOT)
+    assert str(e.value).startswith("x.toml: ") and key in str(e.value)
+
+
+def test_cli_bad_spec_one_line_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'scene = "{ROOT / "scenes" / "test_home.toml"}"\n'
+                   '[[arms]]\nname = "a"\nfeatures = ["gcc"]\nlearner = "svm"\n')
+    assert main(["run", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "arms[0].learner" in err and str(bad) in err
+    assert main(["run", str(tmp_path / "missing.toml")]) == 2
+    assert "not found" in capsys.readouterr().err
+    (tmp_path / "broken.toml").write_text("orderings = [\n")
+    assert main(["run", str(tmp_path / "broken.toml")]) == 2
+    assert "invalid TOML" in capsys.readouterr().err
+    assert main(["run", str(TINY), "--orderings", "0"]) == 2
+    assert "--orderings" in capsys.readouterr().err
+
+
+def test_cli_figures_on_missing_run(tmp_path, capsys):
+    assert main(["figures", str(tmp_path)]) == 2
+    assert "not a run folder" in capsys.readouterr().err
