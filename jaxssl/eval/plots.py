@@ -182,7 +182,10 @@ def fig_keyframes(run, out, scene=None) -> str:
     spots = np.asarray(scene.spots)
     for ax, t in zip(axes.ravel(), steps, strict=False):
         r = by_step[t]
-        plot_scene(scene, ax=ax)
+        try:
+            plot_scene(scene, ax=ax, legend=False)
+        except TypeError:  # a plot_scene without the legend switch
+            plot_scene(scene, ax=ax)
         here = station
         visits = [int(r[f"visit_{v + 1}"]) for v in range(s["n_rooms"])]
         visits = [v for v in visits if v >= 0]

@@ -5,8 +5,51 @@ sample rate or image-source order for cheap runs), the auto-encoder training
 policy, the detector, the statistics settings and a list of arms. Each arm is a
 feature pipeline (auto-encoder embeddings of a mic subset, GCC-PHAT, GCCFB,
 the geometry feature) plus a learner with its hyper-parameters. Every error
-names the file, the key and the reason. The format is documented in
-``evals/README.md``.
+names the file, the key and the reason.
+
+Format (every key but ``scene`` and ``arms`` optional; defaults shown)::
+
+    name = "<file stem>"
+    description = ""
+    scene = "../scenes/thesis_lab.toml"   # relative to the spec file
+    orderings = 100                       # random orderings of the streamed samples
+    seed = 0                              # orderings, episode key, n_stream subset
+    out = "runs/<name>"                   # relative to the working directory
+    n_stream = <all>                      # streamed samples (a seeded subset of the rest)
+
+    [scene_overrides]                     # deep-merged into the scene TOML before loading
+    fs = 8000                             # e.g. cheap runs: fs, samples_per_spot,
+    acoustics = { ism_order = 1, n_rays = 100, rir_max_len_s = 0.1 }
+
+    [bank]
+    jobs = <all cores>                    # RIR processes (1 = in-process, best for tiny runs)
+
+    [autoencoder]                         # jaxssl.nn.autoencoder.train / select_training
+    policy = "held_out"                   # n_train samples train the AE, excluded from streams
+    n_train = 35
+    config = "compact"                    # or "thesis"
+    steps = 1500, batch_size = 4, lr = 1e-4, seed = 0, val_fraction = 0.1,
+    patience = 5, eval_every = 100, freq_cutoff_hz = 6000.0, max_time_s = <none>
+
+    [detector]
+    p_detect = 1.0                        # P(detect | user's room)
+    p_false = 0.0                         # P(false detection | empty room)
+
+    [stats]
+    level = 0.95, n_boot = 2000, block = 10, seed = 0
+
+    [keyframes]                           # Fig. 4.4-like panels
+    arm = "<first arm>", ordering = 0, steps = [1, 2, 5, 20, 40, 120]
+
+    [[arms]]
+    name = "HARAM+AE 16 mics"             # unique
+    features = ["ae", "geometry"]         # of ae, gcc, gccfb, geometry (concatenated in order)
+    mics = <all>                          # uniform subset (jaxssl.arrays.uniform_subset)
+    learner = "haram"                     # haram, mlp, random, frequency
+    params = { vigilance = 0.965 }        # jaxssl.learn keyword arguments (+ seed for mlp/random)
+    groups = ["mics", "models"]           # figures: mics (4.7), models (4.8), boxplot (4.5),
+                                          # keyframes
+    gccfb_bands = <all>                   # pool GCCFB mel bands into this many groups
 """
 
 from __future__ import annotations

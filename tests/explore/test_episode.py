@@ -185,6 +185,17 @@ def test_vmapped_equals_python_loop(nearest_learner):
                                           np.asarray(getattr(ref, name)), err_msg=name)
 
 
+def test_chunked_orderings_equal_one_batch(nearest_learner):
+    X, rooms = _bank(seed=2)
+    orders = _orders(64, len(rooms), seed=5)
+    key = jax.random.key(3)
+    full = run_episodes(key, nearest_learner, X, rooms, orders, TRAVEL3)
+    chunked = run_episodes(key, nearest_learner, X, rooms, orders, TRAVEL3, batch_size=24)
+    for name in full._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(full, name)),
+                                      np.asarray(getattr(chunked, name)), err_msg=name)
+
+
 def test_room_mask_and_stacked_layouts(nearest_learner):
     # Layout A: 3 rooms; layout B: 2 rooms (room 2 masked, padded travel).
     Xa, ra = _bank(n_per_room=4, dim=4, seed=0)
