@@ -1,0 +1,197 @@
+"""Benchmark: building the thesis_lab SampleBank, and pyroomacoustics' cost per source.
+
+1. ``build_bank(thesis_lab)`` from an empty cache with 1 and 2 RIR jobs, split into
+   RIRs / mixing / features, with peak memory (each configuration runs in a fresh
+   subprocess: ``ru_maxrss`` of the parent and of its RIR workers).
+2. pyroomacoustics itself on the thesis plan (the map's acoustic polygon, 16 mics, 48 kHz):
+   seconds per source for image-source orders 2..5, image sources only and hybrid with
+   the scene's ray tracing; a configuration that takes longer than ``--limit`` seconds is
+   stopped and the larger orders skipped. The same source is rendered through
+   ``render_polygon`` and through pyroomacoustics directly: outputs must agree bit for bit.
+3. One source per room simulation (the default) vs all sources in one room object.
+
+Usage: ``python evals/bench_bank.py [--samples N] [--jobs 1,2] [--orders 2,3,4,5]``.
+Results go to evals/BENCHMARKS.md, "Sample bank (bench_bank.py)".
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENE = ROOT / "scenes" / "thesis_lab.toml"
+
+
+def _scene(n_samples=None, **acoustics):
+    from jaxssl.scene import load_scene
+
+    s = load_scene(SCENE)
+    if acoustics:
+        s = dataclasses.replace(s, acoustics=dataclasses.replace(s.acoustics, **acoustics))
+    return s if n_samples is None else dataclasses.replace(s, n_samples=int(n_samples))
+
+
+def one_bank(jobs: int, n_samples: int) -> dict:
+    """Build the bank in a fresh cache (called in a subprocess)."""
+    from jaxssl.data import build_bank
+
+    with tempfile.TemporaryDirectory() as d:
+        s = _scene(n_samples)
+        t = time.perf_counter()
+        b = build_bank(s, jobs=jobs, cache_dir=d, progress=False)
+        total = time.perf_counter() - t
+        size = os.path.getsize(b.meta["path"])
+        rir_bytes = sum(p.stat().st_size for p in (Path(d) / "rirs").iterdir())
+    return {"jobs": jobs, "n": b.n_samples, "dropped": b.meta["n_dropped"], "total": total,
+            **b.meta["timings"], "bank_mib": size / 2**20, "rir_cache_mib": rir_bytes / 2**20,
+            "n_taps": b.meta["n_taps"],
+            "peak_parent_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "peak_worker_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
+
+
+def one_source(order: int, rt: bool) -> dict:
+    """pyroomacoustics directly and via render_polygon, one source (called in a subprocess)."""
+    import numpy as np
+    import pyroomacoustics as pra
+
+    from jaxssl.scene.acoustics import render_polygon
+    from jaxssl.scene.acoustics.pyroom import _apply_guard, get_setting, to_pra_material
+    from jaxssl.scene.acoustics.rirs import sample_positions, scene_geometry
+
+    s = _scene(ism_order=order, ray_tracing=rt)
+    corners, walls, floor, ceiling, height, _ = scene_geometry(s)
+    src = sample_positions(s)[0][:1]
+    mic = s.mic_xyz()
+    a = s.acoustics
+    pra.constants.set("num_threads", 1)
+    # pyroomacoustics directly
+    t = time.perf_counter()
+    room = pra.Room.from_corners(corners.T, fs=s.fs, max_order=order,
+                                 materials=[to_pra_material(w) for w in walls],
+                                 air_absorption=a.air_absorption)
+    room.extrude(height, materials={"floor": to_pra_material(floor),
+                                    "ceiling": to_pra_material(ceiling)})
+    if rt:
+        room.set_ray_tracing(n_rays=a.n_rays, receiver_radius=0.5, energy_thres=1e-7,
+                             time_thres=a.rir_max_len_s, hist_bin_size=0.004)
+    room.add_microphone_array(mic.T)
+    room.add_source(src[0])
+    pra.random.seed(123)
+    t_ism = time.perf_counter()
+    room.image_source_model()
+    t_ism = time.perf_counter() - t_ism
+    n_vis = int(np.asarray(room.visibility[0]).astype(bool).any(axis=0).sum())
+    _apply_guard(room, True)  # same visibility-bug guard, else occluded sources differ
+    room.compute_rir()
+    t_pra = time.perf_counter() - t
+    cap = round(get_setting(a, "rir_max_len_s") * s.fs)
+    direct = [np.asarray(room.rir[m][0][:cap], np.float32) for m in range(len(mic))]
+    # through render_polygon
+    t = time.perf_counter()
+    ours = render_polygon(corners, height, walls, floor, ceiling, mic, src, fs=s.fs,
+                          settings=a, seed=123)
+    t_ours = time.perf_counter() - t
+    same = all(np.array_equal(ours[0, m, : len(h)], h) for m, h in enumerate(direct))
+    return {"order": order, "rt": rt, "n_walls": len(corners), "pra_s": t_pra,
+            "ism_s": t_ism, "ours_s": t_ours, "visible_images": n_vis, "identical": same}
+
+
+def sources_at_once(n: int) -> dict:
+    from jaxssl.scene.acoustics import render_polygon
+    from jaxssl.scene.acoustics.rirs import sample_positions, scene_geometry
+
+    s = _scene()
+    corners, walls, floor, ceiling, height, _ = scene_geometry(s)
+    src = sample_positions(s)[0][:: 155 // n][:n]
+    out = {}
+    for mode in (False, True):
+        t = time.perf_counter()
+        render_polygon(corners, height, walls, floor, ceiling, s.mic_xyz(), src, fs=s.fs,
+                       settings=s.acoustics, all_at_once=mode)
+        out["all_at_once" if mode else "one_per_room"] = (time.perf_counter() - t) / n
+    return out
+
+
+def _sub(args, limit):
+    cmd = [sys.executable, __file__, *args]
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=limit, env=env)
+    except subprocess.TimeoutExpired:
+        return None
+    if r.returncode != 0:
+        raise RuntimeError(f"{cmd} failed:\n{r.stderr[-3000:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--samples", type=int, default=155)
+    ap.add_argument("--jobs", default="1,2")
+    ap.add_argument("--orders", default="2,3,4,5")
+    ap.add_argument("--limit", type=float, default=120.0, help="seconds per source config")
+    ap.add_argument("--skip-bank", action="store_true")
+    ap.add_argument("--_one", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--_src", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--_once", type=int, help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a._one:
+        print(json.dumps(one_bank(int(a._one[0]), int(a._one[1]))))
+        return
+    if a._src:
+        print(json.dumps(one_source(int(a._src[0]), a._src[1] == "1")))
+        return
+    if a._once:
+        print(json.dumps(sources_at_once(a._once)))
+        return
+
+    import pyroomacoustics as pra
+
+    print(f"# bench_bank: nproc={os.cpu_count()}, pyroomacoustics {pra.__version__}, "
+          f"load average {os.getloadavg()[0]:.1f} at start")
+    s = _scene()
+    print(f"# thesis_lab: {s.n_samples} samples, {s.array.n_mics} mics, {s.fs} Hz, "
+          f"acoustics {s.acoustics}")
+    if not a.skip_bank:
+        print("\n## build_bank from an empty cache "
+              f"({a.samples} samples; RIRs / mixing / features in seconds)")
+        print("| jobs | samples | dropped | RIRs | mixing | features | total | bank MiB | "
+              "RIR cache MiB | peak RSS parent / worker MiB |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for j in [int(x) for x in a.jobs.split(",")]:
+            r = _sub(["--_one", str(j), str(a.samples)], None)
+            print(f"| {j} | {r['n']} | {r['dropped']} | {r['rirs']:.1f} | {r['mixing']:.1f} | "
+                  f"{r['features']:.1f} | {r['total']:.1f} | {r['bank_mib']:.1f} | "
+                  f"{r['rir_cache_mib']:.1f} | {r['peak_parent_mib']:.0f} / "
+                  f"{r['peak_worker_mib']:.0f} |", flush=True)
+    print("\n## pyroomacoustics per source, thesis plan, 16 mics, 48 kHz "
+          f"(stopped past {a.limit:.0f} s)")
+    print("| order | ray tracing | walls | pyroomacoustics s | of which ISM s | "
+          "render_polygon s | ratio | visible images | identical |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for rt in (False, True):
+        for o in [int(x) for x in a.orders.split(",")]:
+            r = _sub(["--_src", str(o), "1" if rt else "0"], a.limit * 2 + 30)
+            if r is None or r["pra_s"] > a.limit:
+                print(f"| {o} | {rt} | | > {a.limit:.0f} (stopped) | | | | | |", flush=True)
+                break
+            print(f"| {o} | {rt} | {r['n_walls']} | {r['pra_s']:.2f} | {r['ism_s']:.2f} | "
+                  f"{r['ours_s']:.2f} | {r['ours_s'] / r['pra_s']:.2f} | "
+                  f"{r['visible_images']} | {r['identical']} |", flush=True)
+    r = _sub(["--_once", "4"], 600)
+    print("\n## 4 sources, scene settings: seconds per source")
+    print(f"one room per source {r['one_per_room']:.2f} s, all in one room "
+          f"{r['all_at_once']:.2f} s")
+
+
+if __name__ == "__main__":
+    main()
