@@ -123,6 +123,15 @@ def test_seeded_ray_tracing_is_reproducible_and_seed_dependent():
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
+def test_all_sources_in_one_room_equals_one_room_per_source():
+    src = np.vstack([NEAR, [[3.0, 3.2, 1.5]]])
+    a = _two_rooms(src, guard=True, order=2, rt=False)
+    s = {"ism_order": 2, "ray_tracing": False, "air_absorption": True, "rir_max_len_s": 0.2}
+    b = render_polygon(TWO_ROOMS, 2.5, ["plasterboard"] * 8, "carpet_cotton", "plasterboard",
+                       MIC, src, fs=FS, settings=s, all_at_once=True)
+    np.testing.assert_array_equal(a, b)
+
+
 def test_length_policy_caps_at_rir_max_len():
     h = _two_rooms(NEAR, guard=True, order=1)
     assert h.shape == (1, 2, round(0.2 * FS))

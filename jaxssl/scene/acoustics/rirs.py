@@ -223,6 +223,10 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
     Returns:
       :class:`RirBank`; RIRs zero-padded to the longest position's length
       (each at most ``rir_max_len_s`` long).
+
+    Workers are started with ``spawn`` (the parent has JAX's threads running, so
+    ``fork`` is unsafe): a script calling this with ``jobs > 1`` needs the usual
+    ``if __name__ == "__main__":`` guard. ``jobs=1`` renders in this process.
     """
     plan = rir_plan(scene, backend=backend, cache_dir=cache_dir)
     jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
