@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from functools import partial
 
 import jax
@@ -9,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl.doa import _validate as v
-from jaxssl.doa.steering import _steering
+from jaxssl.doa.steering import _steering, unit_vectors
 
 __all__ = ["music", "norm_music", "srp_phat"]
 
@@ -135,8 +136,47 @@ def norm_music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0)
                   normalize=True)
 
 
-@partial(jax.jit, static_argnames=("fs", "nfft", "c"))
-def _srp(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, c):
+def _pair_phase_jnp(mic_xyz, azimuths, freq_bins, fs, nfft, c):
+    """cos/sin of ``ω_k (τ_j - τ_i)`` for the pairs i < j, each ``[n_az, K·P]``."""
+    iu, ju = np.triu_indices(mic_xyz.shape[0], k=1)
+    u = unit_vectors(azimuths)  # [A, 3]
+    tau = (u @ mic_xyz.T) / c  # [A, M]
+    omega = 2 * jnp.pi * freq_bins.astype(mic_xyz.dtype) * (fs / nfft)  # [K]
+    ph = omega[None, :, None] * (tau[:, ju] - tau[:, iu])[:, None, :]  # [A, K, P]
+    ph = ph.reshape(ph.shape[0], -1)
+    return jnp.cos(ph), jnp.sin(ph)
+
+
+@functools.lru_cache(maxsize=4)
+def _pair_phase_cached(mic_b, n_mics, az_b, bins_b, fs, nfft, c, dtype):
+    mic = np.frombuffer(mic_b, np.float64).reshape(n_mics, 3)
+    az = np.frombuffer(az_b, np.float64)
+    bins = np.frombuffer(bins_b, np.int64)
+    iu, ju = np.triu_indices(n_mics, k=1)
+    u = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], axis=-1)
+    tau = (u @ mic.T) / c
+    ph = (2 * np.pi * bins * (fs / nfft))[None, :, None] * (tau[:, ju] - tau[:, iu])[:, None, :]
+    ph = ph.reshape(len(az), -1)
+    with jax.ensure_compile_time_eval():  # concrete device arrays even when called in a trace
+        return jnp.asarray(np.cos(ph), dtype), jnp.asarray(np.sin(ph), dtype)
+
+
+def _pair_phase(mic_xyz, azimuths, freq_bins, fs, nfft, c, dtype):
+    """The steering table of SRP: from a NumPy cache when the geometry is concrete
+    (the usual case, also inside a caller's jit), else computed in the trace."""
+    if any(isinstance(t, jax.core.Tracer) for t in (mic_xyz, azimuths, freq_bins)):
+        return None
+    mic = np.asarray(mic_xyz, np.float64)
+    if mic.shape[1] == 2:
+        mic = np.concatenate([mic, np.zeros((mic.shape[0], 1))], axis=1)
+    return _pair_phase_cached(np.ascontiguousarray(mic).tobytes(), mic.shape[0],
+                              np.asarray(azimuths, np.float64).tobytes(),
+                              np.asarray(freq_bins, np.int64).tobytes(), fs, nfft, c,
+                              jnp.dtype(dtype).name)
+
+
+@jax.jit
+def _srp_core(X, freq_bins, cos_t, sin_t):
     n_mics, _, n_frames = X.shape
     Xk = X[:, freq_bins, :]
     n_bins = Xk.shape[1]
@@ -145,14 +185,18 @@ def _srp(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, c):
     CC = _cov(pX)  # [K, M, M], summed over frames
     iu, ju = np.triu_indices(n_mics, k=1)
     cc = CC[:, iu, ju]  # [K, P] the pairs i < j
-    a = _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c)  # [A, K, M]
-    pair_phase = jnp.conj(a[..., iu]) * a[..., ju]  # [A, K, P] = e^{jω(τ_j - τ_i)}
-    # Σ_k Σ_{i<j} Re(C_ij conj(a_i) a_j) as one real matrix product over (k, pair)
-    s = (pair_phase.real.reshape(len(azimuths), -1) @ cc.real.reshape(-1)
-         - pair_phase.imag.reshape(len(azimuths), -1) @ cc.imag.reshape(-1))
+    # Σ_k Σ_{i<j} Re(C_ij conj(a_i) a_j), conj(a_i) a_j = e^{jω(τ_j - τ_i)}, as one
+    # real matrix product over (bin, pair); under vmap the table is shared
+    s = cos_t @ cc.real.reshape(-1) - sin_t @ cc.imag.reshape(-1)
     n_pairs = n_mics * (n_mics - 1) / 2
     # pyroomacoustics adds the constant T·M·K (the diagonal of unit-modulus PHAT terms)
     return (2.0 * s + n_frames * n_mics * n_bins) / (n_frames * n_bins * n_pairs)
+
+
+@partial(jax.jit, static_argnames=("fs", "nfft", "c"))
+def _srp(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, c):
+    cos_t, sin_t = _pair_phase_jnp(mic_xyz, azimuths, freq_bins, fs, nfft, c)
+    return _srp_core(X, freq_bins, cos_t, sin_t)
 
 
 def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
@@ -168,5 +212,8 @@ def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
       in *Microphone Arrays* (2001); pyroomacoustics ``doa/srp.py``.
     """
     args = _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c)
-    X, mic_xyz, fs, nfft, azimuths, _, freq_bins, c = args
-    return _srp(X, mic_xyz, azimuths, freq_bins, fs=fs, nfft=nfft, c=c)
+    X, mic_j, fs, nfft, az_j, _, bins_j, c = args
+    table = _pair_phase(mic_xyz, azimuths, freq_bins, fs, nfft, c, mic_j.dtype)
+    if table is None:
+        return _srp(X, mic_j, az_j, bins_j, fs=fs, nfft=nfft, c=c)
+    return _srp_core(X, bins_j, *table)

@@ -128,6 +128,15 @@ def test_jit_vmap_invariance(scenario):
             np.testing.assert_allclose(b[off_peak], one[off_peak], rtol=1e-4,
                                        atol=1e-4 * (one.max() - one.min()))
             assert int(np.argmax(batched[i])) == int(np.argmax(one))
+    # traced geometry (SRP's steering table is then built inside the trace, not cached)
+    mics = np.stack([mic, mic[::-1]])
+    srp_m = jax.vmap(lambda m: doa.srp_phat(Xs[0], m, fs=FS, nfft=NFFT, azimuths=GRID,
+                                            freq_bins=BINS))(mics)
+    for i in range(2):
+        one = np.asarray(doa.srp_phat(Xs[0], mics[i], fs=FS, nfft=NFFT, azimuths=GRID,
+                                      freq_bins=BINS))
+        np.testing.assert_allclose(np.asarray(srp_m[i]), one, rtol=5e-3,
+                                   atol=1e-4 * (one.max() - one.min()))
     gs = jax.vmap(lambda az: doa.steering(mic, az, BINS * FS / NFFT))(np.stack([GRID, -GRID]))
     np.testing.assert_allclose(np.asarray(gs[1]),
                                np.asarray(doa.steering(mic, -GRID, BINS * FS / NFFT)), atol=1e-6)
