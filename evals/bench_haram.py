@@ -24,6 +24,11 @@ import sys
 import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# one XLA CPU device per core: orderings are sharded over them (pmap)
+if "--devices" in sys.argv:
+    _n = sys.argv[sys.argv.index("--devices") + 1]
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + f" --xla_force_host_platform_device_count={_n}")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -83,15 +88,36 @@ def run_mlaram(X, rooms, orders, vigilance, threshold):
 def final_scores(learner, data, states):
     """Scores of every sample under each final state, ``[n_orderings, n, n_rooms]``."""
     d = jnp.asarray(data)
-    return jax.vmap(lambda s: jax.vmap(lambda x: learner.scores(s, x))(d))(states)
+    one = jax.jit(lambda s: jax.lax.map(lambda x: learner.scores(s, x), d))
+    n = jax.tree.leaves(states)[0].shape[0]
+    return np.stack([np.asarray(one(jax.tree.map(lambda a, i=i: a[i], states)))
+                     for i in range(n)])
 
 
 def fill_counts(learner, X, rooms, orders):
     """Nodes present before each step, ``[n_orderings, n_steps]``."""
     probe = Learner(learner.init, learner.update,
                     lambda st, x: jnp.broadcast_to(st.n, (1,)).astype(jnp.float32))
-    s, _ = run_orderings(probe, X, rooms, orders, n_rooms=3, batch_size=64)
+    s, _ = run_orderings(probe, X, rooms, orders, n_rooms=3, batch_size=16)
     return np.asarray(s[..., 0])
+
+
+_PMAPPED = {}
+
+
+def run(learner, data, rooms, orders, batch):
+    """run_orderings, sharded over the available devices (one per CPU core)."""
+    n_dev = jax.local_device_count()
+    if n_dev == 1 or len(orders) % n_dev:
+        return run_orderings(learner, data, rooms, orders, batch_size=batch)
+    from jaxssl.learn._api import _run_orderings
+
+    key = (learner, id(data), batch)
+    if key not in _PMAPPED:
+        d, r = jnp.asarray(data), jnp.asarray(rooms)
+        _PMAPPED[key] = jax.pmap(lambda o: _run_orderings(learner, d, r, o, 3, batch))
+    s, st = _PMAPPED[key](jnp.asarray(orders).reshape(n_dev, -1, orders.shape[1]))
+    return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), (s, st))
 
 
 def main(argv=None):
@@ -100,6 +126,7 @@ def main(argv=None):
     p.add_argument("--mlaram", type=int, default=8, help="orderings timed for MLARAM")
     p.add_argument("--batch", type=int, default=8, help="orderings vmapped per batch")
     p.add_argument("--vigilance", type=float, default=0.965)
+    p.add_argument("--devices", type=int, default=1, help="XLA CPU devices (cores) to shard over")
     args = p.parse_args(argv)
 
     X, Xq, rooms = make_data()
@@ -108,7 +135,8 @@ def main(argv=None):
     orders = np.stack([rng.permutation(n) for _ in range(args.orderings)]).astype(np.int32)
     print(f"problem: {n} samples, D = {dim}, 3 rooms, vigilance {args.vigilance}, "
           f"{args.orderings} orderings; nproc = {os.cpu_count()}, jax {jax.__version__} "
-          f"{jax.devices()[0].platform}")
+          f"{jax.devices()[0].platform} x {jax.local_device_count()} device(s), "
+          f"batch {args.batch}")
     bw = copy_bandwidth_gbs()
     print(f"measured copy bandwidth (numpy, 256 MiB): {bw:.1f} GB/s")
 
@@ -125,14 +153,13 @@ def main(argv=None):
         ("uint8 + hierarchical", haram(vigilance=args.vigilance, hierarchical=True,
                                         quantized=True), Xq, 1),
     ]:
+        t = time.perf_counter()  # first call: compile + run
+        jax.block_until_ready(run(learner, data, rooms, orders, args.batch))
+        t_first = time.perf_counter() - t
         t = time.perf_counter()
-        jax.block_until_ready(run_orderings(learner, data, rooms, orders[: args.batch],
-                                            batch_size=args.batch))
-        t_compile = time.perf_counter() - t
-        t = time.perf_counter()
-        scores, st = jax.block_until_ready(
-            run_orderings(learner, data, rooms, orders, batch_size=args.batch))
+        scores, st = jax.block_until_ready(run(learner, data, rooms, orders, args.batch))
         dt = time.perf_counter() - t
+        t_compile = t_first - dt
         rate = args.orderings / dt
         # agreement with MLARAM on the orderings it ran
         k = args.mlaram
@@ -144,8 +171,10 @@ def main(argv=None):
             w = np.asarray(st.w[i, :nn]).astype(np.float64)
             if itemsize == 1:
                 w = np.concatenate([w[:, :dim] / 255, 1 - (255 - w[:, dim:]) / 255], 1)
-            ok_proto &= nn == len(m.neurons) and np.array_equal(
-                w, np.stack([q.vc for q in m.neurons]))
+            ref = np.stack([q.vc for q in m.neurons])
+            # float32 path: equal to MLARAM's float64 prototypes up to float32 rounding
+            tol = 1e-6 if itemsize == 4 else 0
+            ok_proto &= nn == len(m.neurons) and np.allclose(w, ref, rtol=0, atol=tol)
             ok_proto &= np.array_equal(np.asarray(st.labels[i, :nn]),
                                        np.stack([q.label for q in m.neurons]))
             mine = np.asarray(fin[i])[orders[i]]

@@ -21,7 +21,7 @@ import numpy as np
 
 from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
 
-__all__ = ["Learner", "validate", "run_ordering", "run_orderings"]
+__all__ = ["Learner", "validate", "run_ordering", "run_orderings", "register_step"]
 
 
 class Learner(NamedTuple):
@@ -112,9 +112,24 @@ def _chunks(n_steps: int, capacity: int):
     return out
 
 
+# Optional fused ``step(state, x, room) -> (new_state, scores)`` per learner,
+# equal to ``scores`` then ``update`` but sharing work (HARAM: one pass over
+# the prototypes instead of two). Only the runners here use it.
+_STEPS: dict = {}
+
+
+def register_step(learner: Learner, step) -> None:
+    """Register a fused scores-then-update ``step`` for ``learner`` (internal)."""
+    _STEPS[learner] = step
+
+
 def _scan(learner, X, rooms, order, state):
+    fused = _STEPS.get(learner)
+
     def step(state, o):
         x = X[o]
+        if fused is not None:
+            return fused(state, x, rooms[o])
         s = learner.scores(state, x)
         return learner.update(state, x, rooms[o]), s
 

@@ -49,10 +49,11 @@ import jax.numpy as jnp
 
 from jaxssl._checks import check_choice, check_int, check_positive
 
-from ._api import Learner
+from ._api import Learner, register_step
 
 __all__ = ["HaramState", "haram"]
 
+_BLOCK = 16  # node rows per block of the prefix loop
 _THESIS_KEYS = ("gamma", "alpha_phi", "alpha_r", "rho_phi", "rho_r", "lambda_phi", "lambda_r")
 
 
@@ -71,8 +72,8 @@ class HaramState(NamedTuple):
       n: int32 number of committed nodes (the filled prefix).
       overflow: int32 number of samples that found all nodes taken.
       cluster: ``[capacity]`` int32 cluster of each node, ``-1`` if none.
-      cw: ``[cluster_capacity, 2·dim]`` cluster prototypes (0 rows when the
-        hierarchical layer is off).
+      cw: ``[cluster_capacity, 2·dim]`` cluster prototypes (one unused row when
+        the hierarchical layer is off).
       cw_sum: ``[cluster_capacity]`` ``|C_j|``.
       n_clusters: int32 number of clusters.
       cluster_overflow: int32 nodes that found all clusters taken.
@@ -212,7 +213,7 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         cluster_capacity = capacity
     cluster_capacity = check_int("cluster_capacity", cluster_capacity, min_value=1)
     if not hierarchical:
-        cluster_capacity = 0
+        cluster_capacity = 1  # unused; one row keeps every state leaf non-empty
     unknown = sorted(set(thesis_kwargs) - set(_THESIS_KEYS))
     if unknown:
         raise ValueError(f"haram: unknown keyword(s) {unknown}; thesis keywords are {_THESIS_KEYS}")
@@ -256,8 +257,43 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         return a.sum(-1, dtype=jnp.int32) if quantized else a.sum(-1)
 
     def overlap(w, fc, dt):
-        """``|fc ∧ w_k|`` for every row, as float ``[rows]``."""
-        return rsum(jnp.minimum(w, fc)).astype(dt)
+        """``|fc ∧ w_k|`` for every row, as float ``[rows]``.
+
+        The sum runs in two stages, first over ``g`` column blocks element-wise
+        (vectorises well; uint16 holds 8 uint8 values without overflow), then
+        along the rows: ~2-3x faster on CPU than one long reduction.
+        """
+        m = jnp.minimum(w, fc)
+        rows, cols = m.shape
+        g = max(d for d in range(1, 9) if cols % d == 0)
+        if quantized:
+            part = m.astype(jnp.uint16).reshape(rows, g, cols // g).sum(1, dtype=jnp.uint16)
+            return part.sum(-1, dtype=jnp.int32).astype(dt)
+        return m.reshape(rows, g, cols // g).sum(1).sum(-1)
+
+    def overlap_prefix(w, fc, n, dt):
+        """:func:`overlap` of the first ``n`` rows only (others 0), in row blocks.
+
+        A ``fori_loop`` with a dynamic trip count: the work follows the fill
+        count, not the capacity (under ``vmap`` the loop runs to the batch's
+        largest fill).
+        """
+        if not quantized:
+            # Measured on XLA CPU: with float prototypes the loop makes the
+            # in-place row write copy the whole matrix each step (4x the bytes
+            # of uint8), which costs more than it saves; the static prefix of
+            # run_ordering's chunks bounds the work instead.
+            return overlap(w, fc, dt)
+        rows = w.shape[0]
+        block = min(_BLOCK, rows)
+        n_blocks = (jnp.minimum(n, rows) + block - 1) // block
+
+        def body(b, acc):
+            start = jnp.minimum(b * block, rows - block)
+            blk = jax.lax.dynamic_slice_in_dim(w, start, block, axis=0)
+            return jax.lax.dynamic_update_slice_in_dim(acc, overlap(blk, fc, dt), start, 0)
+
+        return jax.lax.fori_loop(0, n_blocks, body, jnp.zeros((rows,), dt))
 
     def shrink(old, inp):
         """Eq. 3.4 (fast learning: the element-wise minimum, exactly)."""
@@ -288,13 +324,14 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             n_clusters=z, cluster_overflow=z,
         )
 
-    def update(state, x, room):
+    def update(state, x, room, num=None):
         dt = state.wr.dtype
         cap = state.w.shape[0]
         n_rooms = state.wr.shape[1] // 2
         room = jnp.asarray(room, jnp.int32)
         fc, fcs = code(x, dt)
-        num = overlap(state.w, fc, dt)
+        if num is None:
+            num = overlap_prefix(state.w, fc, state.n, dt)
         valid = jnp.arange(cap) < state.n
         same = valid & (state.room == room)
         rc = room_code(room, n_rooms, dt)
@@ -384,11 +421,12 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         chosen = jnp.zeros((ccap,), bool).at[top].set(cvalid[top])
         return valid & chosen[jnp.maximum(state.cluster, 0)]
 
-    def scores(state, x):
+    def scores(state, x, num=None):
         dt = state.wr.dtype
         n_rooms = state.wr.shape[1] // 2
         fc, _ = code(x, dt)
-        num = overlap(state.w, fc, dt)
+        if num is None:
+            num = overlap_prefix(state.w, fc, state.n, dt)
         active = active_nodes(state, fc, dt)
         any_active = active.any()
         if rule == "mlaram":
@@ -413,7 +451,16 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         best = jnp.max(jnp.where(own, t, -jnp.inf), axis=0)
         return jnp.where(own.any(0), best, jnp.zeros_like(best))
 
-    return Learner(init=init, update=update, scores=scores)
+    def step(state, x, room):
+        """scores then update, sharing the one pass over the prototypes."""
+        dt = state.wr.dtype
+        num = overlap_prefix(state.w, code(x, dt)[0], state.n, dt)
+        return update(state, x, room, num), scores(state, x, num)
+
+    learner = Learner(init=init, update=lambda s, x, r: update(s, x, r),
+                      scores=lambda s, x: scores(s, x))
+    register_step(learner, step)
+    return learner
 
 
 def _unit(name, value):
