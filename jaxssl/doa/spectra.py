@@ -54,9 +54,26 @@ def _modes(mic_xyz, azimuths, freq_bins, fs, nfft, c):
     return _steering(mic_xyz, azimuths, freqs, jnp.asarray(jnp.pi / 2, dt), c=c)  # [A, K, M]
 
 
-@partial(jax.jit, static_argnames=("fs", "nfft", "num_src", "c", "normalize"))
-def _music(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, num_src, c, normalize):
-    Xk = X[:, freq_bins, :]  # [M, K, T]
+def _bin_slice(freq_bins):
+    """``(start, stop)`` when the bins are concrete and contiguous, else None."""
+    if isinstance(freq_bins, jax.core.Tracer):
+        return None
+    b = np.asarray(freq_bins)
+    if b.size and np.all(np.diff(b) == 1):
+        return int(b[0]), int(b[-1]) + 1
+    return None
+
+
+def _select(X, freq_bins, bin_slice):
+    # a static slice is much cheaper than a gather on CPU (the usual contiguous band)
+    if bin_slice is not None:
+        return jax.lax.slice_in_dim(X, bin_slice[0], bin_slice[1], axis=1)
+    return X[:, freq_bins, :]
+
+
+@partial(jax.jit, static_argnames=("fs", "nfft", "num_src", "c", "normalize", "bin_slice"))
+def _music(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, num_src, c, normalize, bin_slice=None):
+    Xk = _select(X, freq_bins, bin_slice)  # [M, K, T]
     n_frames = Xk.shape[-1]
     R = _cov(Xk) / n_frames  # [K, M, M] time-averaged covariance
     _, vecs = jnp.linalg.eigh(R)  # ascending eigenvalues
@@ -113,9 +130,10 @@ def music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
       IEEE TAP 1986; pyroomacoustics ``doa/music.py``.
     """
     args = _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c)
+    bin_slice = _bin_slice(freq_bins)
     X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c = args
     return _music(X, mic_xyz, azimuths, freq_bins, fs=fs, nfft=nfft, num_src=num_src, c=c,
-                  normalize=False)
+                  normalize=False, bin_slice=bin_slice)
 
 
 def norm_music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
@@ -131,9 +149,10 @@ def norm_music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0)
       pyroomacoustics ``doa/normmusic.py``.
     """
     args = _check(X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c)
+    bin_slice = _bin_slice(freq_bins)
     X, mic_xyz, fs, nfft, azimuths, num_src, freq_bins, c = args
     return _music(X, mic_xyz, azimuths, freq_bins, fs=fs, nfft=nfft, num_src=num_src, c=c,
-                  normalize=True)
+                  normalize=True, bin_slice=bin_slice)
 
 
 def _pair_phase_jnp(mic_xyz, azimuths, freq_bins, fs, nfft, c):
@@ -175,10 +194,10 @@ def _pair_phase(mic_xyz, azimuths, freq_bins, fs, nfft, c, dtype):
                               jnp.dtype(dtype).name)
 
 
-@jax.jit
-def _srp_core(X, freq_bins, cos_t, sin_t):
+@partial(jax.jit, static_argnames=("bin_slice",))
+def _srp_core(X, freq_bins, cos_t, sin_t, bin_slice=None):
     n_mics, _, n_frames = X.shape
-    Xk = X[:, freq_bins, :]
+    Xk = _select(X, freq_bins, bin_slice)
     n_bins = Xk.shape[1]
     mag = jnp.abs(Xk)
     pX = Xk / jnp.maximum(mag, _PRA_TOL)  # PHAT (pyroomacoustics: |X| < tol -> tol)
@@ -196,7 +215,7 @@ def _srp_core(X, freq_bins, cos_t, sin_t):
 @partial(jax.jit, static_argnames=("fs", "nfft", "c"))
 def _srp(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, c):
     cos_t, sin_t = _pair_phase_jnp(mic_xyz, azimuths, freq_bins, fs, nfft, c)
-    return _srp_core(X, freq_bins, cos_t, sin_t)
+    return _srp_core(X, freq_bins, cos_t, sin_t)  # traced geometry: bins may be traced too
 
 
 def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
@@ -216,4 +235,4 @@ def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
     table = _pair_phase(mic_xyz, azimuths, freq_bins, fs, nfft, c, mic_j.dtype)
     if table is None:
         return _srp(X, mic_j, az_j, bins_j, fs=fs, nfft=nfft, c=c)
-    return _srp_core(X, bins_j, *table)
+    return _srp_core(X, bins_j, *table, bin_slice=_bin_slice(freq_bins))

@@ -196,3 +196,14 @@ def test_steering_bad_input():
         doa.steering(np.ones((4, 3)), GRID, [-100.0])
     with pytest.raises(ValueError, match="^azimuths:"):
         doa.steering(np.ones((4, 3)), [np.nan], [100.0])
+
+
+def test_non_contiguous_bins_match_pyroomacoustics(x64, scenario):
+    """Gathered (not sliced) bins: every other bin of 5..59."""
+    X, mic, R, _ = scenario
+    bins = BINS[::2]
+    for name in ("NormMUSIC", "SRP"):
+        d = pra.doa.algorithms[name](R, FS, NFFT, c=C)
+        d.locate_sources(X, freq_bins=bins)
+        P = np.asarray(ALGOS[name](X, mic, fs=FS, nfft=NFFT, azimuths=GRID, freq_bins=bins))
+        np.testing.assert_allclose(P, d.grid.values, rtol=1e-6)
