@@ -24,11 +24,13 @@ _CLIP_NAME = "cmu_arctic_us_aew_a0001.wav"
 
 
 def default_clip() -> Path:
-    """The repository's ARCTIC test clip (tests/data/speech, or scenes/speech)."""
-    for folder in (_REPO / "tests" / "data" / "speech", _REPO / "scenes" / "speech"):
-        p = folder / _CLIP_NAME
-        if p.is_file():
-            return p
+    """The repository's ARCTIC test clip (tests/data/speech, or scenes/speech), found
+    next to the package (editable install) or under the current directory."""
+    for root in (_REPO, Path.cwd()):
+        for folder in (root / "tests" / "data" / "speech", root / "scenes" / "speech"):
+            p = folder / _CLIP_NAME
+            if p.is_file():
+                return p
     raise FileNotFoundError(
         f"{_CLIP_NAME}: not found under {_REPO}/tests/data/speech or scenes/speech; "
         "pass --wav PATH (a mono 16 kHz wav)")
