@@ -124,6 +124,11 @@ def music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
     (= ``1/|a^H (I - E_s E_s^H) a|``); ``P(θ) = mean_k P_k(θ)``. Equals
     ``pyroomacoustics.doa.MUSIC(...).locate_sources(X, freq_bins=...)``'s
     ``grid.values``.
+
+    Precision: with ``num_src <= n_mics/2`` the denominator is formed as
+    ``||a||² - ||E_s^H a||²`` (pyroomacoustics' form, the cheap one); in
+    float32 it loses digits at a very sharp peak (relative error ≈ M·eps/den,
+    ~1e-3 at a noise-free peak), never elsewhere. Under x64 it is exact.
     """ + _DOC_ARGS + """
     References:
       Schmidt, "Multiple emitter location and signal parameter estimation",
@@ -225,6 +230,11 @@ def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
     ``C_k = Σ_t X̃_t X̃_t^H``, ``X̃ = X / max(|X|, 1e-14)``. Equals
     ``pyroomacoustics.doa.SRP``'s ``grid.values``. ``num_src`` does not change
     the spectrum (it is accepted so every kernel takes the same arguments).
+
+    The steering table ``e^{jω_k(τ_j - τ_i)}`` ([n_az, n_bins·n_pairs]) is built
+    once in NumPy and cached (4 geometries) when ``mic_xyz``, ``azimuths`` and
+    ``freq_bins`` are concrete — also inside a caller's ``jit``/``vmap`` over
+    ``X`` — and inside the trace otherwise.
     """ + _DOC_ARGS + """
     References:
       DiBiase, Silverman, Brandstein, "Robust localization in reverberant rooms",
