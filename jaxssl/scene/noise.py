@@ -93,7 +93,9 @@ def diffuse_noise(rng: np.random.Generator, mic_xyz, n_samples: int, fs: int, *,
     white = rng.standard_normal((m, n_samples + nfft))
     _, _, z = stft(white, nperseg=nfft, noverlap=nfft // 2, window="hann", boundary="even")
     freqs = np.fft.rfftfreq(nfft, 1.0 / fs)
-    z = np.einsum("fij,jft->ift", a, z) * _color_gain(freqs, color)[None, :, None]
+    z = np.moveaxis(z, 1, 0)  # [F, M, T]; real BLAS matmuls on the real and imaginary parts
+    z = (a @ z.real + 1j * (a @ z.imag)) * _color_gain(freqs, color)[:, None, None]
+    z = np.moveaxis(z, 0, 1)  # [M, F, T]
     _, y = istft(z, nperseg=nfft, noverlap=nfft // 2, window="hann", boundary=True)
     y = y[:, nfft // 2 : nfft // 2 + n_samples]
     p = np.mean(y**2)

@@ -166,7 +166,8 @@ def test_bad_features_and_cli(built, tmp_path, capsys):
 
     text = (Path(__file__).resolve().parents[2] / "scenes" / "test_home.toml").read_text()
     for a, c in [("ism_order = 3", "ism_order = 1"), ("n_rays = 2000", "n_rays = 300"),
-                 ("rir_max_len_s = 0.3", "rir_max_len_s = 0.15")]:
+                 ("rir_max_len_s = 0.3", "rir_max_len_s = 0.15"),
+                 ("samples_per_spot = 2", "samples_per_spot = 1")]:
         assert a in text
         text = text.replace(a, c)
     toml = tmp_path / "home.toml"

@@ -81,7 +81,7 @@ def test_any_parameter_change_is_a_miss(scene, change):
 def test_crash_mid_run_resumes_and_crash_mid_write_leaves_no_entry(tmp_path, monkeypatch,
                                                                    count_renders, make_scene):
     scene = make_scene(ism_order=0, ray_tracing=False)
-    assert scene.n_samples == 12
+    assert scene.n_samples == 6
     clean = render_rirs(scene, jobs=1, cache_dir=tmp_path / "clean", progress=False)
     count_renders.clear()
     import jaxssl.cache as cache
@@ -90,7 +90,7 @@ def test_crash_mid_run_resumes_and_crash_mid_write_leaves_no_entry(tmp_path, mon
     n_written = []
 
     def dying_write(path, data):
-        if len(n_written) == 5:  # killed while writing the 6th entry: half a temp file
+        if len(n_written) == 4:  # killed while writing the 5th entry: half a temp file
             import os
             import tempfile
 
@@ -107,12 +107,12 @@ def test_crash_mid_run_resumes_and_crash_mid_write_leaves_no_entry(tmp_path, mon
         render_rirs(scene, jobs=1, cache_dir=tmp_path / "c", progress=False)
     monkeypatch.setattr(cache, "atomic_write_bytes", real_write)
     entries = sorted((tmp_path / "c" / "rirs").iterdir())
-    assert len(entries) == 5 and all(p.suffix == ".npz" for p in entries)
+    assert len(entries) == 4 and all(p.suffix == ".npz" for p in entries)
     for p in entries:  # every entry that landed is complete and readable
         assert cache.load_npz(p)["rir"].shape[0] == scene.array.n_mics
     count_renders.clear()
     resumed = render_rirs(scene, jobs=1, cache_dir=tmp_path / "c", progress=False)
-    assert len(count_renders) == scene.n_samples - 5 and resumed.meta["n_rendered"] == 7
+    assert len(count_renders) == 2 and resumed.meta["n_rendered"] == 2
     assert not list((tmp_path / "c" / "rirs").glob("*.tmp"))
     np.testing.assert_array_equal(resumed.rirs, clean.rirs)
 
