@@ -124,3 +124,36 @@ def test_parallel_equals_serial(make_scene, tmp_path):
     assert b.meta["jobs"] == 2
     np.testing.assert_array_equal(a.rirs, b.rirs)
     np.testing.assert_array_equal(a.positions, b.positions)
+
+
+def test_jax_backend_dispatch_same_arguments_own_cache_entries(scene, tmp_path, monkeypatch):
+    import sys
+    import types
+
+    import jaxssl.scene.acoustics as ac
+
+    seen = []
+
+    def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz,
+               src_xyz, *, fs, settings):
+        seen.append((np.asarray(corners), height, len(wall_materials), np.asarray(mic_xyz),
+                     np.asarray(src_xyz), fs, settings))
+        return np.ones((len(src_xyz), len(mic_xyz), 100), np.float64)
+
+    fake = types.ModuleType("jaxssl.scene.acoustics.jax_backend")
+    fake.render = render
+    monkeypatch.setitem(sys.modules, "jaxssl.scene.acoustics.jax_backend", fake)
+    monkeypatch.setattr(ac, "jax_backend", fake, raising=False)
+    b = render_rirs(scene, jobs=2, cache_dir=tmp_path, backend="jax", progress=False)
+    assert len(seen) == 1  # one batched, in-process call for all positions
+    corners, height, n_walls, mic, src, fs, settings = seen[0]
+    plan = rir_plan(scene)
+    np.testing.assert_array_equal(corners, plan["geom"][0])
+    np.testing.assert_array_equal(src, plan["positions"])
+    np.testing.assert_array_equal(mic, scene.mic_xyz())
+    assert (height, n_walls, fs, settings) == (scene.plan.ceiling_height, len(corners),
+                                               scene.fs, scene.acoustics)
+    assert b.rirs.dtype == np.float32 and np.all(b.rirs == 1) and b.meta["backend"] == "jax"
+    assert rir_plan(scene, backend="jax")["key"] != plan["key"]
+    again = render_rirs(scene, jobs=1, cache_dir=tmp_path, backend="jax", progress=False)
+    assert len(seen) == 1 and again.meta["n_rendered"] == 0
