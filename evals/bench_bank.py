@@ -52,7 +52,7 @@ def one_bank(jobs: int, n_samples: int) -> dict:
         size = os.path.getsize(b.meta["path"])
         rir_bytes = sum(p.stat().st_size for p in (Path(d) / "rirs").iterdir())
     return {"jobs": jobs, "n": b.n_samples, "dropped": b.meta["n_dropped"], "total": total,
-            **b.meta["timings"], "bank_mib": size / 2**20, "rir_cache_mib": rir_bytes / 2**20,
+            **b.meta["timings"], "cpu": b.meta["cpu_seconds"], "bank_mib": size / 2**20, "rir_cache_mib": rir_bytes / 2**20,
             "n_taps": b.meta["n_taps"],
             "peak_parent_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "peak_worker_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
@@ -164,13 +164,15 @@ def main():
     if not a.skip_bank:
         print("\n## build_bank from an empty cache "
               f"({a.samples} samples; RIRs / mixing / features in seconds)")
-        print("| jobs | samples | dropped | RIRs | mixing | features | total | bank MiB | "
-              "RIR cache MiB | peak RSS parent / worker MiB |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+        print("| jobs | samples | dropped | RIRs | mixing | features | total | CPU s RIRs / mixing "
+              "/ features | bank MiB | RIR cache MiB | peak RSS parent / worker MiB |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
         for j in [int(x) for x in a.jobs.split(",")]:
             r = _sub(["--_one", str(j), str(a.samples)], None)
+            c = r["cpu"]
             print(f"| {j} | {r['n']} | {r['dropped']} | {r['rirs']:.1f} | {r['mixing']:.1f} | "
-                  f"{r['features']:.1f} | {r['total']:.1f} | {r['bank_mib']:.1f} | "
+                  f"{r['features']:.1f} | {r['total']:.1f} | {c['rirs']:.0f} / {c['mixing']:.0f} / "
+                  f"{c['features']:.0f} | {r['bank_mib']:.1f} | "
                   f"{r['rir_cache_mib']:.1f} | {r['peak_parent_mib']:.0f} / "
                   f"{r['peak_worker_mib']:.0f} |", flush=True)
     print("\n## pyroomacoustics per source, thesis plan, 16 mics, 48 kHz "

@@ -330,9 +330,9 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
         bank.meta["cache_hit"] = True
         return bank
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rb = render_rirs(scene, jobs=jobs, cache_dir=cache_dir, backend=backend, progress=progress)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     mixing = noise_mod.diffuse_mixing(mic_xyz, fs, int(noise_mod.NOISE_DEFAULTS["nfft"]))
     from tqdm.auto import tqdm
 
@@ -355,9 +355,9 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
         raise ValueError(f"{scene.name}: the VAD found speech in none of the "
                          f"{len(rb.rirs)} samples")
     cuts = np.stack(cuts)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     feats = _compute_features(cuts, features, scene, mic_xyz, params, progress)
-    t3 = time.perf_counter()
+    t3, c3 = time.perf_counter(), time.process_time()
     kept = np.asarray(kept)
     meta = {
         "scene": scene.name, "scene_path": str(scene.path) if scene.path else None,
@@ -365,6 +365,9 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
         "feature_params": params, "n_dropped": len(dropped), "dropped": dropped,
         "sample_index": kept.tolist(), "clips": clips, "backend": rplan["backend"],
         "timings": {"rirs": t1 - t0, "mixing": t2 - t1, "features": t3 - t2},
+        # CPU seconds (all threads of this process; RIRs: summed over the worker processes)
+        "cpu_seconds": {"rirs": rb.meta["worker_cpu_seconds"] + (c1 - c0), "mixing": c2 - c1,
+                        "features": c3 - c2},
         "rir_render_seconds": rb.meta["render_seconds"], "n_rirs_rendered": rb.meta["n_rendered"],
         "n_taps": int(rb.rirs.shape[-1]), "format": _BANK_VERSION,
     }

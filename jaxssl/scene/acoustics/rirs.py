@@ -172,16 +172,18 @@ def _settings_canon(settings):
 
 
 def _render_one(args):
-    """Worker: render one position and write its cache entry; returns ``(index, path, seconds)``."""
+    """Worker: render one position and write its cache entry.
+
+    Returns ``(index, path, wall seconds, CPU seconds)``."""
     (i, path, geom, mic_xyz, src, fs, settings, backend, seed) = args
     from jaxssl.scene.acoustics.pyroom import render_polygon
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     corners, walls, floor, ceiling, height = geom
     h = render_polygon(corners, height, walls, floor, ceiling, mic_xyz, src[None], fs=fs,
                        settings=settings, backend=backend, seed=seed)[0]
     cache.save_npz(path, rir=h)
-    return i, str(path), time.perf_counter() - t0
+    return i, str(path), time.perf_counter() - t0, time.process_time() - c0
 
 
 def _worker_init():
@@ -253,7 +255,7 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
                 bar.update()
         elif jobs == 1 or len(todo) <= 1:
             for a in todo:
-                seconds.append(_render_one(a)[2])
+                seconds.append(_render_one(a)[2:])
                 bar.update()
         else:
             ctx = mp.get_context("spawn")
@@ -262,7 +264,7 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
                                            initializer=_worker_init) as ex:
                 futs = [ex.submit(_render_one, a) for a in todo]
                 for f in cf.as_completed(futs):
-                    seconds.append(f.result()[2])
+                    seconds.append(f.result()[2:])
                     bar.update()
     finally:
         bar.close()
@@ -275,7 +277,9 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
     meta = {
         "backend": backend, "version": plan["version"], "key": plan["key"],
         "n_rendered": len(todo), "render_seconds": wall,
-        "cpu_seconds_per_position": float(np.mean(seconds)) if seconds else 0.0,
+        "wall_seconds_per_position": float(np.mean([w for w, _ in seconds])) if seconds else 0.0,
+        "cpu_seconds_per_position": float(np.mean([c for _, c in seconds])) if seconds else 0.0,
+        "worker_cpu_seconds": float(sum(c for _, c in seconds)),
         "jobs": jobs, "n_walls": int(len(geom[0])), "wall_room": plan["wall_room"].tolist(),
         "keys": plan["keys"],
     }
