@@ -69,6 +69,9 @@ def test_pair_azimuth_known_angles():
     theta = np.radians([-80.0, -30.0, 0.0, 12.0, 60.0])
     tau = d * np.sin(theta) / 343.0
     np.testing.assert_allclose(np.asarray(doa.pair_azimuth(tau, d)), theta, atol=1e-6)
+    f = jax.jit(jax.vmap(lambda t: doa.pair_azimuth(t, d)))
+    np.testing.assert_allclose(np.asarray(f(tau)), np.asarray(doa.pair_azimuth(tau, d)),
+                               atol=1e-7)
     # noise pushing |c·tau/d| past 1 is clipped to ±90°
     assert float(doa.pair_azimuth(1.0, d)) == pytest.approx(np.pi / 2)
     assert float(doa.pair_azimuth(-1.0, d, c=340.0)) == pytest.approx(-np.pi / 2)
