@@ -171,7 +171,7 @@ def _pair_phase_jnp(mic_xyz, azimuths, freq_bins, fs, nfft, c):
     return jnp.cos(ph), jnp.sin(ph)
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=2)  # ~40 MB each for 16 mics, 112 bins, 360 points
 def _pair_phase_cached(mic_b, n_mics, az_b, bins_b, fs, nfft, c, dtype):
     mic = np.frombuffer(mic_b, np.float64).reshape(n_mics, 3)
     az = np.frombuffer(az_b, np.float64)
@@ -232,7 +232,7 @@ def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
     the spectrum (it is accepted so every kernel takes the same arguments).
 
     The steering table ``e^{jω_k(τ_j - τ_i)}`` ([n_az, n_bins·n_pairs]) is built
-    once in NumPy and cached (4 geometries) when ``mic_xyz``, ``azimuths`` and
+    once in NumPy and cached (the last 2 geometries) when ``mic_xyz``, ``azimuths`` and
     ``freq_bins`` are concrete — also inside a caller's ``jit``/``vmap`` over
     ``X`` — and inside the trace otherwise.
     """ + _DOC_ARGS + """
