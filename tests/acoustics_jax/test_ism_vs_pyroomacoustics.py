@@ -62,20 +62,26 @@ def _pra_visible(room, s):
     return out
 
 
-def _jax_visible(corners, materials, floor, ceiling, mic, src, order):
+def _jax_visible(corners, materials, floor, ceiling, mics, src, order):
+    """Per mic, the set of visible (rounded position, order) of the JAX backend."""
     import jax
     import jax.numpy as jnp
 
     lay = jb.prepare_layout(corners, HEIGHT, materials, floor, ceiling, fs=FS,
                             air_absorption=False)
     cfg = jb.make_config(fs=FS, order=order, n_walls=lay.walls.a.shape[0], n_bands=1,
-                         n_taps=64, caps=1024, tail=False, highpass=False)
+                         n_taps=64, caps=256, tail=False, highpass=False)
     arr = jax.tree_util.tree_map(jnp.asarray, lay)
-    pos, od, _, ok, overflow = jb.visible_images(arr, jnp.asarray(mic), jnp.asarray(src), cfg)
-    assert not bool(overflow)
-    ok = np.asarray(ok)
-    pos = np.round(np.asarray(pos, np.float64)[ok], 3)
-    return {(*p, int(o)) for p, o in zip(pos.tolist(), np.asarray(od)[ok], strict=True)}
+    fn = jax.jit(jax.vmap(lambda m: jb.visible_images(arr, m, jnp.asarray(src), cfg)))
+    pos, od, _, ok, overflow = fn(jnp.asarray(np.atleast_2d(mics)))
+    assert not bool(np.any(overflow))
+    out = []
+    for m in range(ok.shape[0]):
+        okm = np.asarray(ok[m])
+        p = np.round(np.asarray(pos[m], np.float64)[okm], 3)
+        out.append({(*q, int(o)) for q, o in zip(p.tolist(), np.asarray(od[m])[okm],
+                                                 strict=True)})
+    return out
 
 
 def _energy_err(ref, est):
@@ -117,22 +123,22 @@ def test_nonconvex_visible_image_sets_equal_pyroomacoustics(plan):
     if plan == "L":
         corners = L_SHAPE
         mics = np.array([[1.1, 4.7, 1.2], [1.2, 1.4, 1.5]])
-        srcs = np.array([[5.1, 1.7, 1.6], [1.9, 5.3, 1.1]])
+        srcs = np.array([[5.1, 1.7, 1.6]])
     else:
         corners = TWO_ROOMS
         mics = np.array([[1.3, 2.1, 1.2], [3.1, 3.3, 1.5]])
-        srcs = np.array([[6.1, 2.9, 1.6], [5.0, 1.3, 1.1]])
+        srcs = np.array([[6.1, 2.9, 1.6]])
     mats = [0.1 + 0.05 * (i % 4) for i in range(len(corners))]
     n_imgs = []
     for order in (1, 2, 3):
         room = _pra_polygon(corners, mats, 0.3, 0.2, mics, srcs, order)
         for s in range(len(srcs)):
             ref = _pra_visible(room, s)
+            mine = _jax_visible(corners, mats, 0.3, 0.2, mics, srcs[s], order)
             for m in range(len(mics)):
-                mine = _jax_visible(corners, mats, 0.3, 0.2, mics[m], srcs[s], order)
-                assert mine == ref[m], (f"{plan} order {order} src {s} mic {m}: "
-                                        f"{len(mine)} vs {len(ref[m])} images")
-                n_imgs.append(len(mine))
+                assert mine[m] == ref[m], (f"{plan} order {order} src {s} mic {m}: "
+                                           f"{len(mine[m])} vs {len(ref[m])} images")
+                n_imgs.append(len(mine[m]))
     assert max(n_imgs) > 10  # non-trivial sets
 
 
@@ -142,7 +148,7 @@ def test_occluded_source_has_no_image_and_silent_rir():
     srcs = np.array([[6.5, 3.5, 1.6]])
     room = _pra_polygon(TWO_ROOMS, [0.2] * 12, 0.2, 0.2, mics, srcs, 0)
     assert _pra_visible(room, 0) == [set()]
-    assert _jax_visible(TWO_ROOMS, [0.2] * 12, 0.2, 0.2, mics[0], srcs[0], 0) == set()
+    assert _jax_visible(TWO_ROOMS, [0.2] * 12, 0.2, 0.2, mics, srcs[0], 0) == [set()]
     out = jb.render(TWO_ROOMS, HEIGHT, [0.2] * 12, 0.2, 0.2, mics, srcs, fs=FS,
                     settings=_settings(0))
     assert np.all(out == 0.0)

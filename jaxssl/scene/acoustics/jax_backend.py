@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_finite, check_positive
-from jaxssl.scene.acoustics import jax_ism, jax_synth
+from jaxssl.scene.acoustics import jax_ism, jax_paths, jax_synth
 
 __all__ = [
     "Layout",
@@ -99,17 +99,28 @@ class RenderConfig(NamedTuple):
     hybrid: bool
     highpass: bool
     c: float = C_SOUND
+    diffraction: bool = False
+    decay: str = "fitzroy"
+    exact_sinc: bool = False
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
-                hybrid=None, c=C_SOUND) -> RenderConfig:
+                hybrid=None, c=C_SOUND, diffraction=False, decay="fitzroy",
+                exact_sinc=False) -> RenderConfig:
     """A :class:`RenderConfig`.
 
     ``caps``: slots per horizontal order for candidate images passing the hit
     test (an int for all orders, or ``K + 1`` ints; clipped to the number of
     candidates). ``hybrid`` defaults to ``tail``: pyroomacoustics scales the
     image sources by ``sqrt(1 - scattering)`` in its hybrid simulator.
+    ``diffraction``: add the around-corner path of occluded pairs
+    (:mod:`.jax_paths`). ``decay``: tail decay model, ``'fitzroy'`` or
+    ``'eyring'`` (:func:`jax_synth.decay_rates`). ``exact_sinc``: evaluate the
+    fractional-delay sinc exactly instead of from pyroomacoustics' table (values
+    differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
     """
+    if decay not in ("fitzroy", "eyring"):
+        raise ValueError(f"decay: expected 'fitzroy' or 'eyring', got {decay!r}")
     _, length = jax_ism.sequence_table(int(n_walls), int(order))
     n_per = [b - a for a, b in jax_ism.order_ranges(length)]
     if isinstance(caps, int):
@@ -119,7 +130,7 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     caps = tuple(max(1, min(int(c_), n)) for c_, n in zip(caps, n_per, strict=True))
     return RenderConfig(int(fs), int(order), int(n_walls), int(n_bands), int(n_taps), caps,
                         bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
-                        float(c))
+                        float(c), bool(diffraction), str(decay), bool(exact_sinc))
 
 
 # ----------------------------------------------------------------------------- materials
@@ -266,7 +277,7 @@ def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
     """Early-part band trains ``[n_taps, B]``, the longest arrival (s) and the overflow flag."""
     _, _, amp, dist, ok, overflow = _images(layout, mic, src, cfg, seq, length, r_h)
     tau = jnp.where(ok, dist / cfg.c + _DELAY / cfg.fs, 0.0)
-    trains = jax_synth.build_trains(tau, amp, cfg.n_taps, cfg.fs)
+    trains = jax_synth.build_trains(tau, amp, cfg.n_taps, cfg.fs, cfg.exact_sinc)
     return trains, jnp.max(tau), overflow
 
 
@@ -299,14 +310,45 @@ def _wall_reflection(layout: Layout, cfg: RenderConfig, seq, length):
     return out
 
 
-def _room_stats(layout: Layout):
+def _room_stats(layout: Layout, cfg: RenderConfig):
+    """Volume, surface and tail decay rates ``[B]`` of a layout."""
     h = layout.height
     volume = layout.area * h
     surface = layout.perimeter * h + 2.0 * layout.area
-    seg_len = jnp.linalg.norm(layout.walls.b - layout.walls.a, axis=-1) * layout.walls.mask
-    absorbed = h * jnp.sum(seg_len[:, None] * layout.wall_alpha, axis=0)
-    absorbed = absorbed + layout.area * (layout.floor_alpha + layout.ceil_alpha)
-    return volume, surface, absorbed / surface
+    mask = layout.walls.mask
+    wall_area = jnp.linalg.norm(layout.walls.b - layout.walls.a, axis=-1) * mask * h
+    groups = []
+    for comp in (0, 1):
+        wgt = wall_area * layout.walls.normal[:, comp] ** 2
+        groups.append((jnp.sum(wgt), jnp.sum(wgt[:, None] * layout.wall_alpha, axis=0)))
+    groups.append((2.0 * layout.area, layout.area * (layout.floor_alpha + layout.ceil_alpha)))
+    areas = jnp.stack([g[0] for g in groups])
+    alphas = jnp.stack([g[1] / jnp.maximum(g[0], 1e-9) for g in groups])
+    delta = jax_synth.decay_rates(volume, surface, areas, alphas, layout.air, cfg.c, cfg.decay)
+    return volume, surface, delta
+
+
+def _band_centers(cfg: RenderConfig):
+    if cfg.n_bands == 1:
+        return np.array([1000.0])
+    return jax_synth.octave_centers(cfg.fs)[: cfg.n_bands]
+
+
+def _diffracted(layout: Layout, mic, src, cfg: RenderConfig, dcorner):
+    """Geodesic (around-corner) path: 3-D length (m), direct flag, and its train ``[T, B]``."""
+    length2, direct, _ = jax_paths.geodesic(src[:2], mic[:2], layout.walls, dcorner)
+    dz2 = (src[2] - mic[2]) ** 2
+    length = jnp.sqrt(length2**2 + dz2)
+    if not cfg.diffraction:
+        return length, direct, None
+    straight = jnp.linalg.norm(src - mic)
+    gain = jax_paths.maekawa_gain(length - straight, jnp.asarray(_band_centers(cfg),
+                                                                 length.dtype), cfg.c)
+    amp = gain / length * jnp.exp(-0.5 * layout.air * length)
+    amp = jnp.where(direct, 0.0, amp)
+    tau = length / cfg.c + _DELAY / cfg.fs
+    train = jax_synth.build_trains(tau[None], amp[None], cfg.n_taps, cfg.fs, cfg.exact_sinc)
+    return length, direct, train
 
 
 def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
@@ -328,18 +370,33 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
     n_fft = 2 ** math.ceil(math.log2(2 * cfg.n_taps))
     dtype = r_h.dtype
     if cfg.tail:
-        volume, surface, mean_alpha = _room_stats(layout)
-        env = jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, mean_alpha,
-                                      layout.air, cfg.order, cfg.c, _DELAY)
+        volume, surface, delta = _room_stats(layout, cfg)
+        env = jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta, cfg.order,
+                                      cfg.c, _DELAY)
         mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, n_fft, cfg.c)
+        t_axis = (jnp.arange(cfg.n_taps) - _DELAY) / cfg.fs
+    if cfg.tail or cfg.diffraction:
+        dcorner = jax_paths.corner_distances(layout.walls)
+
+    def one_pair(m, s):
+        trains, t_max, overflow = _early(layout, m, s, cfg, seq, length, r_h)
+        onset = jnp.zeros((), trains.dtype)
+        if cfg.tail or cfg.diffraction:
+            path, direct, train_d = _diffracted(layout, m, s, cfg, dcorner)
+            onset = path / cfg.c
+            if train_d is not None:
+                trains = trains + train_d
+                t_max = jnp.where(direct, t_max, jnp.maximum(t_max, onset + _DELAY / cfg.fs))
+        return trains, t_max, overflow, onset
 
     def one_source(args):
         s, skey = args
-        trains, t_max, overflow = jax.vmap(
-            lambda m: _early(layout, m, s, cfg, seq, length, r_h))(mic_xyz)
+        trains, t_max, overflow, onset = jax.vmap(lambda m: one_pair(m, s))(mic_xyz)
         if cfg.tail:
             noise = jax_synth.coherent_noise(skey, mix, cfg.n_taps, n_fft, dtype)  # [M, T]
-            trains = trains + noise[..., None] * env[None]
+            # no late sound before the shortest path around the walls can arrive
+            gate = (t_axis[None, :] >= onset[:, None]).astype(dtype)  # [M, T]
+            trains = trains + (noise * gate)[..., None] * env[None]
         return jax_synth.band_filter(trains, cfg.fs, n_fft), t_max, overflow
 
     keys = jax.random.split(key, src_xyz.shape[0])
@@ -360,8 +417,16 @@ def _setting(settings, name):
     return get_setting(settings, name)
 
 
+def _setting_opt(settings, name, default):
+    if settings is None:
+        return default
+    v = settings.get(name) if isinstance(settings, dict) else getattr(settings, name, None)
+    return default if v is None else v
+
+
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
-           *, fs, settings=None, key=None, caps=None, tail=None, highpass=None):
+           *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
+           diffraction=None, decay="fitzroy"):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -381,6 +446,10 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       caps: slots per horizontal order for candidate images passing the hit
         test (default: :func:`suggest_caps` from a cheap counting pass).
       tail: override ``settings.ray_tracing``.
+      diffraction: add the Maekawa-attenuated around-corner path (door jambs)
+        for pairs without a direct path (default ``settings.jax_diffraction``
+        if present, else off: pyroomacoustics has no diffraction).
+      decay: tail decay model, ``'fitzroy'`` (default) or ``'eyring'``.
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -423,8 +492,11 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     n_walls = layout.walls.a.shape[0]
     if caps is None:
         caps = suggest_caps(arr, mic_j, src_j, n_walls=n_walls, order=order)
+    if diffraction is None:
+        diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
     cfg = make_config(fs=fs, order=order, n_walls=n_walls, n_bands=layout.wall_alpha.shape[1],
-                      n_taps=max_taps, caps=caps, tail=use_tail, highpass=hpf)
+                      n_taps=max_taps, caps=caps, tail=use_tail, highpass=hpf,
+                      diffraction=diffraction, decay=decay)
     rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
     if bool(jnp.any(overflow)):
         raise ValueError(f"caps: {cfg.caps} slots overflowed; pass larger caps")

@@ -37,6 +37,7 @@ __all__ = [
     "sosfiltfilt",
     "coherence_mixing",
     "coherent_noise",
+    "decay_rates",
     "tail_envelope",
 ]
 
@@ -123,7 +124,44 @@ def _sinc_lut() -> np.ndarray:
     return lut
 
 
-def frac_delay_kernel(tau, fs: float):
+_HANN = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(FDL) / (FDL - 1))
+
+
+@jax.custom_jvp
+def _lut_taps(fp):
+    """Taps ``[..., FDL]`` for fractional parts ``fp`` read from the table as libroom does.
+
+    The derivative is that of the exact windowed sinc ``hann_k sinc(k - 40 - fp)``
+    (the table's piecewise-linear slope is off by up to ~15 % within a cell).
+    """
+    x_off_frac = (1.0 - fp) * LUT_GRAN
+    gran_off = jnp.floor(x_off_frac)
+    x_off = x_off_frac - gran_off
+    lut = jnp.asarray(_sinc_lut(), fp.dtype)
+    pos = gran_off.astype(jnp.int32)[..., None] + LUT_GRAN * jnp.arange(FDL)
+    s0 = lut[pos]
+    s1 = lut[pos + 1]
+    return jnp.asarray(_HANN, fp.dtype) * (s0 + x_off[..., None] * (s1 - s0))
+
+
+@_lut_taps.defjvp
+def _lut_taps_jvp(primals, tangents):
+    (fp,), (dfp,) = primals, tangents
+    half = (FDL - 1) // 2
+    u = jnp.arange(FDL, dtype=fp.dtype) - half - fp[..., None]
+    safe = jnp.where(jnp.abs(u) < 1e-6, 1.0, u)
+    dsinc = jnp.where(jnp.abs(u) < 1e-6, 0.0, (jnp.cos(jnp.pi * safe) - jnp.sinc(safe)) / safe)
+    return _lut_taps(fp), -jnp.asarray(_HANN, fp.dtype) * dsinc * dfp[..., None]
+
+
+def _sinc_taps(fp):
+    """Exact Hann-windowed sinc taps ``hann_k sinc(k - 40 - fp)`` (no table)."""
+    half = (FDL - 1) // 2
+    u = jnp.arange(FDL, dtype=fp.dtype) - half - fp[..., None]
+    return jnp.asarray(_HANN, fp.dtype) * jnp.sinc(u)
+
+
+def frac_delay_kernel(tau, fs: float, exact: bool = False):
     """Windowed-sinc fractional-delay taps of arrivals at times ``tau``.
 
     Same kernel as pyroomacoustics' ``rir_builder``: an 81-tap Hann-windowed
@@ -134,6 +172,7 @@ def frac_delay_kernel(tau, fs: float):
       tau: ``[...]`` arrival times in seconds (already including the
         40-sample filter delay).
       fs: sample rate in Hz.
+      exact: evaluate the windowed sinc exactly instead of from the table.
 
     Returns:
       ``(first [...] int32, taps [..., 81])``: tap ``k`` goes to sample
@@ -142,20 +181,11 @@ def frac_delay_kernel(tau, fs: float):
     half = (FDL - 1) // 2
     frac = fs * tau
     ip = jnp.floor(frac)
-    fp = frac - ip
-    x_off_frac = (1.0 - fp) * LUT_GRAN
-    gran_off = jnp.floor(x_off_frac)
-    x_off = x_off_frac - gran_off
-    lut = jnp.asarray(_sinc_lut(), tau.dtype)
-    pos = gran_off.astype(jnp.int32)[..., None] + LUT_GRAN * jnp.arange(FDL)
-    s0 = lut[pos]
-    s1 = lut[pos + 1]
-    hann = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(FDL) / (FDL - 1))
-    taps = hann * (s0 + x_off[..., None] * (s1 - s0))
+    taps = _sinc_taps(frac - ip) if exact else _lut_taps(frac - ip)
     return ip.astype(jnp.int32) - half, taps
 
 
-def build_trains(tau, amp, n_taps: int, fs: float):
+def build_trains(tau, amp, n_taps: int, fs: float, exact: bool = False):
     """Sum of fractional-delay pulses per band.
 
     Args:
@@ -163,11 +193,12 @@ def build_trains(tau, amp, n_taps: int, fs: float):
       amp: ``[N, B]`` amplitudes per band (0 for masked arrivals).
       n_taps: output length.
       fs: sample rate.
+      exact: exact windowed sinc instead of pyroomacoustics' table.
 
     Returns:
       ``[n_taps, B]``; taps past the end are dropped.
     """
-    first, taps = frac_delay_kernel(tau, fs)
+    first, taps = frac_delay_kernel(tau, fs, exact)
     pos = first[:, None] + jnp.arange(FDL)[None, :]
     vals = taps[:, :, None] * amp[:, None, :]
     pos = jnp.where(pos >= 0, pos, n_taps)  # out of range -> dropped
@@ -280,26 +311,59 @@ def coherent_noise(key, mix, n_taps: int, n_fft: int, dtype=jnp.float32):
     return jnp.fft.irfft(mixed, n=n_fft, axis=-1)[:, :n_taps]
 
 
-def tail_envelope(n_taps: int, fs: float, volume, surface, mean_alpha, air, order: int,
-                  c: float, delay: int):
+def decay_rates(volume, surface, areas, alphas, air, c: float, model: str = "fitzroy"):
+    """Energy decay rates (1/s) per band of the diffuse tail.
+
+    Args:
+      volume, surface: room volume (m^3) and total surface (m^2).
+      areas: ``[3]`` surface per axis group (plan x, plan y, floor + ceiling);
+        a wall of area ``A`` with unit normal ``n`` counts ``A n_x^2`` to x and
+        ``A n_y^2`` to y.
+      alphas: ``[3, B]`` area-weighted absorption of each group.
+      air: ``[B]`` air energy absorption (1/m).
+      c: speed of sound.
+      model: ``'eyring'`` (one mean absorption) or ``'fitzroy'`` (the
+        reverberation time is the area-weighted mean of the Eyring times of
+        the three axis groups, which follows rooms with very uneven absorption,
+        e.g. an absorbing floor between reflective walls, much better).
+
+    Returns:
+      ``[B]`` decay rates ``delta`` with energy ``~ exp(-delta t)``.
+
+    References: C. F. Eyring, JASA 1, 1930; D. Fitzroy, "Reverberation formula
+    which seems to be more accurate with nonuniform distribution of absorption",
+    JASA 31, 1959.
+    """
+    if model == "eyring":
+        mean_alpha = jnp.sum(areas[:, None] * alphas, axis=0) / surface
+        rate = c * surface * -jnp.log1p(-mean_alpha) / (4.0 * volume)
+    elif model == "fitzroy":
+        rate_axis = c * surface * -jnp.log1p(-alphas) / (4.0 * volume)  # [3, B]
+        t_mean = jnp.sum((areas / surface)[:, None] / rate_axis, axis=0)
+        rate = 1.0 / t_mean
+    else:
+        raise ValueError(f"model: expected 'eyring' or 'fitzroy', got {model!r}")
+    return rate + c * air
+
+
+def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c: float,
+                  delay: int):
     """Standard deviation per sample and band of the diffuse late tail.
 
     Single-volume model: the expected energy per sample of a diffuse
     reverberant field driven by a unit impulse, with pyroomacoustics'
     amplitude convention (direct path ``1 / d``), is
     ``4 pi c / (V fs) * exp(-delta_b t)`` (image-source density
-    ``4 pi r^2 dr / V``), with the Eyring decay rate
-    ``delta_b = c S (-ln(1 - alpha_b)) / (4 V) + c m_b``. The image sources
-    rendered explicitly (orders ``<= K``) are removed on average by the
-    factor ``1 - P(N <= K)``, ``N ~ Poisson(c S t / (4 V))`` (reflections
-    met by a path of length ``c t``), so the tail joins the early part
-    without a gap or a double count.
+    ``4 pi r^2 dr / V``), with decay rates from :func:`decay_rates`. The
+    image sources rendered explicitly (orders ``<= K``) are removed on
+    average by the factor ``1 - P(N <= K)``, ``N ~ Poisson(c S t / (4 V))``
+    (reflections met by a path of length ``c t``), so the tail joins the
+    early part without a gap or a double count.
 
     Args:
       n_taps, fs: output grid.
       volume, surface: room volume (m^3) and surface (m^2).
-      mean_alpha: ``[B]`` area-weighted mean energy absorption.
-      air: ``[B]`` air energy absorption (1/m).
+      delta: ``[B]`` energy decay rates (1/s).
       order: image-source order already rendered.
       c: speed of sound.
       delay: samples of delay of every arrival (the fractional filter centre).
@@ -309,7 +373,6 @@ def tail_envelope(n_taps: int, fs: float, volume, surface, mean_alpha, air, orde
     """
     t = (jnp.arange(n_taps, dtype=volume.dtype) - delay) / fs
     tp = jnp.clip(t, 0.0, None)
-    delta = c * surface * -jnp.log1p(-mean_alpha) / (4.0 * volume) + c * air  # [B]
     nu = c * surface / (4.0 * volume) * tp
     cdf = jnp.zeros_like(tp)
     term = jnp.exp(-nu)

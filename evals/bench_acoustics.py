@@ -1,0 +1,178 @@
+"""Benchmark: JAX acoustic backend vs pyroomacoustics hybrid (ISM + ray tracing).
+
+Usage:
+  JAX_PLATFORMS=cpu .venv/bin/python evals/bench_acoustics.py [--seed 4] [--layouts 8]
+      [--fidelity-layouts 20] [--pra-sources 3]
+
+Speed: one random home (``scenes/random_homes.toml``), 13 source spots at head
+height x 16 mics, fs 16 kHz, order 3, the scene's settings (0.4 s RIRs,
+pyroomacoustics 2000 rays). pyroomacoustics renders ``--pra-sources`` spots
+(per-source cost, 16 mics each); the JAX backend renders all 13 jitted, then a
+batch of ``--layouts`` homes vmapped (padded to the same wall count).
+
+Fidelity: ``--fidelity-layouts`` homes, two spots each (one in the robot's
+hallway line of sight when there is one, one occluded), mic 0 of the array:
+T30 per octave band 500 Hz - 4 kHz (Schroeder, -5 ... -35 dB) and DRR
+(+-2.5 ms around the geometric direct delay) of both backends.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxssl.scene import load_random_homes, random_home  # noqa: E402
+from jaxssl.scene.acoustics import jax_backend as jb  # noqa: E402
+from jaxssl.scene.acoustics.jax_synth import antoni_windows  # noqa: E402
+from jaxssl.scene.acoustics.pyroom import render_polygon  # noqa: E402
+from jaxssl.scene.acoustics.rirs import scene_geometry  # noqa: E402
+
+BANDS = (2, 3, 4, 5)  # 500, 1k, 2k, 4k
+
+
+def _bands(h, fs, n_bands=7):
+    n = h.shape[-1]
+    n_fft = 2 ** int(np.ceil(np.log2(2 * n)))
+    g2 = antoni_windows(float(fs), n_fft, n_bands) ** 2
+    return np.fft.irfft(g2 * np.fft.rfft(h, n_fft)[..., None, :], n_fft)[..., :n]
+
+
+def t30_np(h, fs):
+    e = np.cumsum(h[::-1] ** 2)[::-1]
+    edc = 10 * np.log10(e / e[0] + 1e-30)
+    t = np.arange(len(h)) / fs
+    sel = (edc <= -5) & (edc >= -35)
+    if sel.sum() < 10 or edc.min() > -35:
+        return np.nan
+    return -60.0 / np.polyfit(t[sel], edc[sel], 1)[0]
+
+
+def drr_db(h, dist, fs, c=343.0):
+    n0 = int(round(dist / c * fs)) + 40
+    w = int(0.0025 * fs)
+    e = h**2
+    return 10 * np.log10(e[max(n0 - w, 0) : n0 + w].sum() / (e[n0 + w :].sum() + 1e-30) + 1e-30)
+
+
+def home(settings, seed, n_spots=None):
+    sc = random_home(settings, seed)
+    corners, walls, floor, ceil, height, _ = scene_geometry(sc)
+    spots = np.asarray(sc.spots, float)
+    if n_spots is not None:
+        spots = np.resize(spots, (n_spots, 2))
+    src = np.concatenate([spots, np.full((len(spots), 1), 1.6)], axis=1)
+    return sc, (corners, height, walls, floor, ceil), sc.mic_xyz(), src
+
+
+def bench_speed(settings, seed, n_layouts, n_pra):
+    sc, geom, mic, src = home(settings, seed, 13)
+    fs = sc.fs
+    acs = sc.acoustics
+    corners, height, walls, floor, ceil = geom
+    print(f"home seed {seed}: {len(corners)} walls, {len(sc.room_names)} rooms, "
+          f"{len(src)} spots x {len(mic)} mics, fs {fs}, order {acs.ism_order}, "
+          f"{acs.rir_max_len_s} s, pra n_rays {acs.n_rays}")
+    t = time.perf_counter()
+    ref = render_polygon(corners, height, walls, floor, ceil, mic, src[:n_pra], fs=fs,
+                         settings=acs)
+    t_pra = (time.perf_counter() - t) / n_pra
+    print(f"pyroomacoustics hybrid: {t_pra:.2f} s per source (16 mics) -> "
+          f"{len(mic) / t_pra:.1f} RIRs/s")
+
+    # JAX, one layout, all 13 spots (first call compiles)
+    t = time.perf_counter()
+    out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs)
+    t_first = time.perf_counter() - t
+    t = time.perf_counter()
+    out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs)
+    t_one = time.perf_counter() - t
+    rate1 = out.shape[0] * out.shape[1] / t_one
+    print(f"jax render (1 home, 13 spots): first call {t_first:.1f} s (compile), then "
+          f"{t_one:.2f} s -> {rate1:.0f} RIRs/s, {rate1 / (len(mic) / t_pra):.0f}x pyroomacoustics")
+
+    # JAX, a batch of layouts vmapped (pad to the largest wall count)
+    homes = [home(settings, seed + i, 13) for i in range(n_layouts)]
+    n_w = max(len(h[1][0]) for h in homes)
+    lays = [jb.prepare_layout(*h[1][:2], *h[1][2:], fs=fs, air_absorption=acs.air_absorption,
+                              n_walls=n_w) for h in homes]
+    stacked = jb.stack_layouts(lays)
+    arr = jax.tree_util.tree_map(jnp.asarray, stacked)
+    arr = arr._replace(walls=arr.walls._replace(mask=jnp.asarray(stacked.walls.mask)))
+    mics = jnp.asarray(np.stack([h[2] for h in homes]))
+    srcs = jnp.asarray(np.stack([h[3] for h in homes]))
+    caps = jb.suggest_caps(arr, mics[0], srcs, n_walls=n_w, order=acs.ism_order)
+    cfg = jb.make_config(fs=fs, order=acs.ism_order, n_walls=n_w, n_bands=lays[0].wall_alpha.shape[1],
+                         n_taps=int(round(acs.rir_max_len_s * fs)), caps=caps, tail=True)
+    keys = jax.random.split(jax.random.PRNGKey(0), n_layouts)
+    fn = jax.jit(jax.vmap(lambda lay, m, s, k: jb.render_layout(lay, m, s, k, cfg)))
+    t = time.perf_counter()
+    jax.block_until_ready(fn(arr, mics, srcs, keys))
+    t_c = time.perf_counter() - t
+    t = time.perf_counter()
+    res = jax.block_until_ready(fn(arr, mics, srcs, keys))
+    t_b = time.perf_counter() - t
+    n_rirs = n_layouts * 13 * len(mic)
+    rate = n_rirs / t_b
+    print(f"jax vmapped over {n_layouts} homes (padded to {n_w} walls, caps {caps}): "
+          f"compile+run {t_c:.1f} s, run {t_b:.2f} s -> {rate:.0f} RIRs/s, "
+          f"{rate / (len(mic) / t_pra):.0f}x pyroomacoustics; overflow {bool(res[2].any())}")
+    print(f"  1,000 homes x 13 spots x 16 mics (RIRs only): {1000 * 13 * 16 / rate / 60:.1f} min "
+          f"(pyroomacoustics: {1000 * 13 * t_pra / 3600:.1f} h)")
+    return ref, out
+
+
+def fidelity(settings, n_layouts, first_seed=100):
+    rows = []
+    for seed in range(first_seed, first_seed + n_layouts):
+        sc, geom, mic, src = home(settings, seed)
+        corners, height, walls, floor, ceil = geom
+        acs = sc.acoustics
+        pick = src[[0, len(src) // 2]]
+        m0 = mic[:1]
+        ref = render_polygon(corners, height, walls, floor, ceil, m0, pick, fs=sc.fs,
+                             settings=acs)
+        est = jb.render(corners, height, walls, floor, ceil, m0, pick, fs=sc.fs, settings=acs)
+        for s in range(len(pick)):
+            d = float(np.linalg.norm(pick[s] - m0[0]))
+            br, be = _bands(ref[s, 0], sc.fs), _bands(est[s, 0], sc.fs)
+            tr = np.array([t30_np(br[b], sc.fs) for b in BANDS])
+            te = np.array([t30_np(be[b], sc.fs) for b in BANDS])
+            rows.append((seed, s, tr, te, drr_db(ref[s, 0], d, sc.fs), drr_db(est[s, 0], d, sc.fs)))
+    t30_err = np.array([(r[3] - r[2]) / r[2] for r in rows])  # [n, 4]
+    drr_err = np.array([r[5] - r[4] for r in rows])
+    print(f"fidelity over {n_layouts} homes x 2 spots ({len(rows)} RIRs), mic 0:")
+    for i, b in enumerate(("500", "1k", "2k", "4k")):
+        e = t30_err[:, i][np.isfinite(t30_err[:, i])]
+        print(f"  T30 {b:>3} Hz: rel. error median {np.median(e):+.1%}, |err| p90 "
+              f"{np.quantile(np.abs(e), 0.9):.1%}, within 15%: {np.mean(np.abs(e) <= 0.15):.0%}"
+              f" (n={e.size})")
+    print(f"  DRR: error median {np.median(drr_err):+.1f} dB, |err| p90 "
+          f"{np.quantile(np.abs(drr_err), 0.9):.1f} dB, within 2 dB: "
+          f"{np.mean(np.abs(drr_err) <= 2):.0%}")
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=4)
+    ap.add_argument("--layouts", type=int, default=8)
+    ap.add_argument("--fidelity-layouts", type=int, default=20)
+    ap.add_argument("--pra-sources", type=int, default=3)
+    args = ap.parse_args(argv)
+    print(f"nproc {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
+    settings = load_random_homes("scenes/random_homes.toml")
+    bench_speed(settings, args.seed, args.layouts, args.pra_sources)
+    if args.fidelity_layouts:
+        fidelity(settings, args.fidelity_layouts)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

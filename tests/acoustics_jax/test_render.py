@@ -1,0 +1,185 @@
+"""JAX backend: render API, vmap/jit invariance, gradients, T30 fit, diffraction, tail."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from pyroomacoustics.experimental import measure_rt60
+
+from jaxssl.scene.acoustics import jax_backend as jb
+from jaxssl.scene.acoustics import jax_paths
+
+FS = 8000
+BOX = np.array([[0, 0], [5, 0], [5, 4], [0, 4]], float)
+TWO_ROOMS = np.array([[0, 0], [4, 0], [4, 1.0], [4.2, 1.0], [4.2, 0], [8, 0], [8, 4],
+                      [4.2, 4], [4.2, 1.9], [4, 1.9], [4, 4], [0, 4]], float)
+MIC = np.array([[1.2, 3.0, 1.3], [1.25, 3.0, 1.3]])
+
+
+def _layout(corners, alpha=0.2, n_walls=None):
+    lay = jb.prepare_layout(corners, 2.7, [alpha] * len(corners), alpha, alpha, fs=FS,
+                            air_absorption=False, n_walls=n_walls)
+    arr = jax.tree_util.tree_map(jnp.asarray, lay)
+    return arr._replace(walls=arr.walls._replace(mask=jnp.asarray(lay.walls.mask)))
+
+
+def _cfg(n_walls, order=2, tail=False, n_taps=1024, diffraction=False, highpass=False):
+    return jb.make_config(fs=FS, order=order, n_walls=n_walls, n_bands=1, n_taps=n_taps,
+                          caps=64, tail=tail, highpass=highpass, diffraction=diffraction)
+
+
+def test_bad_inputs_raise_value_errors():
+    mats = [0.2] * 4
+    with pytest.raises(ValueError, match="wall_materials"):
+        jb.render(BOX, 2.7, mats[:3], 0.2, 0.2, MIC, MIC, fs=FS)
+    with pytest.raises(ValueError, match="src_xyz"):
+        jb.render(BOX, 2.7, mats, 0.2, 0.2, MIC, [[6.0, 1.0, 1.0]], fs=FS)
+    with pytest.raises(ValueError, match="mic_xyz"):
+        jb.render(BOX, 2.7, mats, 0.2, 0.2, np.zeros((2, 2)), MIC, fs=FS)
+    with pytest.raises(ValueError, match="ism_order"):
+        jb.render(BOX, 2.7, mats, 0.2, 0.2, MIC, MIC, fs=FS, settings={"ism_order": -1})
+
+
+def test_vmap_over_layouts_equals_single_layouts():
+    """Box (4 walls, padded to 12) and two rooms (12 walls) stacked: vmap == one by one."""
+    box = _layout(BOX, 0.2, n_walls=12)
+    two = _layout(TWO_ROOMS, 0.3)
+    cfg = _cfg(12, order=1, n_taps=512)
+    src = jnp.asarray([[3.1, 1.3, 1.6], [2.2, 2.5, 1.1]])
+    key = jax.random.PRNGKey(0)
+    one = jax.jit(lambda lay: jb.render_layout(lay, jnp.asarray(MIC), src, key, cfg)[0])
+    singles = [one(x) for x in (box, two)]
+    stacked = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), box, two)
+    batch = jax.jit(jax.vmap(lambda lay: jb.render_layout(lay, jnp.asarray(MIC), src, key,
+                                                         cfg)[0]))(stacked)
+    for i in range(2):
+        peak = float(jnp.abs(singles[i]).max())
+        np.testing.assert_allclose(np.asarray(batch[i]), np.asarray(singles[i]),
+                                   atol=1e-5 * peak)
+    # padding walls change nothing: the box padded to 12 walls equals the plain box
+    plain = jax.jit(lambda lay: jb.render_layout(lay, jnp.asarray(MIC), src, key,
+                                                 _cfg(4, order=1, n_taps=512))[0])(
+        _layout(BOX, 0.2))
+    np.testing.assert_allclose(np.asarray(singles[0]), np.asarray(plain),
+                               atol=1e-5 * float(jnp.abs(plain).max()))
+
+
+def test_gradients_finite_wrt_absorption_and_source_position():
+    lay = _layout(TWO_ROOMS, 0.25)
+    cfg = _cfg(12, order=1, tail=True, n_taps=512)
+    mic = jnp.asarray(MIC)
+    key = jax.random.PRNGKey(1)
+
+    def energy(alpha, src):
+        lay2 = lay._replace(wall_alpha=jnp.broadcast_to(alpha, lay.wall_alpha.shape),
+                            floor_alpha=alpha[None], ceil_alpha=alpha[None])
+        return jnp.sum(jb.render_layout(lay2, mic, src[None], key, cfg)[0] ** 2)
+
+    g_a, g_s = jax.jit(jax.grad(energy, argnums=(0, 1)))(jnp.asarray(0.25),
+                                                         jnp.asarray([2.0, 1.5, 1.6]))
+    assert np.isfinite(float(g_a)) and float(g_a) < 0  # more absorption, less energy
+    assert np.all(np.isfinite(np.asarray(g_s))) and np.any(np.asarray(g_s) != 0)
+    # source-position gradient agrees with a central finite difference (ISM part, exact
+    # sinc: the table kernel's piecewise-linear ripple would dominate a finite difference)
+    cfg_e = _cfg(12, order=1, tail=False, n_taps=512)._replace(exact_sinc=True)
+
+    @jax.jit
+    def e_ism(src):
+        return jnp.sum(jb.render_layout(lay, mic, src[None], key, cfg_e)[0] ** 2)
+
+    s0 = jnp.asarray([2.0, 1.5, 1.6])
+    g = np.asarray(jax.jit(jax.grad(e_ism))(s0))
+    h = 1e-3
+    fd = [(float(e_ism(s0.at[i].add(h))) - float(e_ism(s0.at[i].add(-h)))) / (2 * h)
+          for i in range(3)]
+    np.testing.assert_allclose(g, fd, rtol=0.02, atol=1e-3 * np.abs(fd).max())
+
+
+def test_t30_matches_pyroomacoustics_measure_rt60():
+    rng = np.random.default_rng(0)
+    t = np.arange(4000) / FS
+    h = rng.standard_normal(4000) * np.exp(-6.9 * t / 0.35)
+    ref = measure_rt60(h, fs=FS, decay_db=30)
+    np.testing.assert_allclose(float(jb.t30(jnp.asarray(h), FS)), ref, rtol=0.03)
+
+
+def test_fit_absorption_to_target_t30_by_gradient_descent():
+    """Adam on one absorption coefficient (walls, floor, ceiling) reaches T30 = 0.30 s +- 3 %."""
+    import optax
+
+    lay = _layout(BOX, 0.1)
+    cfg = _cfg(4, order=1, tail=True, n_taps=2400)
+    mic, src, key = jnp.asarray(MIC[:1]), jnp.asarray([[3.6, 1.1, 1.7]]), jax.random.PRNGKey(2)
+    target = 0.30
+
+    @jax.jit
+    def t30_of(raw):
+        alpha = jax.nn.sigmoid(raw)
+        lay2 = lay._replace(wall_alpha=jnp.broadcast_to(alpha, lay.wall_alpha.shape),
+                            floor_alpha=alpha[None], ceil_alpha=alpha[None])
+        return jb.t30(jb.render_layout(lay2, mic, src, key, cfg)[0][0, 0], FS)
+
+    def loss(raw):
+        return (jnp.log(t30_of(raw)) - np.log(target)) ** 2
+
+    step = jax.jit(jax.value_and_grad(loss))
+    opt = optax.adam(0.1)
+    raw = jnp.asarray(-2.0)  # alpha = 0.12
+    state = opt.init(raw)
+    t_start = float(t30_of(raw))
+    for _ in range(40):
+        _, g = step(raw)
+        upd, state = opt.update(g, state)
+        raw = optax.apply_updates(raw, upd)
+    t_end = float(t30_of(raw))
+    assert abs(t_start - target) / target > 0.3  # it had to move
+    assert abs(t_end - target) / target < 0.03, (t_start, t_end, float(jax.nn.sigmoid(raw)))
+
+
+def test_occluded_source_first_arrival_via_door_jamb_with_diffraction():
+    """Source behind the wall: first arrival at the around-the-jamb path delay (NumPy reference)."""
+    mic = np.array([[2.0, 3.2, 1.4]])
+    src = np.array([[6.0, 3.5, 1.4]])
+    # the shortest path bends at the jambs (4, 1.9) and (4.2, 1.9)
+    j1, j2 = np.array([4.0, 1.9]), np.array([4.2, 1.9])
+    length = (np.linalg.norm(mic[0, :2] - j1) + 0.2 + np.linalg.norm(j2 - src[0, :2]))
+    lay = _layout(TWO_ROOMS, 0.3)
+    d = jax_paths.corner_distances(lay.walls)
+    l2, direct, last = jax_paths.geodesic(jnp.asarray(src[0, :2]), jnp.asarray(mic[0, :2]),
+                                          lay.walls, d)
+    assert not bool(direct)
+    np.testing.assert_allclose(float(l2), length, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(last), j1, atol=1e-3)  # arrives from the door jamb
+    settings = {"ism_order": 1, "ray_tracing": False, "air_absorption": False,
+                "rir_max_len_s": 0.1}
+    off = jb.render(TWO_ROOMS, 2.7, [0.3] * 12, 0.3, 0.3, mic, src, fs=FS, settings=settings,
+                    highpass=False)
+    on = jb.render(TWO_ROOMS, 2.7, [0.3] * 12, 0.3, 0.3, mic, src, fs=FS, settings=settings,
+                   highpass=False, diffraction=True)
+    peak = np.abs(on[0, 0]).max()
+    first = int(np.argmax(np.abs(on[0, 0]) > 0.5 * np.abs(on[0, 0, : int(length / 343 * FS)
+                                                               + 45]).max()))
+    assert abs(first - (length / 343.0 * FS + 40)) <= 1.5
+    assert np.abs(off[0, 0, : first + 3]).max() < 1e-6 * peak  # no through-wall sound
+    # Maekawa: detour ~ 1 m at 1 kHz -> N ~ 6, attenuation ~ 20 dB below 1 / L
+    amp = np.abs(on[0, 0, first - 2 : first + 3]).max() * length
+    assert 0.03 < amp < 0.2
+
+
+def test_tail_decay_follows_fitzroy_and_joins_early_part():
+    """Box with tail: T30 of the rendered RIR ~ the model's T60 (10 %); energy in 15-45 ms
+    within 1.5 dB of an order-8 image-source response (both high-passed: the all-positive
+    image pulses carry a large DC part that the 10 Hz high-pass removes)."""
+    lay = _layout(BOX, 0.2)
+    mic, src, key = jnp.asarray(MIC[:1]), jnp.asarray([[3.6, 1.1, 1.7]]), jax.random.PRNGKey(4)
+    hyb = jb.render_layout(lay, mic, src, key, _cfg(4, order=2, tail=True, n_taps=4000,
+                                                    highpass=True))[0][0, 0]
+    vol, surf, delta = jb._room_stats(lay, _cfg(4, order=2, tail=True))
+    t60 = 6 * np.log(10) / float(delta[0])
+    np.testing.assert_allclose(float(jb.t30(hyb, FS)), t60, rtol=0.10)
+    deep = jb.render_layout(lay, mic, src, key, _cfg(4, order=8, tail=False, n_taps=4000,
+                                                     highpass=True))[0]
+    a, b = int(0.015 * FS) + 40, int(0.045 * FS) + 40
+    e_deep = float(jnp.sum(deep[0, 0, a:b] ** 2))
+    e_hyb = float(jnp.sum(hyb[a:b] ** 2))
+    assert abs(10 * np.log10(e_hyb / e_deep)) < 1.5, (e_hyb, e_deep)
