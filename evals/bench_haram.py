@@ -102,29 +102,38 @@ def fill_counts(learner, X, rooms, orders):
     return np.asarray(s[..., 0])
 
 
-_PMAPPED = {}
-
-
-def run(learner, data, rooms, orders, batch):
-    """run_orderings, sharded over the available devices (one per CPU core)."""
-    n_dev = jax.local_device_count()
-    if n_dev == 1 or len(orders) % n_dev:
-        return run_orderings(learner, data, rooms, orders, batch_size=batch)
+def compiled(learner, data, rooms, orders, batch):
+    """``orders -> run_orderings(...)``, compiled ahead of time (sharded over
+    the XLA CPU devices when there are several, one per core)."""
     from jaxssl.learn._api import _run_orderings
 
-    key = (learner, id(data), batch)
-    if key not in _PMAPPED:
-        d, r = jnp.asarray(data), jnp.asarray(rooms)
-        _PMAPPED[key] = jax.pmap(lambda o: _run_orderings(learner, d, r, o, 3, batch))
-    s, st = _PMAPPED[key](jnp.asarray(orders).reshape(n_dev, -1, orders.shape[1]))
-    return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), (s, st))
+    d, r = jnp.asarray(data), jnp.asarray(rooms, jnp.int32)
+    o = jnp.asarray(orders)
+    n_dev = jax.local_device_count()
+    if n_dev == 1 or len(orders) % n_dev:
+        c = _run_orderings.lower(learner, d, r, o, 3, batch).compile()
+        return lambda orders: c(d, r, jnp.asarray(orders))
+    f = jax.pmap(lambda o: _run_orderings(learner, d, r, o, 3, batch))
+    shape = (n_dev, -1, orders.shape[1])
+    c = f.lower(o.reshape(shape)).compile()
+
+    def call(orders):
+        s, st = c(jnp.asarray(orders).reshape(shape))
+        return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), (s, st))
+
+    return call
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--orderings", type=int, default=1000)
+    p.add_argument("--slow-orderings", type=int, default=200,
+                   help="orderings timed for the float32 and hierarchical paths")
     p.add_argument("--mlaram", type=int, default=8, help="orderings timed for MLARAM")
-    p.add_argument("--batch", type=int, default=8, help="orderings vmapped per batch")
+    p.add_argument("--batch", type=int, default=16,
+                   help="orderings vmapped per batch (uint8 flat path)")
+    p.add_argument("--batch-other", type=int, default=1,
+                   help="orderings vmapped per batch for float32 / hierarchical (1 = unbatched)")
     p.add_argument("--vigilance", type=float, default=0.965)
     p.add_argument("--devices", type=int, default=1, help="XLA CPU devices (cores) to shard over")
     args = p.parse_args(argv)
@@ -135,8 +144,7 @@ def main(argv=None):
     orders = np.stack([rng.permutation(n) for _ in range(args.orderings)]).astype(np.int32)
     print(f"problem: {n} samples, D = {dim}, 3 rooms, vigilance {args.vigilance}, "
           f"{args.orderings} orderings; nproc = {os.cpu_count()}, jax {jax.__version__} "
-          f"{jax.devices()[0].platform} x {jax.local_device_count()} device(s), "
-          f"batch {args.batch}")
+          f"{jax.devices()[0].platform} x {jax.local_device_count()} device(s)")
     bw = copy_bandwidth_gbs()
     print(f"measured copy bandwidth (numpy, 256 MiB): {bw:.1f} GB/s")
 
@@ -153,14 +161,17 @@ def main(argv=None):
         ("uint8 + hierarchical", haram(vigilance=args.vigilance, hierarchical=True,
                                         quantized=True), Xq, 1),
     ]:
-        t = time.perf_counter()  # first call: compile + run
-        jax.block_until_ready(run(learner, data, rooms, orders, args.batch))
-        t_first = time.perf_counter() - t
+        fast = itemsize == 1 and "hier" not in name
+        n_ord = args.orderings if fast else args.slow_orderings
+        batch = args.batch if fast else args.batch_other
+        o = orders[:n_ord]
+        t = time.perf_counter()  # ahead-of-time compile, then one timed run
+        f = compiled(learner, data, rooms, o, batch)
+        t_compile = time.perf_counter() - t
         t = time.perf_counter()
-        scores, st = jax.block_until_ready(run(learner, data, rooms, orders, args.batch))
+        scores, st = jax.block_until_ready(f(o))
         dt = time.perf_counter() - t
-        t_compile = t_first - dt
-        rate = args.orderings / dt
+        rate = n_ord / dt
         # agreement with MLARAM on the orderings it ran
         k = args.mlaram
         ok_proto = ok_rank = True
@@ -184,10 +195,10 @@ def main(argv=None):
         useful = fills.sum() * 2 * dim * itemsize  # one read of the filled prototypes per step
         if "hier" in name:
             useful *= 2  # cluster prototypes too (upper bound: as many clusters as nodes)
-        rows.append((name, rate, rate / ml_rate, rate * 60, t_compile,
-                     useful * args.orderings / dt / 1e9, ok_proto, ok_rank,
+        rows.append((f"{name}, batch {batch}, {n_ord} orderings", rate, rate / ml_rate, rate * 60, t_compile,
+                     useful * n_ord / dt / 1e9, ok_proto, ok_rank,
                      float(np.asarray(st.n).mean()), int(np.asarray(st.overflow).sum())))
-        print(f"jaxssl {name}: {rate:.0f} orderings/s ({rate / ml_rate:.0f}x MLARAM, "
+        print(f"jaxssl {name} ({n_ord} orderings, batch {batch}): {rate:.0f} orderings/s ({rate / ml_rate:.0f}x MLARAM, "
               f"{rate * 60:.0f}/min), compile {t_compile:.1f} s, "
               f"useful bandwidth {rows[-1][5]:.1f} GB/s, mean nodes {rows[-1][8]:.1f}, "
               f"prototypes==MLARAM {ok_proto}, rankings==MLARAM {ok_rank}, "

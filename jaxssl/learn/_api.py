@@ -112,9 +112,10 @@ def _chunks(n_steps: int, capacity: int):
     return out
 
 
-# Optional fused ``step(state, x, room) -> (new_state, scores)`` per learner,
-# equal to ``scores`` then ``update`` but sharing work (HARAM: one pass over
-# the prototypes instead of two). Only the runners here use it.
+# Optional fused ``step(state, x, room, t) -> (new_state, scores)`` per learner,
+# equal to ``scores`` then ``update`` at step ``t`` (an unbatched scan counter:
+# at most ``t`` updates happened) but sharing work (HARAM: one pass over the
+# first ``t`` prototypes instead of two over all). Only the runners here use it.
 _STEPS: dict = {}
 
 
@@ -123,17 +124,21 @@ def register_step(learner: Learner, step) -> None:
     _STEPS[learner] = step
 
 
-def _scan(learner, X, rooms, order, state):
+def _scan(learner, X, rooms, order, state, t0=0):
     fused = _STEPS.get(learner)
 
-    def step(state, o):
+    def step(carry, o):
+        state, t = carry
         x = X[o]
         if fused is not None:
-            return fused(state, x, rooms[o])
-        s = learner.scores(state, x)
-        return learner.update(state, x, rooms[o]), s
+            state, s = fused(state, x, rooms[o], t)
+        else:
+            s = learner.scores(state, x)
+            state = learner.update(state, x, rooms[o])
+        return (state, t + 1), s
 
-    return jax.lax.scan(step, state, order)
+    (state, _), s = jax.lax.scan(step, (state, jnp.asarray(t0, jnp.int32)), order)
+    return state, s
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "n_rooms"))
@@ -149,7 +154,7 @@ def _run_ordering(learner, X, rooms, order, n_rooms):
     # statically narrowed state instead of the whole capacity.
     outs = []
     for a, b, size in _chunks(n_steps, state.capacity):
-        sub, s = _scan(learner, X, rooms, order[a:b], state.narrow(size))
+        sub, s = _scan(learner, X, rooms, order[a:b], state.narrow(size), a)
         state = state.widen(sub)
         outs.append(s)
     return jnp.concatenate(outs, axis=0), state
@@ -222,4 +227,6 @@ def _run_orderings(learner, X, rooms, orders, n_rooms, batch_size):
 
     if batch_size is None or batch_size >= orders.shape[0]:
         return jax.vmap(one)(orders)
+    if batch_size == 1:  # one ordering at a time, unbatched
+        return jax.lax.map(one, orders)
     return jax.lax.map(one, orders, batch_size=batch_size)

@@ -128,6 +128,11 @@ class HaramState(NamedTuple):
         )
 
 
+def _set_row(m, i, row):
+    """``m.at[i].set(row)`` as a dynamic-update-slice (reliably in place on CPU)."""
+    return jax.lax.dynamic_update_slice_in_dim(m, row[None].astype(m.dtype), i, axis=0)
+
+
 def _last_argmax(v):
     """Index of the maximum, ties broken towards the highest index."""
     return v.shape[0] - 1 - jnp.argmax(v[::-1])
@@ -271,29 +276,32 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             return part.sum(-1, dtype=jnp.int32).astype(dt)
         return m.reshape(rows, g, cols // g).sum(1).sum(-1)
 
-    def overlap_prefix(w, fc, n, dt):
-        """:func:`overlap` of the first ``n`` rows only (others 0), in row blocks.
+    def overlap_prefix(w, fc, bound, dt):
+        """:func:`overlap` of the first ``bound`` rows only (others 0), in row blocks.
 
-        A ``fori_loop`` with a dynamic trip count: the work follows the fill
-        count, not the capacity (under ``vmap`` the loop runs to the batch's
-        largest fill).
+        ``bound`` must not depend on batched values (``run_ordering`` passes the
+        step index, which bounds the fill count): then under ``vmap`` the loop
+        and its slices stay unbatched. ``w`` is threaded through the loop and
+        returned; callers use the returned matrix for their in-place row write,
+        else XLA copies the whole matrix every step to keep the loop operand
+        alive. ``bound=None``: all rows, no loop.
+
+        Returns:
+          ``(overlaps [rows], w)``.
         """
-        if not quantized:
-            # Measured on XLA CPU: with float prototypes the loop makes the
-            # in-place row write copy the whole matrix each step (4x the bytes
-            # of uint8), which costs more than it saves; the static prefix of
-            # run_ordering's chunks bounds the work instead.
-            return overlap(w, fc, dt)
+        if bound is None:
+            return overlap(w, fc, dt), w
         rows = w.shape[0]
         block = min(_BLOCK, rows)
-        n_blocks = (jnp.minimum(n, rows) + block - 1) // block
+        n_blocks = (jnp.minimum(bound, rows) + block - 1) // block
 
-        def body(b, acc):
+        def body(b, carry):
+            acc, w = carry
             start = jnp.minimum(b * block, rows - block)
             blk = jax.lax.dynamic_slice_in_dim(w, start, block, axis=0)
-            return jax.lax.dynamic_update_slice_in_dim(acc, overlap(blk, fc, dt), start, 0)
+            return jax.lax.dynamic_update_slice_in_dim(acc, overlap(blk, fc, dt), start, 0), w
 
-        return jax.lax.fori_loop(0, n_blocks, body, jnp.zeros((rows,), dt))
+        return jax.lax.fori_loop(0, n_blocks, body, (jnp.zeros((rows,), dt), w))
 
     def shrink(old, inp):
         """Eq. 3.4 (fast learning: the element-wise minimum, exactly)."""
@@ -324,14 +332,15 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             n_clusters=z, cluster_overflow=z,
         )
 
-    def update(state, x, room, num=None):
+    def update(state, x, room, num=None, bound=None):
         dt = state.wr.dtype
         cap = state.w.shape[0]
         n_rooms = state.wr.shape[1] // 2
         room = jnp.asarray(room, jnp.int32)
         fc, fcs = code(x, dt)
         if num is None:
-            num = overlap_prefix(state.w, fc, state.n, dt)
+            num, w = overlap_prefix(state.w, fc, bound, dt)
+            state = state._replace(w=w)
         valid = jnp.arange(cap) < state.n
         same = valid & (state.room == room)
         rc = room_code(room, n_rooms, dt)
@@ -369,7 +378,7 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
                              lam_r * jnp.minimum(old_r, rc) + (1 - lam_r) * old_r)
         rrow = jnp.where(write, rrow, old_r)
         new = state._replace(
-            w=state.w.at[j].set(row),
+            w=_set_row(state.w, j, row),
             w_sum=state.w_sum.at[j].set(jnp.where(write, row_sum, state.w_sum[j])),
             wr=state.wr.at[j].set(rrow),
             room=state.room.at[j].set(jnp.where(commit, room, state.room[j])),
@@ -379,11 +388,12 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         )
         if not hierarchical:
             return new
-        return _cluster_update(new, j, row, row_sum, commit, modify, dt)
+        return _cluster_update(new, j, row, row_sum, commit, modify, dt, bound)
 
-    def _cluster_update(state, j, p, p_sum, commit, modify, dt):
+    def _cluster_update(state, j, p, p_sum, commit, modify, dt, bound):
         ccap = state.cw.shape[0]
-        cnum = overlap(state.cw, p, dt)
+        cnum, cw = overlap_prefix(state.cw, p, bound, dt)
+        state = state._replace(cw=cw)
         cvalid = jnp.arange(ccap) < state.n_clusters
         choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
         passing = cvalid & (cnum / p_sum.astype(dt) >= cluster_vigilance)
@@ -400,20 +410,20 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         crow = jnp.where(c_new, p, jnp.minimum(old, p))
         crow = jnp.where(touch, crow, old)
         return state._replace(
-            cw=state.cw.at[c].set(crow),
+            cw=_set_row(state.cw, c, crow),
             cw_sum=state.cw_sum.at[c].set(jnp.where(touch, rsum(crow), state.cw_sum[c])),
             cluster=state.cluster.at[j].set(jnp.where(commit, c, state.cluster[j])),
             n_clusters=state.n_clusters + c_new.astype(jnp.int32),
             cluster_overflow=state.cluster_overflow + c_over.astype(jnp.int32),
         )
 
-    def active_nodes(state, fc, dt):
+    def active_nodes(state, fc, dt, bound):
         cap = state.w.shape[0]
         valid = jnp.arange(cap) < state.n
         if not hierarchical:
             return valid
         ccap = state.cw.shape[0]
-        cnum = overlap(state.cw, fc, dt)
+        cnum, _ = overlap_prefix(state.cw, fc, bound, dt)
         cvalid = jnp.arange(ccap) < state.n_clusters
         choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
         k = min(top_clusters, ccap)
@@ -421,13 +431,13 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         chosen = jnp.zeros((ccap,), bool).at[top].set(cvalid[top])
         return valid & chosen[jnp.maximum(state.cluster, 0)]
 
-    def scores(state, x, num=None):
+    def scores(state, x, num=None, bound=None):
         dt = state.wr.dtype
         n_rooms = state.wr.shape[1] // 2
         fc, _ = code(x, dt)
         if num is None:
-            num = overlap_prefix(state.w, fc, state.n, dt)
-        active = active_nodes(state, fc, dt)
+            num, _ = overlap_prefix(state.w, fc, bound, dt)
+        active = active_nodes(state, fc, dt, bound)
         any_active = active.any()
         if rule == "mlaram":
             a = num / (predict_alpha_u + state.w_sum.astype(dt))
@@ -451,11 +461,12 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         best = jnp.max(jnp.where(own, t, -jnp.inf), axis=0)
         return jnp.where(own.any(0), best, jnp.zeros_like(best))
 
-    def step(state, x, room):
-        """scores then update, sharing the one pass over the prototypes."""
+    def step(state, x, room, t):
+        """scores then update at step ``t`` (so ``n <= t``), sharing one pass."""
         dt = state.wr.dtype
-        num = overlap_prefix(state.w, code(x, dt)[0], state.n, dt)
-        return update(state, x, room, num), scores(state, x, num)
+        num, w = overlap_prefix(state.w, code(x, dt)[0], t, dt)
+        s = scores(state, x, num, t)
+        return update(state._replace(w=w), x, room, num, t), s
 
     learner = Learner(init=init, update=lambda s, x, r: update(s, x, r),
                       scores=lambda s, x: scores(s, x))
