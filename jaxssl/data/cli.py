@@ -57,6 +57,8 @@ def _scenes(path: Path, layouts):
 
 
 def _mb(n_bytes):
+    if n_bytes < 2**20:
+        return f"{n_bytes / 2**10:.1f} KiB"
     return f"{n_bytes / 2**20:.1f} MiB"
 
 
