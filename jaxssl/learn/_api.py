@@ -202,7 +202,9 @@ def run_orderings(learner: Learner, X, rooms, orders, *, n_rooms=None, batch_siz
 
     ``batch_size`` orderings are vmapped at once and the batches run in
     sequence (``lax.map``), which bounds memory and keeps each batch's states
-    in cache; ``None`` vmaps all orderings at once.
+    in cache; ``1`` runs the orderings one by one unbatched; ``None`` vmaps all
+    orderings at once. (Measured on 2 CPU cores, D = 4228: uint8 HARAM is
+    fastest around 16, float32 and hierarchical HARAM unbatched.)
 
     Returns:
       ``(scores [n_orderings, n_steps, n_rooms], final states stacked)``.
