@@ -10,10 +10,11 @@ pyroomacoustics 2000 rays). pyroomacoustics renders ``--pra-sources`` spots
 (per-source cost, 16 mics each); the JAX backend renders all 13 jitted, then a
 batch of ``--layouts`` homes vmapped (padded to the same wall count).
 
-Fidelity: ``--fidelity-layouts`` homes, two spots each (one in the robot's
-hallway line of sight when there is one, one occluded), mic 0 of the array:
-T30 per octave band 500 Hz - 4 kHz (Schroeder, -5 ... -35 dB) and DRR
-(+-2.5 ms around the geometric direct delay) of both backends.
+Fidelity: ``--fidelity-layouts`` homes, up to two spots each (the first in
+line of sight of the array, the first occluded), mic 0 of the array: T30 per
+octave band 500 Hz - 4 kHz (Schroeder, -5 ... -35 dB), DRR (+-2.5 ms around
+the geometric direct delay; line-of-sight pairs only, an occluded pair has
+no direct sound in either backend) and total energy of both backends.
 """
 
 from __future__ import annotations
@@ -129,33 +130,53 @@ def bench_speed(settings, seed, n_layouts, n_pra):
 
 
 def fidelity(settings, n_layouts, first_seed=100):
+    """T30 / DRR / level of both backends on ``n_layouts`` homes (mic 0, up to 2 spots each)."""
+    import shapely
+
     rows = []
     for seed in range(first_seed, first_seed + n_layouts):
         sc, geom, mic, src = home(settings, seed)
         corners, height, walls, floor, ceil = geom
         acs = sc.acoustics
-        pick = src[[0, len(src) // 2]]
+        poly = shapely.Polygon(corners)
         m0 = mic[:1]
-        ref = render_polygon(corners, height, walls, floor, ceil, m0, pick, fs=sc.fs,
+        los = np.array([poly.buffer(1e-6).contains(shapely.LineString([m0[0, :2], p[:2]]))
+                        for p in src])
+        pick = [i for i in (np.flatnonzero(los)[:1].tolist() + np.flatnonzero(~los)[:1].tolist())]
+        ref = render_polygon(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
                              settings=acs)
-        est = jb.render(corners, height, walls, floor, ceil, m0, pick, fs=sc.fs, settings=acs)
-        for s in range(len(pick)):
-            d = float(np.linalg.norm(pick[s] - m0[0]))
-            br, be = _bands(ref[s, 0], sc.fs), _bands(est[s, 0], sc.fs)
+        est = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
+                        settings=acs)
+        for j, i in enumerate(pick):
+            d = float(np.linalg.norm(src[i] - m0[0]))
+            br, be = _bands(ref[j, 0], sc.fs), _bands(est[j, 0], sc.fs)
             tr = np.array([t30_np(br[b], sc.fs) for b in BANDS])
             te = np.array([t30_np(be[b], sc.fs) for b in BANDS])
-            rows.append((seed, s, tr, te, drr_db(ref[s, 0], d, sc.fs), drr_db(est[s, 0], d, sc.fs)))
-    t30_err = np.array([(r[3] - r[2]) / r[2] for r in rows])  # [n, 4]
-    drr_err = np.array([r[5] - r[4] for r in rows])
-    print(f"fidelity over {n_layouts} homes x 2 spots ({len(rows)} RIRs), mic 0:")
+            lvl = 10 * np.log10(np.sum(est[j, 0] ** 2) / np.sum(ref[j, 0] ** 2))
+            rows.append(dict(seed=seed, spot=i, los=bool(los[i]), t30_pra=tr, t30_jax=te,
+                             drr_pra=drr_db(ref[j, 0], d, sc.fs),
+                             drr_jax=drr_db(est[j, 0], d, sc.fs), level_db=lvl))
+    t30_err = np.array([(r["t30_jax"] - r["t30_pra"]) / r["t30_pra"] for r in rows])
+    los_rows = [r for r in rows if r["los"]]
+    drr_err = np.array([r["drr_jax"] - r["drr_pra"] for r in los_rows])
+    n_occ = len(rows) - len(los_rows)
+    print(f"fidelity over {n_layouts} homes ({len(rows)} RIRs: {len(los_rows)} line-of-sight, "
+          f"{n_occ} occluded), mic 0, order {acs.ism_order}, {acs.rir_max_len_s} s:")
     for i, b in enumerate(("500", "1k", "2k", "4k")):
         e = t30_err[:, i][np.isfinite(t30_err[:, i])]
-        print(f"  T30 {b:>3} Hz: rel. error median {np.median(e):+.1%}, |err| p90 "
-              f"{np.quantile(np.abs(e), 0.9):.1%}, within 15%: {np.mean(np.abs(e) <= 0.15):.0%}"
-              f" (n={e.size})")
-    print(f"  DRR: error median {np.median(drr_err):+.1f} dB, |err| p90 "
-          f"{np.quantile(np.abs(drr_err), 0.9):.1f} dB, within 2 dB: "
-          f"{np.mean(np.abs(drr_err) <= 2):.0%}")
+        print(f"  T30 {b:>3} Hz: rel. error median {np.median(e):+.1%}, |err| median "
+              f"{np.median(np.abs(e)):.1%}, p90 {np.quantile(np.abs(e), 0.9):.1%}, "
+              f"within 15%: {np.mean(np.abs(e) <= 0.15):.0%} (n={e.size})")
+    if len(drr_err):
+        print(f"  DRR (line of sight): error median {np.median(drr_err):+.1f} dB, |err| median "
+              f"{np.median(np.abs(drr_err)):.1f} dB, p90 {np.quantile(np.abs(drr_err), 0.9):.1f}"
+              f" dB, within 2 dB: {np.mean(np.abs(drr_err) <= 2):.0%} (n={drr_err.size})")
+    for name, sel in (("line of sight", [r for r in rows if r["los"]]),
+                      ("occluded", [r for r in rows if not r["los"]])):
+        if sel:
+            lv = np.array([r["level_db"] for r in sel])
+            print(f"  total energy jax/pra ({name}): median {np.median(lv):+.1f} dB, "
+                  f"|.| p90 {np.quantile(np.abs(lv), 0.9):.1f} dB")
     return rows
 
 

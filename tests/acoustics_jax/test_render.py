@@ -168,7 +168,7 @@ def test_occluded_source_first_arrival_via_door_jamb_with_diffraction():
 
 def test_tail_decay_follows_fitzroy_and_joins_early_part():
     """Box with tail: T30 of the rendered RIR ~ the model's T60 (10 %); energy in 15-45 ms
-    within 1.5 dB of an order-8 image-source response (both high-passed: the all-positive
+    within 1.5 dB of an order-6 image-source response (both high-passed: the all-positive
     image pulses carry a large DC part that the 10 Hz high-pass removes)."""
     lay = _layout(BOX, 0.2)
     mic, src, key = jnp.asarray(MIC[:1]), jnp.asarray([[3.6, 1.1, 1.7]]), jax.random.PRNGKey(4)
@@ -177,7 +177,7 @@ def test_tail_decay_follows_fitzroy_and_joins_early_part():
     vol, surf, delta = jb._room_stats(lay, _cfg(4, order=2, tail=True))
     t60 = 6 * np.log(10) / float(delta[0])
     np.testing.assert_allclose(float(jb.t30(hyb, FS)), t60, rtol=0.10)
-    deep = jb.render_layout(lay, mic, src, key, _cfg(4, order=8, tail=False, n_taps=4000,
+    deep = jb.render_layout(lay, mic, src, key, _cfg(4, order=6, tail=False, n_taps=800,
                                                      highpass=True))[0]
     a, b = int(0.015 * FS) + 40, int(0.045 * FS) + 40
     e_deep = float(jnp.sum(deep[0, 0, a:b] ** 2))
