@@ -511,6 +511,8 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
       max_time_s: optional wall-clock budget (for comparisons); a run with a budget is not cached.
     Returns:
       :class:`AEParams` (best validation loss; the last step's if ``val_fraction == 0``).
+      After a run that trained, ``train.last_summary`` holds the summary dict also written to
+      ``<hash>.json`` (best/baseline validation loss, steps, times).
     """
     cfg = _config(config)
     _check_spectra("spectra", spectra)

@@ -291,3 +291,16 @@ def test_bad_inputs_raise_value_error(trained):
         ae.train(jax.random.key(0), bad, config=TINY, use_cache=False)
     with pytest.raises(ValueError, match="config"):
         ae.init(jax.random.key(0), ae.AEConfig("bad", ((3, 2, 256),)))
+
+
+def test_spectrum_layout_rows_are_frequency_bins():
+    # freq_weights weights rows: check that jaxssl.signal.log_spectrum puts frequency on axis 0
+    # (a 3 kHz tone lights row 3000 / 46.875 = 64) and that the synthetic spectra follow it.
+    from jaxssl.nn.synthetic import thesis_log_spectrum
+    from jaxssl.signal import log_spectrum
+    fs = 48000
+    t = np.arange(24000) / fs
+    x = np.sin(2 * np.pi * 3000 * t) + 1e-3 * np.random.default_rng(0).standard_normal(24000)
+    a = np.asarray(log_spectrum(jnp.asarray(x, jnp.float32), fs=fs))
+    assert a.shape == (255, 255) and a.mean(axis=1).argmax() == 64
+    np.testing.assert_allclose(thesis_log_spectrum(x, fs), a, atol=5e-3)
