@@ -105,8 +105,8 @@ def _rank(tie, scores, room_mask, informed):
     return jnp.lexsort((tie, primary)).astype(jnp.int32)
 
 
-def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_mask=None
-            ) -> EpisodeTrace:
+def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_mask=None,
+            always_found: bool = False) -> EpisodeTrace:
     """Stream the samples ``X[order]`` through ``learner`` with robot exploration.
 
     Args:
@@ -123,6 +123,10 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
       detector: :class:`Detector` (perfect by default).
       room_mask: optional ``[R]`` bool, rooms that exist in this layout
         (padded layouts); masked rooms are never visited nor labelled.
+      always_found: static promise that every step finds the user (a perfect
+        detector ``Detector(1, 0)`` and no padding steps); the update is then
+        unconditional, which saves a select over the learner state per step.
+        :func:`run_episodes` sets it when that holds for concrete inputs.
 
     Returns:
       :class:`EpisodeTrace` with leading axis ``[n_steps]``.
@@ -179,8 +183,13 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
         back = travel[nodes[jnp.maximum(n_visits - 1, 0)], 0]
         dist = jnp.where(valid, jnp.sum(legs) + back, 0.0)
 
-        state = jax.lax.cond(
-            found, lambda s: learner.update(s, x, jnp.maximum(label, 0)), lambda s: s, state)
+        if always_found:
+            # Perfect detector, no padding: every step updates with the true room (= label),
+            # so skip the conditional (under vmap a select over the whole state per step).
+            state = learner.update(state, x, r)
+        else:
+            state = jax.lax.cond(
+                found, lambda s: learner.update(s, x, jnp.maximum(label, 0)), lambda s: s, state)
         out = EpisodeTrace(
             scores=scores, ranking=ranking, visits=visits, n_visits=n_visits,
             hit_visit=hit_visit, wrong_visits=wrong, found=found, correct=correct,
@@ -190,9 +199,42 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
 
     # All step randomness drawn up front (one vectorised draw, a small scan body):
     # [T, 0, R] tie-breakers for the ranking, [T, 1, R] detector draws per visit.
-    u = jax.random.uniform(key, (order.shape[0], 2, n_rooms), dtype=travel.dtype)
-    _, trace = jax.lax.scan(step, (state0, jnp.int32(0)), ((u[:, 0], u[:, 1]), order))
-    return trace
+    n_steps = order.shape[0]
+    u = jax.random.uniform(key, (n_steps, 2, n_rooms), dtype=travel.dtype)
+    carry = (state0, jnp.int32(0))
+    outs = []
+    for a, b, size in _chunks(state0, n_steps):
+        # After t steps at most t updates happened, so a fixed-capacity learner state
+        # (HaramState.narrow/widen) needs only its first `size >= b` slots in [a, b).
+        state, n_up = carry
+        sub = state.narrow(size) if size is not None else state
+        (sub, n_up), tr = jax.lax.scan(step, (sub, n_up), ((u[a:b, 0], u[a:b, 1]), order[a:b]))
+        carry = (state.widen(sub) if size is not None else sub, n_up)
+        outs.append(tr)
+    if len(outs) == 1:
+        return outs[0]
+    return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=0), *outs)
+
+
+# Chunk the scan only for learner states at least this big (elements): each chunk is
+# one more compiled scan body, worth it only when the per-step work is large.
+_CHUNK_MIN_ELEMENTS = 1 << 18
+
+
+def _chunks(state, n_steps: int):
+    """Static step chunks ``(start, stop, size)`` with ``size >= stop`` (or size None)."""
+    n_el = sum(int(np.prod(leaf.shape)) for leaf in jax.tree_util.tree_leaves(state))
+    if (n_steps == 0 or not hasattr(state, "narrow") or not hasattr(state, "widen")
+            or n_el < _CHUNK_MIN_ELEMENTS):
+        return [(0, n_steps, None)]
+    capacity = int(state.capacity)
+    out, a, size = [], 0, 32
+    while a < n_steps:
+        size = min(size, capacity)
+        b = n_steps if size >= capacity else min(n_steps, size)
+        out.append((a, b, size if size < capacity else None))
+        a, size = b, size * 2
+    return out
 
 
 def validate_episode_inputs(X, rooms, orders, travel, *, detector=Detector(), room_mask=None):
@@ -253,10 +295,10 @@ def validate_episode_inputs(X, rooms, orders, travel, *, detector=Detector(), ro
 
 
 @functools.lru_cache(maxsize=64)
-def _batched(learner, n_order_axes: int, stacked: bool):
+def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = False):
     def one(key, X, rooms, order, travel, detector, room_mask):
         return episode(key, learner, X, rooms, order, travel, detector=detector,
-                       room_mask=room_mask)
+                       room_mask=room_mask, always_found=always_found)
 
     f = one
     for _ in range(n_order_axes):
@@ -326,9 +368,12 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
         keys = keys.reshape(lead + keys.shape[1:])
     else:
         keys = key
+    always = (not any(is_traced(v) for v in detector) and not is_traced(orders)
+              and float(detector.p_detect) == 1.0 and float(detector.p_false) == 0.0
+              and bool(jnp.all(orders >= 0)))
     detector = Detector(*(jnp.asarray(v, fdt) for v in detector))
     rooms = jnp.asarray(rooms, jnp.int32)
-    f = _batched(learner, n_order_axes, stacked)
+    f = _batched(learner, n_order_axes, stacked, always)
     if n_order_axes == 0:
         return f(keys, X, rooms, orders, travel, detector, room_mask)
     ax = 1 if stacked else 0  # the ordering axis that is chunked

@@ -121,6 +121,10 @@ def test_travel_and_visit_sequence_hand_computed(nearest_learner):
         assert list(visits[t][:nv[t]]) == list(ranking[t][:nv[t]])
         assert int(tr.hit_visit[t]) == list(ranking[t]).index(r) + 1
         assert int(tr.wrong_visits[t]) == nv[t] - 1
+    fast = episode(jax.random.key(3), nearest_learner, X, rooms, order, TRAVEL3, always_found=True)
+    for name in tr._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(tr, name)),
+                                      np.asarray(getattr(fast, name)), err_msg=name)
     # Step 2 repeats sample 2, stored at step 0: found on the first visit.
     assert int(tr.hit_visit[2]) == 1 and float(tr.travel[2]) == pytest.approx(2 * 7)
 
@@ -185,6 +189,24 @@ def test_vmapped_equals_python_loop(nearest_learner):
                                           np.asarray(getattr(ref, name)), err_msg=name)
 
 
+def test_capacity_chunked_scan_equals_full(monkeypatch):
+    learn = pytest.importorskip("jaxssl.learn")
+    import sys
+
+    mod = sys.modules["jaxssl.explore.episode"]
+    X, rooms = _bank(n_per_room=24, seed=4)  # 72 samples: chunks of 32, 64, 72 slots
+    X = np.clip(X + np.random.default_rng(1).uniform(-0.3, 0.3, X.shape), 0, 1).astype(np.float32)
+    order = _orders(1, len(rooms), seed=2)[0]
+    lr = learn.haram(capacity=72, hierarchical=False)
+    ref = jax.jit(lambda k, o: episode(k, lr, X, rooms, o, TRAVEL3))(jax.random.key(0), order)
+    monkeypatch.setattr(mod, "_CHUNK_MIN_ELEMENTS", 1)
+    assert len(mod._chunks(lr.init(4, 3), 72)) == 3
+    got = jax.jit(lambda k, o: episode(k, lr, X, rooms, o, TRAVEL3))(jax.random.key(0), order)
+    for name in ref._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(ref, name)),
+                                      np.asarray(getattr(got, name)), err_msg=name)
+
+
 def test_chunked_orderings_equal_one_batch(nearest_learner):
     X, rooms = _bank(seed=2)
     orders = _orders(64, len(rooms), seed=5)
@@ -231,7 +253,7 @@ def test_no_recompile_per_ordering(nearest_learner):
     orders = _orders(64, 30)
     run_episodes(jax.random.key(0), nearest_learner, X, rooms, orders, TRAVEL3)
     from jaxssl.explore.episode import _batched
-    f = _batched(nearest_learner, 1, False)
+    f = _batched(nearest_learner, 1, False, True)  # perfect detector: unconditional updates
     before = f._cache_size()
     run_episodes(jax.random.key(1), nearest_learner, X, rooms, _orders(64, 30, seed=4), TRAVEL3)
     assert f._cache_size() == before
