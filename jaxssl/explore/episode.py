@@ -153,14 +153,22 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
     state0 = learner.init(X.shape[-1], n_rooms)
     positions = jnp.arange(n_rooms)
 
+    fused = _fused_step(learner) if always_found else None
+
     def step(carry, inputs):
         state, n_updates = carry
+        t = n_updates  # with always_found: updates so far = steps so far
         (tie, u), idx = inputs
         valid = idx >= 0
         i = jnp.maximum(idx, 0)
         x = X[i]
         r = rooms[i]
-        scores = learner.scores(state, x)
+        if fused is not None:
+            # The learner's registered one-pass scores-then-update (jaxssl.learn's runners
+            # use it too): the same scores and state, half the passes over the prototypes.
+            fused_state, scores = fused(state, x, r, t)
+        else:
+            scores = learner.scores(state, x)
         ranking = _rank(tie, scores, room_mask, n_updates > 0)
 
         # u: detector draw for each visit position; only the first firing counts.
@@ -183,7 +191,9 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
         back = travel[nodes[jnp.maximum(n_visits - 1, 0)], 0]
         dist = jnp.where(valid, jnp.sum(legs) + back, 0.0)
 
-        if always_found:
+        if fused is not None:
+            state = fused_state
+        elif always_found:
             # Perfect detector, no padding: every step updates with the true room (= label),
             # so skip the conditional (under vmap a select over the whole state per step).
             state = learner.update(state, x, r)
@@ -214,6 +224,15 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
     if len(outs) == 1:
         return outs[0]
     return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x, axis=0), *outs)
+
+
+def _fused_step(learner):
+    """``step(state, x, room, t) -> (state, scores)`` registered by ``jaxssl.learn``, or None."""
+    try:
+        from jaxssl.learn import _api
+    except ImportError:  # pragma: no cover - learners from elsewhere
+        return None
+    return getattr(_api, "_STEPS", {}).get(learner)
 
 
 # Chunk the scan only for learner states at least this big (elements): each chunk is

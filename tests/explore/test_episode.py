@@ -202,9 +202,17 @@ def test_capacity_chunked_scan_equals_full(monkeypatch):
     monkeypatch.setattr(mod, "_CHUNK_MIN_ELEMENTS", 1)
     assert len(mod._chunks(lr.init(4, 3), 72)) == 3
     got = jax.jit(lambda k, o: episode(k, lr, X, rooms, o, TRAVEL3))(jax.random.key(0), order)
+    # always_found (perfect detector): unconditional updates, HARAM's fused scores+update.
+    fast = jax.jit(lambda k, o: episode(k, lr, X, rooms, o, TRAVEL3, always_found=True))(
+        jax.random.key(0), order)
     for name in ref._fields:
         np.testing.assert_array_equal(np.asarray(getattr(ref, name)),
                                       np.asarray(getattr(got, name)), err_msg=name)
+        if name != "scores":
+            np.testing.assert_array_equal(np.asarray(getattr(ref, name)),
+                                          np.asarray(getattr(fast, name)), err_msg=name)
+    np.testing.assert_allclose(np.asarray(ref.scores), np.asarray(fast.scores), rtol=1e-5,
+                               atol=1e-6)
 
 
 def test_chunked_orderings_equal_one_batch(nearest_learner):
