@@ -69,9 +69,12 @@ def _jax_visible(corners, materials, floor, ceiling, mics, src, order):
 
     lay = jb.prepare_layout(corners, HEIGHT, materials, floor, ceiling, fs=FS,
                             air_absorption=False)
-    cfg = jb.make_config(fs=FS, order=order, n_walls=lay.walls.a.shape[0], n_bands=1,
-                         n_taps=64, caps=256, tail=False, highpass=False)
     arr = jax.tree_util.tree_map(jnp.asarray, lay)
+    # with the per-source beam test (render's default path)
+    src_caps = jb.suggest_src_caps(arr, jnp.asarray(src)[None], n_walls=lay.walls.a.shape[0],
+                                   order=order)
+    cfg = jb.make_config(fs=FS, order=order, n_walls=lay.walls.a.shape[0], n_bands=1,
+                         n_taps=64, caps=256, tail=False, highpass=False, src_caps=src_caps)
     fn = jax.jit(jax.vmap(lambda m: jb.visible_images(arr, m, jnp.asarray(src), cfg)))
     pos, od, _, ok, overflow = fn(jnp.asarray(np.atleast_2d(mics)))
     assert not bool(np.any(overflow))

@@ -51,6 +51,7 @@ __all__ = [
     "render_layout",
     "visible_images",
     "suggest_caps",
+    "suggest_src_caps",
     "render",
     "t30",
     "C_SOUND",
@@ -102,11 +103,12 @@ class RenderConfig(NamedTuple):
     diffraction: bool = False
     decay: str = "fitzroy"
     exact_sinc: bool = False
+    src_caps: tuple | None = None
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
                 hybrid=None, c=C_SOUND, diffraction=False, decay="fitzroy",
-                exact_sinc=False) -> RenderConfig:
+                exact_sinc=False, src_caps=None) -> RenderConfig:
     """A :class:`RenderConfig`.
 
     ``caps``: slots per horizontal order for candidate images passing the hit
@@ -118,6 +120,9 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     ``'eyring'`` (:func:`jax_synth.decay_rates`). ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
+    ``src_caps``: slots per horizontal order of the per-source candidate set
+    after the receiver-independent beam test (None: every candidate goes to
+    the per-receiver tests).
     """
     if decay not in ("fitzroy", "eyring"):
         raise ValueError(f"decay: expected 'fitzroy' or 'eyring', got {decay!r}")
@@ -128,9 +133,14 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     if len(caps) != len(n_per):
         raise ValueError(f"caps: need {len(n_per)} values (orders 0..{order}), got {len(caps)}")
     caps = tuple(max(1, min(int(c_), n)) for c_, n in zip(caps, n_per, strict=True))
+    if src_caps is not None:
+        if isinstance(src_caps, int):
+            src_caps = (src_caps,) * len(n_per)
+        src_caps = tuple(max(1, min(int(c_), n)) for c_, n in zip(src_caps, n_per, strict=True))
+        caps = tuple(min(a, b) for a, b in zip(caps, src_caps, strict=True))
     return RenderConfig(int(fs), int(order), int(n_walls), int(n_bands), int(n_taps), caps,
                         bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
-                        float(c), bool(diffraction), str(decay), bool(exact_sinc))
+                        float(c), bool(diffraction), str(decay), bool(exact_sinc), src_caps)
 
 
 # ----------------------------------------------------------------------------- materials
@@ -226,8 +236,22 @@ def stack_layouts(layouts) -> Layout:
 
 # ----------------------------------------------------------------------------- kernel
 
-def _images(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
-    """Visible 3-D images of one (mic, source) pair.
+def _source_set(layout: Layout, src, cfg: RenderConfig, seq, length, r_h):
+    """Per-source candidate set ``(imgs, gen_ok, seq, length, r_h, overflow)``.
+
+    Without ``cfg.src_caps`` the full table; with it, the candidates passing the
+    generation and beam tests (:func:`jax_ism.source_candidates`).
+    """
+    if cfg.src_caps is None:
+        imgs, gen_ok = jax_ism.horizontal_images(src[:2], layout.walls, seq, length)
+        return imgs, gen_ok, seq, length, r_h, jnp.zeros((), bool)
+    idx, seq_c, len_c, imgs_c, ok_c, overflow = jax_ism.source_candidates(
+        src[:2], layout.walls, seq, length, cfg.src_caps)
+    return imgs_c, ok_c, seq_c, len_c, r_h[idx], overflow
+
+
+def _images(layout: Layout, mic, src, cfg: RenderConfig, sset):
+    """Visible 3-D images of one (mic, source) pair (``sset`` from :func:`_source_set`).
 
     Returns:
       ``(pos [N, 3], order [N], amp [N, B], dist [N], ok [N], overflow)`` with
@@ -235,9 +259,10 @@ def _images(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
       absorption.
     """
     walls = layout.walls
-    imgs, gen_ok = jax_ism.horizontal_images(src[:2], walls, seq, length)
+    imgs, gen_ok, seq, length, r_h, overflow_s = sset
     idx, valid, overflow = jax_ism.visible_candidates(mic[:2], src[:2], imgs, gen_ok, walls,
                                                       seq, length, cfg.caps)
+    overflow = overflow | overflow_s
     z_all, nf_all, nc_all = jax_ism.vertical_images(src[2], layout.height, cfg.order)  # [V]
     r_floor = jnp.sqrt(1.0 - layout.floor_alpha)
     r_ceil = jnp.sqrt(1.0 - layout.ceil_alpha)
@@ -273,9 +298,9 @@ def _images(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
     return pos, order, amp, dist, ok, overflow
 
 
-def _early(layout: Layout, mic, src, cfg: RenderConfig, seq, length, r_h):
+def _early(layout: Layout, mic, src, cfg: RenderConfig, sset):
     """Early-part band trains ``[n_taps, B]``, the longest arrival (s) and the overflow flag."""
-    _, _, amp, dist, ok, overflow = _images(layout, mic, src, cfg, seq, length, r_h)
+    _, _, amp, dist, ok, overflow = _images(layout, mic, src, cfg, sset)
     tau = jnp.where(ok, dist / cfg.c + _DELAY / cfg.fs, 0.0)
     trains = jax_synth.build_trains(tau, amp, cfg.n_taps, cfg.fs, cfg.exact_sinc)
     return trains, jnp.max(tau), overflow
@@ -293,7 +318,8 @@ def visible_images(layout: Layout, mic, src, cfg: RenderConfig):
     """
     seq, length = jax_ism.sequence_table(cfg.n_walls, cfg.order)
     r_h = _wall_reflection(layout, cfg, seq, length)
-    pos, order, amp, _, ok, overflow = _images(layout, mic, src, cfg, seq, length, r_h)
+    sset = _source_set(layout, src, cfg, seq, length, r_h)
+    pos, order, amp, _, ok, overflow = _images(layout, mic, src, cfg, sset)
     return pos, order, amp, ok, overflow
 
 
@@ -378,8 +404,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
     if cfg.tail or cfg.diffraction:
         dcorner = jax_paths.corner_distances(layout.walls)
 
-    def one_pair(m, s):
-        trains, t_max, overflow = _early(layout, m, s, cfg, seq, length, r_h)
+    def one_pair(m, s, sset):
+        trains, t_max, overflow = _early(layout, m, s, cfg, sset)
         onset = jnp.zeros((), trains.dtype)
         if cfg.tail or cfg.diffraction:
             path, direct, train_d = _diffracted(layout, m, s, cfg, dcorner)
@@ -391,7 +417,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
 
     def one_source(args):
         s, skey = args
-        trains, t_max, overflow, onset = jax.vmap(lambda m: one_pair(m, s))(mic_xyz)
+        sset = _source_set(layout, s, cfg, seq, length, r_h)
+        trains, t_max, overflow, onset = jax.vmap(lambda m: one_pair(m, s, sset))(mic_xyz)
         if cfg.tail:
             noise = jax_synth.coherent_noise(skey, mix, cfg.n_taps, n_fft, dtype)  # [M, T]
             # no late sound before the shortest path around the walls can arrive
@@ -426,7 +453,7 @@ def _setting_opt(settings, name, default):
 
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
-           diffraction=None, decay="fitzroy"):
+           diffraction=None, decay="fitzroy", prune=True):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -450,6 +477,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         for pairs without a direct path (default ``settings.jax_diffraction``
         if present, else off: pyroomacoustics has no diffraction).
       decay: tail decay model, ``'fitzroy'`` (default) or ``'eyring'``.
+      prune: run the receiver-independent beam test per source first
+        (exact: it only drops candidates no receiver can see; much faster).
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -490,13 +519,14 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     mic_j = jnp.asarray(mic_xyz, dtype)
     src_j = jnp.asarray(src_xyz, dtype)
     n_walls = layout.walls.a.shape[0]
+    src_caps = suggest_src_caps(arr, src_j, n_walls=n_walls, order=order) if prune else None
     if caps is None:
-        caps = suggest_caps(arr, mic_j, src_j, n_walls=n_walls, order=order)
+        caps = suggest_caps(arr, mic_j, src_j, n_walls=n_walls, order=order, src_caps=src_caps)
     if diffraction is None:
         diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
     cfg = make_config(fs=fs, order=order, n_walls=n_walls, n_bands=layout.wall_alpha.shape[1],
                       n_taps=max_taps, caps=caps, tail=use_tail, highpass=hpf,
-                      diffraction=diffraction, decay=decay)
+                      diffraction=diffraction, decay=decay, src_caps=src_caps)
     rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
     if bool(jnp.any(overflow)):
         raise ValueError(f"caps: {cfg.caps} slots overflowed; pass larger caps")
@@ -509,32 +539,69 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
 
 
 @functools.lru_cache(maxsize=16)
-def _count_fn(n_walls: int, order: int):
+def _src_count_fn(n_walls: int, order: int):
     seq, length = jax_ism.sequence_table(n_walls, order)
 
-    def count(walls, mic_xyz, src_xyz):
-        per_mic = jax.vmap(lambda m, s: jax_ism.hit_counts(m[:2], s[:2], walls, seq, length),
-                           in_axes=(0, None))
-        return jnp.max(jax.vmap(lambda s: per_mic(mic_xyz, s))(src_xyz), axis=(0, 1))
+    def count(walls, src_xyz):
+        return jnp.max(jax.vmap(lambda s: jax_ism.source_counts(s[:2], walls, seq, length))(
+            src_xyz), axis=0)
 
     return jax.jit(count)
 
 
-def suggest_caps(layout: Layout, mic_xyz, src_xyz, *, n_walls: int, order: int) -> tuple:
+@functools.lru_cache(maxsize=16)
+def _count_fn(n_walls: int, order: int, src_caps):
+    seq, length = jax_ism.sequence_table(n_walls, order)
+
+    def count(walls, mic_xyz, src_xyz):
+        def per_source(s):
+            if src_caps is None:
+                sq, ln = seq, length
+                imgs, ok = jax_ism.horizontal_images(s[:2], walls, seq, length)
+            else:
+                _, sq, ln, imgs, ok, _ = jax_ism.source_candidates(s[:2], walls, seq, length,
+                                                                   src_caps)
+
+            def per_mic(m):
+                hit, _ = jax_ism.hit_test(m[:2], imgs, walls, sq, ln, ok)
+                return jnp.stack([jnp.sum(hit[a:b]) for a, b in jax_ism.order_ranges(ln)])
+
+            return jnp.max(jax.vmap(per_mic)(mic_xyz), axis=0)
+
+        return jnp.max(jax.vmap(per_source)(src_xyz), axis=0).astype(jnp.int32)
+
+    return jax.jit(count)
+
+
+def _pow2(counts):
+    return tuple(int(2 ** math.ceil(math.log2(max(int(c_), 1)))) for c_ in np.asarray(counts))
+
+
+def _over_layouts(fn, layout, *args):
+    if layout.walls.a.ndim == 3:
+        n = layout.walls.a.shape[0]
+        args = [jnp.broadcast_to(a, (n,) + a.shape[-2:]) for a in args]
+        return jax.vmap(fn)(layout.walls, *args).max(axis=0)
+    return fn(layout.walls, *args)
+
+
+def suggest_src_caps(layout: Layout, src_xyz, *, n_walls: int, order: int) -> tuple:
+    """Slots per horizontal order for the per-source candidate sets (powers of two)."""
+    return _pow2(_over_layouts(_src_count_fn(int(n_walls), int(order)), layout, src_xyz))
+
+
+def suggest_caps(layout: Layout, mic_xyz, src_xyz, *, n_walls: int, order: int,
+                 src_caps=None) -> tuple:
     """Slots per horizontal order that hold every hit-test survivor (powers of two).
 
     Args:
       layout: :class:`Layout` (or stacked layouts: the maximum over them).
-      mic_xyz: ``[M, 3]``; src_xyz: ``[S, 3]`` (or ``[L, S, 3]`` with stacked layouts).
+      mic_xyz: ``[M, 3]`` (or ``[L, M, 3]``); src_xyz: ``[S, 3]`` (or ``[L, S, 3]``).
       n_walls, order: as in :class:`RenderConfig`.
+      src_caps: the per-source sets' slots (see :func:`suggest_src_caps`), or None.
     """
-    fn = _count_fn(int(n_walls), int(order))
-    if layout.walls.a.ndim == 3:
-        src = jnp.broadcast_to(src_xyz, (layout.walls.a.shape[0],) + src_xyz.shape[-2:])
-        counts = jax.vmap(fn, in_axes=(0, None, 0))(layout.walls, mic_xyz, src).max(axis=0)
-    else:
-        counts = fn(layout.walls, mic_xyz, src_xyz)
-    return tuple(int(2 ** math.ceil(math.log2(max(int(c_), 1)))) for c_ in np.asarray(counts))
+    fn = _count_fn(int(n_walls), int(order), None if src_caps is None else tuple(src_caps))
+    return _pow2(_over_layouts(fn, layout, mic_xyz, src_xyz))
 
 
 def _check_inside(layout: Layout, pts, name):

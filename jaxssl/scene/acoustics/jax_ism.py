@@ -47,7 +47,10 @@ __all__ = [
     "vertical_table",
     "horizontal_images",
     "hit_test",
+    "beam_test",
     "order_ranges",
+    "source_candidates",
+    "source_counts",
     "hit_counts",
     "visible_candidates",
 ]
@@ -217,13 +220,13 @@ def horizontal_images(src_xy, walls: Walls, seq, length):
       (each parent on the room side of the next wall, no padding walls).
     """
     n_cand, width = seq.shape
-    order = int(length.max()) if len(length) else 0
+    order = int(np.max(length)) if len(length) else 0
     p = jnp.broadcast_to(src_xy, (n_cand, 2))
     imgs = [p]
     ok = jnp.ones(n_cand, bool)
     for level in range(order):
         act = length > level
-        w = np.maximum(seq[:, level], 0)
+        w = jnp.maximum(seq[:, level], 0)
         a = walls.a[w]
         n = walls.normal[w]
         dist = jnp.sum(n * (a - p), axis=-1)
@@ -249,13 +252,13 @@ def hit_test(mic_xy, imgs, walls: Walls, seq, length, gen_ok):
       where the path reflects on its ``l``-th wall; ``hits[0]`` is unused.
     """
     n_cand, width = seq.shape
-    order = int(length.max()) if len(length) else 0
+    order = int(np.max(length)) if len(length) else 0
     p = jnp.broadcast_to(mic_xy, (n_cand, 2))
     ok = gen_ok
     hits = [p] * (width + 1)
     for level in range(order, 0, -1):
         act = length >= level
-        w = np.maximum(seq[:, level - 1], 0)
+        w = jnp.maximum(seq[:, level - 1], 0)
         img = imgs[level]
         t, s, good, tt, ts = _intersect(p, img, walls.a[w], walls.b[w])
         hit = good & (t >= -tt) & (t <= 1 + tt) & (s >= -ts) & (s <= 1 + ts)
@@ -274,11 +277,91 @@ def _blocked(pa, pb, walls: Walls, exclude):
     return jnp.any(cross, axis=-1)
 
 
+def beam_test(imgs, walls: Walls, seq, length):
+    """Receiver-independent necessary condition for each candidate: ``[C]`` bool.
+
+    For every level ``l >= 2`` the wall ``w_l`` must meet the beam of image
+    ``I_{l-1}`` through the window ``w_{l-1}``: the cone from ``I_{l-1}``
+    spanned by the window's end points, on the room side of the window's
+    line (separating-axis test with the cone's two edges and the window
+    line, so it only rejects candidates that cannot pass :func:`hit_test`
+    for any receiver). Computed once per source, it removes most long
+    sequences before the per-receiver work.
+
+    References: P. Heckbert, P. Hanrahan, "Beam tracing polygonal objects",
+    SIGGRAPH 1984; Funkhouser et al., "A beam tracing method for interactive
+    architectural acoustics", JASA 115(2), 2004.
+    """
+    order = int(np.max(length)) if len(length) else 0
+    ok = jnp.ones(seq.shape[0], bool)
+    for level in range(2, order + 1):
+        act = length >= level
+        wp = jnp.maximum(seq[:, level - 2], 0)
+        wn = jnp.maximum(seq[:, level - 1], 0)
+        apex = imgs[level - 1]
+        u = walls.a[wp] - apex
+        v = walls.b[wp] - apex
+        flip = _cross(u, v) < 0
+        u, v = jnp.where(flip[:, None], v, u), jnp.where(flip[:, None], u, v)
+        qa = walls.a[wn] - apex
+        qb = walls.b[wn] - apex
+        tol = 1e-4  # m^2: keep anything near the cone's edges
+        out_u = (_cross(u, qa) < -tol) & (_cross(u, qb) < -tol)
+        out_v = (_cross(qa, v) < -tol) & (_cross(qb, v) < -tol)
+        nrm = walls.normal[wp]
+        a0 = walls.a[wp]
+        # both end points on the outer side of the window line (the image's side)
+        behind = (jnp.sum(nrm * (walls.a[wn] - a0), -1) > EPS) & \
+                 (jnp.sum(nrm * (walls.b[wn] - a0), -1) > EPS)
+        ok = ok & (~act | ~(out_u | out_v | behind))
+    return ok
+
+
 def order_ranges(length) -> list[tuple[int, int]]:
     """``[(start, stop)]`` per horizontal order: candidates of order ``k`` are contiguous."""
     length = np.asarray(length)
     return [(int(np.searchsorted(length, k, "left")), int(np.searchsorted(length, k, "right")))
             for k in range(int(length.max()) + 1)]
+
+
+def source_candidates(src_xy, walls: Walls, seq, length, src_caps):
+    """Per-source compaction of the candidates passing generation and beam tests.
+
+    Args:
+      src_xy: ``[2]``; walls, seq, length: as in :func:`horizontal_images`.
+      src_caps: static slots per horizontal order.
+
+    Returns:
+      ``(idx [N], seq_c [N, K], length_c [N] (static NumPy), imgs_c [K + 1, N, 2],
+      ok_c [N], overflow)``: the candidates ``idx`` of the full table, grouped
+      by order with ``src_caps[k]`` slots each.
+    """
+    imgs, gen_ok = horizontal_images(src_xy, walls, seq, length)
+    ok = gen_ok & beam_test(imgs, walls, seq, length)
+    idx_parts, ok_parts, len_parts = [], [], []
+    overflow = jnp.zeros((), bool)
+    for k, ((a, b), cap) in enumerate(zip(order_ranges(length), src_caps, strict=True)):
+        okk = ok[a:b]
+        n_k = b - a
+        count = jnp.sum(okk)
+        rank = jnp.where(okk, n_k - jnp.arange(n_k, dtype=jnp.int32), 0)
+        ix = jax.lax.top_k(rank, min(cap, n_k))[1].astype(jnp.int32) + a
+        if cap > n_k:
+            ix = jnp.concatenate([ix, jnp.full(cap - n_k, a, jnp.int32)])
+        idx_parts.append(ix)
+        ok_parts.append(jnp.arange(cap) < count)
+        len_parts.append(np.full(cap, k, np.int32))
+        overflow = overflow | (count > cap)
+    idx = jnp.concatenate(idx_parts)
+    return (idx, jnp.asarray(seq)[idx], np.concatenate(len_parts), imgs[:, idx],
+            jnp.concatenate(ok_parts), overflow)
+
+
+def source_counts(src_xy, walls: Walls, seq, length):
+    """Candidates per horizontal order passing generation + beam tests, ``[K + 1]``."""
+    imgs, gen_ok = horizontal_images(src_xy, walls, seq, length)
+    ok = gen_ok & beam_test(imgs, walls, seq, length)
+    return jnp.stack([jnp.sum(ok[a:b]) for a, b in order_ranges(length)]).astype(jnp.int32)
 
 
 def hit_counts(mic_xy, src_xy, walls: Walls, seq, length):
