@@ -108,9 +108,14 @@ def bench_speed(settings, seed, n_layouts, n_pra):
     arr = arr._replace(walls=arr.walls._replace(mask=jnp.asarray(stacked.walls.mask)))
     mics = jnp.asarray(np.stack([h[2] for h in homes]))
     srcs = jnp.asarray(np.stack([h[3] for h in homes]))
-    caps = jb.suggest_caps(arr, mics[0], srcs, n_walls=n_w, order=acs.ism_order)
-    cfg = jb.make_config(fs=fs, order=acs.ism_order, n_walls=n_w, n_bands=lays[0].wall_alpha.shape[1],
-                         n_taps=int(round(acs.rir_max_len_s * fs)), caps=caps, tail=True)
+    t = time.perf_counter()
+    src_caps = jb.suggest_src_caps(arr, srcs, n_walls=n_w, order=acs.ism_order)
+    caps = jb.suggest_caps(arr, mics, srcs, n_walls=n_w, order=acs.ism_order, src_caps=src_caps)
+    t_caps = time.perf_counter() - t
+    cfg = jb.make_config(fs=fs, order=acs.ism_order, n_walls=n_w,
+                         n_bands=lays[0].wall_alpha.shape[1],
+                         n_taps=int(round(acs.rir_max_len_s * fs)), caps=caps, tail=True,
+                         src_caps=src_caps)
     keys = jax.random.split(jax.random.PRNGKey(0), n_layouts)
     fn = jax.jit(jax.vmap(lambda lay, m, s, k: jb.render_layout(lay, m, s, k, cfg)))
     t = time.perf_counter()
@@ -121,9 +126,10 @@ def bench_speed(settings, seed, n_layouts, n_pra):
     t_b = time.perf_counter() - t
     n_rirs = n_layouts * 13 * len(mic)
     rate = n_rirs / t_b
-    print(f"jax vmapped over {n_layouts} homes (padded to {n_w} walls, caps {caps}): "
-          f"compile+run {t_c:.1f} s, run {t_b:.2f} s -> {rate:.0f} RIRs/s, "
-          f"{rate / (len(mic) / t_pra):.0f}x pyroomacoustics; overflow {bool(res[2].any())}")
+    print(f"jax vmapped over {n_layouts} homes (padded to {n_w} walls, source sets {src_caps},"
+          f" caps {caps}; sizing pass incl. compile {t_caps:.1f} s): compile+run {t_c:.1f} s, "
+          f"run {t_b:.2f} s -> {rate:.0f} RIRs/s, {rate / (len(mic) / t_pra):.0f}x "
+          f"pyroomacoustics; overflow {bool(res[2].any())}")
     print(f"  1,000 homes x 13 spots x 16 mics (RIRs only): {1000 * 13 * 16 / rate / 60:.1f} min "
           f"(pyroomacoustics: {1000 * 13 * t_pra / 3600:.1f} h)")
     return ref, out

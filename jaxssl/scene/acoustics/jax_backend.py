@@ -11,13 +11,24 @@ samples, pyroomacoustics' 10 Hz high-pass, length policy of
   (horizontal wall sequences with visibility, :mod:`.jax_ism`, times the
   analytic floor/ceiling images), per-octave-band reflection coefficients
   ``sqrt(1 - alpha)``, air absorption, pyroomacoustics' windowed-sinc
-  fractional delays and Antoni octave-band filters (:mod:`.jax_synth`);
+  fractional delays and Antoni octave-band filters (:mod:`.jax_synth`).
+  A receiver-independent beam test per source prunes the candidate table
+  before the per-receiver hit and obstruction tests (exact: it only drops
+  sequences no receiver can see); compaction slot counts (``caps``) are
+  sized by a cheap counting pass, overflow is reported, never silent;
 * late part (``settings.ray_tracing``): a diffuse noise tail per octave
-  band, Eyring decay of the whole volume, diffuse-field (sinc) coherence
-  between mics, level from the diffuse energy density, joined to the early
-  part by the expected fraction of paths with more than ``K`` reflections
-  (:func:`jax_synth.tail_envelope`). This is a single-volume model: coupled
-  rooms (a source behind a door) get the same decay as the whole plan.
+  band, Fitzroy-type decay of the whole volume (three axis groups: plan x,
+  plan y, floor + ceiling), diffuse-field (sinc) coherence between mics,
+  level from the diffuse energy density, joined to the early part by the
+  expected fraction of paths with more than ``K`` reflections
+  (:func:`jax_synth.tail_envelope`), and gated so that no late sound arrives
+  before the shortest path around the walls (:mod:`.jax_paths`). This is a
+  single-volume model: coupled rooms (a source behind a door) get the decay
+  and level of the whole plan;
+* optional door diffraction (``diffraction=True``): pairs without a direct
+  path get the around-the-jamb path with Maekawa's attenuation
+  (:mod:`.jax_paths`), so their first arrival comes from the door with the
+  right delay (pyroomacoustics has no diffraction; off by default).
 
 Materials are read with ``pyroom.to_pra_material`` (the same interpretation
 as the pyroomacoustics backend) and resampled to octave bands as
