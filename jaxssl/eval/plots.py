@@ -198,7 +198,8 @@ def fig_keyframes(run, out, scene=None) -> str:
         ax.plot(sp[0], sp[1], marker="*", ms=14, color="gold", mec="k", zorder=5)
         found = "found" if int(r["hit_visit"]) > 0 else "not found"
         ax.set_title(f"sample {t}: {len(visits)} visit(s), {found}", fontsize=9)
-        ax.legend(fontsize=6, loc="upper right")
+        hs = [h for h in ax.get_lines() if str(h.get_label()).startswith("visit")]
+        ax.legend(handles=hs, fontsize=6, loc="upper right")
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     fig.suptitle(f"{kf['arm']}, ordering {kf['ordering']}: robot visit paths "
