@@ -95,6 +95,18 @@ def test_gradients_finite_wrt_absorption_and_source_position():
     np.testing.assert_allclose(g, fd, rtol=0.02, atol=1e-3 * np.abs(fd).max())
 
 
+def test_tail_noise_independent_of_batch_composition():
+    """A source's hybrid RIR is the same alone or rendered with other sources."""
+    lay = _layout(BOX, 0.2)
+    cfg = _cfg(4, order=1, tail=True, n_taps=512)
+    key = jax.random.PRNGKey(5)
+    src = jnp.asarray([[3.6, 1.1, 1.7], [2.2, 2.5, 1.1]])
+    both = jb.render_layout(lay, jnp.asarray(MIC), src, key, cfg)[0]
+    alone = jb.render_layout(lay, jnp.asarray(MIC), src[1:], key, cfg)[0]
+    np.testing.assert_allclose(np.asarray(both[1]), np.asarray(alone[0]), atol=1e-6)
+    assert not np.allclose(np.asarray(both[0]), np.asarray(both[1]))
+
+
 def test_t30_matches_pyroomacoustics_measure_rt60():
     rng = np.random.default_rng(0)
     t = np.arange(4000) / FS
@@ -104,7 +116,7 @@ def test_t30_matches_pyroomacoustics_measure_rt60():
 
 
 def test_fit_absorption_to_target_t30_by_gradient_descent():
-    """Adam on one absorption coefficient (walls, floor, ceiling) reaches T30 = 0.30 s +- 3 %."""
+    """Adam on one absorption coefficient (walls, floor, ceiling): T30 0.58 s -> 0.30 s +- 3 %."""
     import optax
 
     lay = _layout(BOX, 0.1)
@@ -123,11 +135,11 @@ def test_fit_absorption_to_target_t30_by_gradient_descent():
         return (jnp.log(t30_of(raw)) - np.log(target)) ** 2
 
     step = jax.jit(jax.value_and_grad(loss))
-    opt = optax.adam(0.1)
+    opt = optax.adam(optax.exponential_decay(0.1, 80, 0.1))
     raw = jnp.asarray(-2.0)  # alpha = 0.12
     state = opt.init(raw)
     t_start = float(t30_of(raw))
-    for _ in range(40):
+    for _ in range(80):
         _, g = step(raw)
         upd, state = opt.update(g, state)
         raw = optax.apply_updates(raw, upd)

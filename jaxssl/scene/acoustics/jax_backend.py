@@ -395,7 +395,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
       layout: :class:`Layout` (arrays), e.g. from :func:`prepare_layout`.
       mic_xyz: ``[M, 3]`` metres.
       src_xyz: ``[S, 3]`` metres.
-      key: PRNG key of the tail noise (ignored without tail).
+      key: PRNG key of the tail noise (ignored without tail); each source's
+        noise uses ``key`` folded with its position, independent of batching.
       cfg: static :class:`RenderConfig`.
 
     Returns:
@@ -437,11 +438,20 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
             trains = trains + (noise * gate)[..., None] * env[None]
         return jax_synth.band_filter(trains, cfg.fs, n_fft), t_max, overflow
 
-    keys = jax.random.split(key, src_xyz.shape[0])
+    keys = jax.vmap(lambda s: _position_key(key, s))(src_xyz)
     rirs, t_max, overflow = jax.lax.map(one_source, (src_xyz, keys))
     if cfg.highpass:
         rirs = jax_synth.sosfiltfilt(jax_synth.highpass_sos(float(cfg.fs)), rirs)
     return rirs, t_max, overflow
+
+
+def _position_key(key, src):
+    """Tail-noise key of one source: ``key`` folded with the bits of its position (float32),
+    so a source's tail does not depend on which other sources share the call."""
+    bits = jax.lax.bitcast_convert_type(src.astype(jnp.float32), jnp.uint32)
+    for i in range(3):
+        key = jax.random.fold_in(key, bits[i])
+    return key
 
 
 @functools.lru_cache(maxsize=16)
