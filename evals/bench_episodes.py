@@ -74,6 +74,8 @@ def mlaram_loop(X, rooms, orders, keys, vigilance, threshold, n_rooms):
         for t, i in enumerate(order):
             if t == 0:
                 primary = np.zeros(n_rooms)
+            elif len(m.neurons) == 1:  # MLARAM.predict_proba fails on a single neuron
+                primary = -np.asarray(m.neurons[0].label, float).reshape(-1)[:n_rooms]
             else:
                 primary = -np.asarray(m.predict_proba(X[i:i + 1])).reshape(-1)[:n_rooms]
             ranking = np.lexsort((u[t, 0], primary))
@@ -115,6 +117,7 @@ def main(argv=None):
         dt = time.perf_counter() - t
         rows.append((f"jaxssl run_episodes, {name}", args.orderings, dt, args.orderings / dt,
                      f"first call (8 orderings, compile) {t_small:.1f} s"))
+        print(rows[-1], flush=True)
         if kw:
             flat_learner, flat_hv = learner, hv
 
@@ -128,6 +131,7 @@ def main(argv=None):
     same = np.mean(np.stack(loop_hv) == flat_hv[:n])
     rows.append(("Python loop of jitted episode, flat HARAM", n, dt, n / dt,
                  f"hit sequences == vmapped: {same:.1%}"))
+    print(rows[-1], flush=True)
 
     k = min(args.mlaram, args.orderings)
     p0 = arm.param_dict
