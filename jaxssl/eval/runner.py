@@ -357,7 +357,10 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
         t = time.perf_counter()
         X = arm_features(arm, bank, emb)
         learner = make_learner(arm, n_steps)
-        tr = run_episodes(key, learner, X, rooms, orders, travel, detector=det)
+        # HARAM's step cost depends on its fill: one ordering at a time (lax.map) beats
+        # vmap there (1.8x on the thesis arm, identical results); others vmap.
+        tr = run_episodes(key, learner, X, rooms, orders, travel, detector=det,
+                          sequential=arm.learner == "haram")
         tr = jax.device_get(tr)
         dt = time.perf_counter() - t
         traces[arm.name] = tr

@@ -314,14 +314,24 @@ def validate_episode_inputs(X, rooms, orders, travel, *, detector=Detector(), ro
 
 
 @functools.lru_cache(maxsize=64)
-def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = False):
+def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = False,
+             sequential: bool = False):
     def one(key, X, rooms, order, travel, detector, room_mask):
         return episode(key, learner, X, rooms, order, travel, detector=detector,
                        room_mask=room_mask, always_found=always_found)
 
     f = one
-    for _ in range(n_order_axes):
-        f = jax.vmap(f, in_axes=(0, None, None, 0, None, None, None))
+    for d in range(n_order_axes):
+        if sequential and d == n_order_axes - 1:
+            # One ordering at a time inside one compiled program (lax.map): learners whose
+            # step cost depends on their fill (HARAM's step-bounded loops) pay for the
+            # batch's largest bound under vmap.
+            def f(keys, X, rooms, orders, travel, detector, room_mask, g=f):
+                return jax.lax.map(
+                    lambda ko: g(ko[0], X, rooms, ko[1], travel, detector, room_mask),
+                    (keys, orders))
+        else:
+            f = jax.vmap(f, in_axes=(0, None, None, 0, None, None, None))
     if stacked:
         f = jax.vmap(f, in_axes=(0, 0, 0, 0, 0, None, 0))
     return jax.jit(f)
@@ -341,7 +351,7 @@ def state_bytes(learner, dim: int, n_rooms: int) -> int:
 
 def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
                  room_mask=None, validate=True, batch_size=None,
-                 memory_budget=512 * 2**20) -> EpisodeTrace:
+                 memory_budget=512 * 2**20, sequential=False) -> EpisodeTrace:
     """Run :func:`episode` for many orderings (and layouts) at once, vmapped and jitted.
 
     Args:
@@ -361,6 +371,8 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
         chunks). ``None``: as many as fit ``memory_budget`` bytes of learner
         state (x4 for the scan's temporaries).
       memory_budget: bytes, used when ``batch_size`` is None.
+      sequential: run the orderings one after another inside one compiled program
+        (``lax.map``) instead of ``vmap``; same results, often faster for HARAM.
 
     Key splitting does not depend on ``batch_size``: results are identical for
     any chunking.
@@ -392,7 +404,7 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
               and bool(jnp.all(orders >= 0)))
     detector = Detector(*(jnp.asarray(v, fdt) for v in detector))
     rooms = jnp.asarray(rooms, jnp.int32)
-    f = _batched(learner, n_order_axes, stacked, always)
+    f = _batched(learner, n_order_axes, stacked, always, bool(sequential))
     if n_order_axes == 0:
         return f(keys, X, rooms, orders, travel, detector, room_mask)
     ax = 1 if stacked else 0  # the ordering axis that is chunked
@@ -402,7 +414,7 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
         per *= int(np.prod(lead[ax + 1:])) if len(lead) > ax + 1 else 1
         batch_size = max(1, int(memory_budget // max(per, 1)))
     batch_size = min(int(batch_size), n_o)
-    if batch_size >= n_o:
+    if batch_size >= n_o or sequential:
         return f(keys, X, rooms, orders, travel, detector, room_mask)
     n_chunks = -(-n_o // batch_size)
     pad = n_chunks * batch_size - n_o

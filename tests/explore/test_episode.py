@@ -221,9 +221,12 @@ def test_chunked_orderings_equal_one_batch(nearest_learner):
     key = jax.random.key(3)
     full = run_episodes(key, nearest_learner, X, rooms, orders, TRAVEL3)
     chunked = run_episodes(key, nearest_learner, X, rooms, orders, TRAVEL3, batch_size=24)
+    seq = run_episodes(key, nearest_learner, X, rooms, orders, TRAVEL3, sequential=True)
     for name in full._fields:
         np.testing.assert_array_equal(np.asarray(getattr(full, name)),
                                       np.asarray(getattr(chunked, name)), err_msg=name)
+        np.testing.assert_array_equal(np.asarray(getattr(full, name)),
+                                      np.asarray(getattr(seq, name)), err_msg=name)
 
 
 def test_room_mask_and_stacked_layouts(nearest_learner):
