@@ -226,7 +226,10 @@ def init(key, config="compact") -> AEParams:
       :class:`AEParams` with ``params``, ``batch_stats`` and ``config``.
     """
     cfg = _config(config)
-    variables = _AutoEncoder(cfg).init(key, jnp.zeros((1, *SPECTRUM_SHAPE, 1), jnp.float32))
+    # jit: eager flax init runs op by op and costs over a minute on 2 cores.
+    variables = jax.jit(
+        lambda k: _AutoEncoder(cfg).init(k, jnp.zeros((1, *SPECTRUM_SHAPE, 1), jnp.float32))
+    )(key)
     return AEParams(params=variables["params"], batch_stats=variables["batch_stats"], config=cfg)
 
 

@@ -44,6 +44,7 @@ _CHOICES = {
     ("acoustics", "backend"): ("pyroomacoustics", "jax"),
     ("speech", "vad_aggressiveness"): (0, 1, 2, 3),
     ("speech", "vad_frame_ms"): (10, 20, 30),
+    ("speech", "excerpt"): ("first", "random"),
 }
 
 

@@ -11,7 +11,8 @@ wake word said in a quiet home would).
   scene rate with ``scipy.signal.resample_poly``. The excerpt starts at a
   speech onset inside the clip (a WebRTC-VAD frame with speech after a
   non-speech frame, or the first speech frame) that leaves at least
-  ``segment_s + TAIL_S`` of clip after it.
+  ``segment_s + TAIL_S`` of clip after it. ``speech.clip`` pins one file and
+  ``speech.excerpt = "first"`` its first onset: one user saying one wake word.
 * Synthetic wake word (the fallback when no clip is usable, and the test
   source): three vowel-like syllables; a Rosenberg glottal pulse train with
   jittered f0 (1 % period jitter, slow ±8 % contour) through four formant
@@ -213,11 +214,19 @@ def draw_speech(rng: np.random.Generator, spec, fs: int, *, scene_path=None):
     if directory is not None:
         files, clips = load_clips(directory, fs)
         order = rng.permutation(len(clips))
+        only = getattr(spec, "clip", "")
+        if only:
+            names = [f.name for f in files]
+            if only not in names:
+                raise FileNotFoundError(f"speech.clip: {only!r} is not in {directory} "
+                                        f"(have {names})")
+            order = [names.index(only)]
+        first = getattr(spec, "excerpt", "random") == "first"
         for idx in order:  # first clip (in random order) with a usable onset
             on = clip_onsets(directory, fs, int(idx), n_ex,
                              int(getattr(spec, "vad_aggressiveness", 3)))
             if on:
-                start = int(on[rng.integers(len(on))])
+                start = int(on[0] if first else on[rng.integers(len(on))])
                 excerpt = clips[idx][start : start + n_ex].copy()
                 name = files[idx].name
                 break

@@ -181,6 +181,10 @@ class SpeechSpec:
       level_db: ``(lo, hi)`` range of the per-sample source level in dB (uniform).
       vad_aggressiveness: WebRTC VAD mode 0..3.
       vad_frame_ms: VAD frame length in ms (10, 20 or 30).
+      clip: one file name in the clip folder that every sample uses (a fixed wake word
+        said by one user, as in the thesis); ``""`` = draw a clip per sample.
+      excerpt: where the excerpt starts inside the clip: ``"first"`` (the clip's first
+        speech onset: the same word every time) or ``"random"`` (a random onset).
     """
 
     source: str = "synthetic"
@@ -188,6 +192,8 @@ class SpeechSpec:
     level_db: tuple[float, float] = (-6.0, 0.0)
     vad_aggressiveness: int = 3
     vad_frame_ms: int = 20
+    clip: str = ""
+    excerpt: str = "random"
 
 
 @dataclasses.dataclass(frozen=True)

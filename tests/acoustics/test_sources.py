@@ -87,3 +87,20 @@ def test_synthetic_wake_word_speaker_dependent_formants():
 def test_synthetic_source_is_the_fallback():
     sig, info = draw_speech(np.random.default_rng(0), _spec("synthetic"), 16000)
     assert info["clip"] == "synthetic" and np.abs(sig).max() > 0
+
+
+def test_pinned_clip_first_onset_is_the_same_wake_word_every_sample():
+    fs = 16000
+    spec = SimpleNamespace(**vars(_spec()), clip="cmu_arctic_us_aew_a0001.wav", excerpt="first")
+    draws = [draw_speech(np.random.default_rng(k), spec, fs) for k in range(6)]
+    lead = round(LEAD_S * fs)
+    assert {d[1]["clip"] for d in draws} == {"cmu_arctic_us_aew_a0001.wav"}
+    assert len({d[1]["start"] for d in draws}) == 1
+    # same word, only the level differs: unit-RMS excerpts are identical
+    unit = [d[0][lead:] / np.sqrt(np.mean(d[0][lead:] ** 2)) for d in draws]
+    for u in unit[1:]:
+        np.testing.assert_allclose(u, unit[0], atol=1e-12)
+    assert len({round(d[1]["level_db"], 9) for d in draws}) == 6
+    bad = SimpleNamespace(**vars(_spec()), clip="nope.wav", excerpt="first")
+    with pytest.raises(FileNotFoundError, match="speech.clip: 'nope.wav'"):
+        draw_speech(np.random.default_rng(0), bad, fs)

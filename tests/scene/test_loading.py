@@ -138,6 +138,9 @@ def test_bad_values(tmp_path, home_spec):
     spec["array"]["kind"] = "sphere"
     _expect(tmp_path, spec, "array.kind", "expected one of")
     spec = copy.deepcopy(home_spec)
+    spec["speech"]["excerpt"] = "middle"
+    _expect(tmp_path, spec, "speech.excerpt", "expected one of")
+    spec = copy.deepcopy(home_spec)
     spec["acoustics"]["max_walls"] = 10
     _expect(tmp_path, spec, "acoustics.max_walls", "28 walls")
     spec = copy.deepcopy(home_spec)
