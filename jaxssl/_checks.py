@@ -57,7 +57,7 @@ def check_array(name: str, x, *, ndim=None, min_ndim=None, shape=None, dtype_kin
     if min_ndim is not None and x.ndim < min_ndim:
         raise ValueError(f"{name}: expected rank >= {min_ndim}, got shape {tuple(x.shape)}")
     if shape is not None:
-        if len(shape) != x.ndim or any(s is not None and s != d for s, d in zip(shape, x.shape)):
+        if len(shape) != x.ndim or any(s is not None and s != d for s, d in zip(shape, x.shape, strict=True)):
             want = tuple("*" if s is None else s for s in shape)
             raise ValueError(f"{name}: expected shape {want}, got {tuple(x.shape)}")
     if dtype_kind is not None and np.dtype(x.dtype).kind not in dtype_kind:
