@@ -14,6 +14,7 @@ import jax
 import numpy as np
 
 __all__ = [
+    "read_toml",
     "is_traced",
     "check_array",
     "check_finite",
@@ -117,3 +118,26 @@ def check_choice(name: str, value, choices):
     if value not in choices:
         raise ValueError(f"{name}: expected one of {sorted(map(str, choices))}, got {value!r}")
     return value
+
+
+def read_toml(path, what: str, error=ValueError) -> dict:
+    """Parse the TOML file ``path``; errors name the file.
+
+    Args:
+      path: the file.
+      what: what the file is, for the not-found message (e.g. ``"scene file"``).
+      error: the ``ValueError`` subclass raised for invalid TOML.
+    Raises:
+      FileNotFoundError: ``"<path>: <what> not found"``.
+      error: ``"<path>: invalid TOML: <reason>"``.
+    """
+    import tomllib
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: {what} not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: invalid TOML: {e}") from None

@@ -8,8 +8,9 @@ builds ``--layouts`` banks, layouts ``0 .. N-1`` (default: the file's ``n_layout
 from __future__ import annotations
 
 import os
-import tomllib
 from pathlib import Path
+
+from jaxssl._checks import read_toml
 
 __all__ = ["register", "main"]
 
@@ -37,12 +38,7 @@ def register(subparsers):
 def _scenes(path: Path, layouts):
     from jaxssl.scene import load_scene
 
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: scene file not found")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{path}: invalid TOML: {e}") from None
+    raw = read_toml(path, "scene file")
     if "generator" in raw:
         from jaxssl.scene.random_homes import load_random_homes, random_home
 

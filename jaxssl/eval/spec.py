@@ -57,7 +57,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import numbers
-import tomllib
 from pathlib import Path
 
 __all__ = ["SpecError", "ArmSpec", "AESpec", "StatsSpec", "ExperimentSpec", "load_spec",
@@ -353,11 +352,7 @@ def load_spec(path) -> ExperimentSpec:
       FileNotFoundError: no such file.
       SpecError (a ValueError): invalid TOML or spec; the message names file, key, reason.
     """
+    from jaxssl._checks import read_toml
+
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: experiment spec not found")
-    try:
-        d = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SpecError(f"{path}: invalid TOML: {e}") from None
-    return spec_from_dict(d, path=path)
+    return spec_from_dict(read_toml(path, "experiment spec", SpecError), path=path)

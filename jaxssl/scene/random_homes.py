@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
+from jaxssl._checks import read_toml
 from jaxssl.scene.scene import Scene, _check_keys, _Ctx, _int, _num, _range, _spec_from_table
 from jaxssl.scene.scene import scene_from_spec as _scene_from_spec
 from jaxssl.scene.spec import AcousticsSpec, ArraySpec, NoiseSpec, SceneError, SpeechSpec
@@ -95,12 +95,7 @@ def load_random_homes(path) -> RandomHomeSettings:
     import pyroomacoustics as pra
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: settings file not found")
-    try:
-        d = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError(f"{path}: invalid TOML: {e}") from None
+    d = read_toml(path, "settings file", SceneError)
     ctx = _Ctx(path)
     _check_keys(ctx, d, {"name", "description", "fs", "samples_per_spot", "n_layouts",
                          "generator", "spots", "resolution", "array", "speech", "noise",

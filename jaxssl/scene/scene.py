@@ -6,13 +6,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import tomllib
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jaxssl._checks import read_toml
 from jaxssl.scene.grid import geometry_feature, travel_distances
 from jaxssl.scene.plan import FloorPlan
 from jaxssl.scene.spec import (
@@ -541,13 +541,7 @@ def load_scene(path) -> Scene:
       SceneError (a ValueError): the spec is invalid; the message names file, key, reason.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: scene file not found")
-    try:
-        spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError(f"{path}: invalid TOML: {e}") from None
-    return scene_from_spec(spec, path=path)
+    return scene_from_spec(read_toml(path, "scene file", SceneError), path=path)
 
 
 def scene_from_spec(spec: dict, *, path=None, base_dir=None) -> Scene:
