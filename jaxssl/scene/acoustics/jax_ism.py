@@ -324,6 +324,30 @@ def order_ranges(length) -> list[tuple[int, int]]:
             for k in range(int(length.max()) + 1)]
 
 
+def _compact_orders(ok, ranges, caps):
+    """The first ``caps[k]`` passing candidates of each order range, in index order.
+
+    Returns ``(idx [sum(caps)] int32, valid [sum(caps)] bool, overflow bool)``; slots beyond
+    an order's count point at the range start and are invalid; ``overflow`` is set when an
+    order had more passing candidates than slots. (``top_k`` compiles far faster than
+    ``nonzero``.)
+    """
+    idx_parts, valid_parts = [], []
+    overflow = jnp.zeros((), bool)
+    for (a, b), cap in zip(ranges, caps, strict=True):
+        okk = ok[a:b]
+        n_k = b - a
+        count = jnp.sum(okk)
+        rank = jnp.where(okk, n_k - jnp.arange(n_k, dtype=jnp.int32), 0)
+        ix = jax.lax.top_k(rank, min(cap, n_k))[1].astype(jnp.int32) + a
+        if cap > n_k:
+            ix = jnp.concatenate([ix, jnp.full(cap - n_k, a, jnp.int32)])
+        idx_parts.append(ix)
+        valid_parts.append(jnp.arange(cap) < count)
+        overflow = overflow | (count > cap)
+    return jnp.concatenate(idx_parts), jnp.concatenate(valid_parts), overflow
+
+
 def source_candidates(src_xy, walls: Walls, seq, length, src_caps):
     """Per-source compaction of the candidates passing generation and beam tests.
 
@@ -338,23 +362,9 @@ def source_candidates(src_xy, walls: Walls, seq, length, src_caps):
     """
     imgs, gen_ok = horizontal_images(src_xy, walls, seq, length)
     ok = gen_ok & beam_test(imgs, walls, seq, length)
-    idx_parts, ok_parts, len_parts = [], [], []
-    overflow = jnp.zeros((), bool)
-    for k, ((a, b), cap) in enumerate(zip(order_ranges(length), src_caps, strict=True)):
-        okk = ok[a:b]
-        n_k = b - a
-        count = jnp.sum(okk)
-        rank = jnp.where(okk, n_k - jnp.arange(n_k, dtype=jnp.int32), 0)
-        ix = jax.lax.top_k(rank, min(cap, n_k))[1].astype(jnp.int32) + a
-        if cap > n_k:
-            ix = jnp.concatenate([ix, jnp.full(cap - n_k, a, jnp.int32)])
-        idx_parts.append(ix)
-        ok_parts.append(jnp.arange(cap) < count)
-        len_parts.append(np.full(cap, k, np.int32))
-        overflow = overflow | (count > cap)
-    idx = jnp.concatenate(idx_parts)
-    return (idx, jnp.asarray(seq)[idx], np.concatenate(len_parts), imgs[:, idx],
-            jnp.concatenate(ok_parts), overflow)
+    idx, ok_c, overflow = _compact_orders(ok, order_ranges(length), src_caps)
+    len_c = np.concatenate([np.full(cap, k, np.int32) for k, cap in enumerate(src_caps)])
+    return (idx, jnp.asarray(seq)[idx], len_c, imgs[:, idx], ok_c, overflow)
 
 
 def source_counts(src_xy, walls: Walls, seq, length):
@@ -394,22 +404,7 @@ def visible_candidates(mic_xy, src_xy, imgs, gen_ok, walls: Walls, seq, length, 
     ranges = order_ranges(length)
     if isinstance(caps, int):
         caps = (caps,) * len(ranges)
-    idx_parts, valid_parts = [], []
-    overflow = jnp.zeros((), bool)
-    for (a, b), cap in zip(ranges, caps, strict=True):
-        okk = ok[a:b]
-        n_k = b - a
-        count = jnp.sum(okk)
-        # first `cap` passing candidates in index order (top_k compiles far faster than nonzero)
-        rank = jnp.where(okk, n_k - jnp.arange(n_k, dtype=jnp.int32), 0)
-        ix = jax.lax.top_k(rank, min(cap, n_k))[1].astype(jnp.int32) + a
-        if cap > n_k:
-            ix = jnp.concatenate([ix, jnp.full(cap - n_k, a, jnp.int32)])
-        idx_parts.append(ix)
-        valid_parts.append(jnp.arange(cap) < count)
-        overflow = overflow | (count > cap)
-    idx = jnp.concatenate(idx_parts)
-    valid = jnp.concatenate(valid_parts)
+    idx, valid, overflow = _compact_orders(ok, ranges, caps)
     n_slots = idx.shape[0]
     h = hits[:, idx]  # [K + 1, N, 2]
     ln = jnp.asarray(length)[idx]
