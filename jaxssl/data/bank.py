@@ -50,8 +50,8 @@ import numpy as np
 
 from jaxssl import cache
 
-__all__ = ["SampleBank", "StackedBank", "FEATURES", "build_bank", "stack_banks", "load_bank",
-           "mix_sample", "feature_params"]
+__all__ = ["SampleBank", "StackedBank", "FEATURES", "build_bank", "build_banks", "stack_banks",
+           "load_bank", "mix_sample", "feature_params"]
 
 FEATURES = ("spectrum", "gcc", "gccfb", "geometry")
 _BANK_VERSION = "bank-v1"
@@ -387,6 +387,36 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
     bank.meta["path"] = str(path)
     bank.meta["cache_hit"] = False
     return bank
+
+
+def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, progress=True,
+                jobs=None) -> list:
+    """Build (or load from the cache) the SampleBanks of many scenes (e.g. random layouts).
+
+    Each scene is its own cache entry (the one :func:`build_bank` writes, atomically), so
+    an interrupted run keeps every finished layout and the next run builds only the rest.
+
+    Args:
+      scenes: iterable of :class:`jaxssl.scene.Scene` (e.g. ``random_home(settings, i)``).
+      features, cache_dir, backend, jobs: as in :func:`build_bank`.
+      progress: one tqdm bar over the layouts.
+
+    Returns:
+      ``list[SampleBank]`` in the order of ``scenes`` (stack with :func:`stack_banks`).
+    """
+    from tqdm.auto import tqdm
+
+    features = _check_features(features)
+    scenes = list(scenes)
+    if not scenes:
+        raise ValueError("scenes: need at least one scene")
+    banks = []
+    with tqdm(total=len(scenes), desc="layouts", unit="layout", disable=not progress) as bar:
+        for scene in scenes:
+            banks.append(build_bank(scene, features, jobs=jobs, cache_dir=cache_dir,
+                                    backend=backend, progress=False))
+            bar.update()
+    return banks
 
 
 def _save_bank(path, bank: SampleBank):

@@ -59,23 +59,27 @@ def _mb(n_bytes):
 
 
 def main(args) -> int:
-    from jaxssl.data.bank import _check_features, build_bank
+    from jaxssl.data.bank import _check_features, build_bank, build_banks
 
     features = _check_features(args.features)
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs: must be >= 1, got {args.jobs}")
     scenes, n = _scenes(Path(args.scene), args.layouts)
+    if n > 1:
+        banks = build_banks(scenes, features, jobs=args.jobs, cache_dir=args.cache_dir,
+                            backend=args.backend, progress=not args.quiet)
+    else:
+        banks = [build_bank(s, features, jobs=args.jobs, cache_dir=args.cache_dir,
+                            backend=args.backend, progress=not args.quiet) for s in scenes]
     total = 0
-    for i, scene in enumerate(scenes):
-        bank = build_bank(scene, features, jobs=args.jobs, cache_dir=args.cache_dir,
-                          backend=args.backend, progress=not args.quiet)
+    for i, bank in enumerate(banks):
         size = os.path.getsize(bank.meta["path"])
         total += size
         shapes = ", ".join(f"{k} {tuple(v.shape)} {v.dtype}" for k, v in bank.features.items())
         hit = " (cached)" if bank.meta.get("cache_hit") else ""
         prefix = f"[{i + 1}/{n}] " if n > 1 else ""
-        print(f"{prefix}{scene.name}: {bank.n_samples} samples, {len(bank.room_names)} rooms, "
-              f"{bank.meta['n_dropped']} dropped; {shapes}")
+        print(f"{prefix}{bank.meta['scene']}: {bank.n_samples} samples, "
+              f"{len(bank.room_names)} rooms, {bank.meta['n_dropped']} dropped; {shapes}")
         print(f"{prefix}bank: {bank.meta['path']} ({_mb(size)}){hit}")
     if n > 1:
         print(f"{n} banks, {_mb(total)} in all")
