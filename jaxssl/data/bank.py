@@ -316,20 +316,14 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
     References: seeds/000 (thesis) data pipeline; DESIGN.md "data flow".
     """
     from jaxssl.scene import noise as noise_mod
-    from jaxssl.scene.acoustics.rirs import render_rirs, rir_plan
+    from jaxssl.scene.acoustics.rirs import render_rirs
 
     features = _check_features(features)
-    rplan = rir_plan(scene, backend=backend, cache_dir=cache_dir)
+    rplan, params, key, path = _plan_bank(scene, features, backend, cache_dir)
+    if path.exists():
+        return _cached(path)
     mic_xyz = rplan["mic_xyz"]
     fs = int(scene.fs)
-    params = feature_params(mic_xyz, fs)
-    key = _bank_key(scene, features, rplan, params)
-    path = cache.entry_path("banks", key, ".npz", cache_dir)
-    if path.exists():
-        bank = load_bank(path)
-        bank.meta["cache_hit"] = True
-        return bank
-
     t0, c0 = time.perf_counter(), time.process_time()
     rb = render_rirs(scene, jobs=jobs, cache_dir=cache_dir, backend=backend, progress=progress)
     t1, c1 = time.perf_counter(), time.process_time()
@@ -346,63 +340,98 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
         cuts.append(cut)
         kept.append(i)
         clips.append(info["clip"])
-    if dropped:
-        import warnings
-
-        warnings.warn(f"build_bank({scene.name}): dropped {len(dropped)} sample(s) with no "
-                      f"speech found by the VAD: {[d[0] for d in dropped]}", stacklevel=2)
-    if not kept:
-        raise ValueError(f"{scene.name}: the VAD found speech in none of the "
-                         f"{len(rb.rirs)} samples")
+    _check_kept(scene, kept, dropped, len(rb.rirs))
     cuts = np.stack(cuts)
     t2, c2 = time.perf_counter(), time.process_time()
     feats = _compute_features(cuts, features, scene, mic_xyz, params, progress)
     t3, c3 = time.perf_counter(), time.process_time()
-    kept = np.asarray(kept)
-    meta = {
-        "scene": scene.name, "scene_path": str(scene.path) if scene.path else None,
-        "bank_key": key, "rir_key": rplan["key"], "features": list(features),
-        "feature_params": params, "n_dropped": len(dropped), "dropped": dropped,
-        "sample_index": kept.tolist(), "clips": clips, "backend": rplan["backend"],
+    extra = {
+        "backend": rplan["backend"],
         "timings": {"rirs": t1 - t0, "mixing": t2 - t1, "features": t3 - t2},
         # CPU seconds (all threads of this process; RIRs: summed over the worker processes)
         "cpu_seconds": {"rirs": rb.meta["worker_cpu_seconds"] + (c1 - c0), "mixing": c2 - c1,
                         "features": c3 - c2},
         "rir_render_seconds": rb.meta["render_seconds"], "n_rirs_rendered": rb.meta["n_rendered"],
-        "n_taps": int(rb.rirs.shape[-1]), "format": _BANK_VERSION,
+        "n_taps": int(rb.rirs.shape[-1]),
     }
-    bank = SampleBank(
-        features=feats,
-        room=np.asarray(rb.room, np.int32)[kept],
-        spot=np.asarray(rb.spot, np.int32)[kept],
-        keys=np.asarray(rplan["keys"], np.uint32)[kept],
-        positions=np.asarray(rb.positions, np.float32)[kept],
-        travel=np.asarray(scene.travel, np.float32),
-        room_names=tuple(scene.room_names),
-        mic_xyz=np.asarray(mic_xyz, np.float64),
-        fs=fs,
-        meta=meta,
-    )
+    bank = _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, extra)
     _save_bank(path, bank)
     bank.meta["path"] = str(path)
     bank.meta["cache_hit"] = False
     return bank
 
 
+def _plan_bank(scene, features, backend, cache_dir):
+    """``(rir plan, feature params, bank key, cache path)`` of a scene's bank."""
+    from jaxssl.scene.acoustics.rirs import rir_plan
+
+    rplan = rir_plan(scene, backend=backend, cache_dir=cache_dir)
+    params = feature_params(rplan["mic_xyz"], int(scene.fs))
+    key = _bank_key(scene, features, rplan, params)
+    return rplan, params, key, cache.entry_path("banks", key, ".npz", cache_dir)
+
+
+def _cached(path):
+    bank = load_bank(path)
+    bank.meta["cache_hit"] = True
+    return bank
+
+
+def _check_kept(scene, kept, dropped, n):
+    if dropped:
+        import warnings
+
+        warnings.warn(f"build_bank({scene.name}): dropped {len(dropped)} sample(s) with no "
+                      f"speech found by the VAD: {[d[0] for d in dropped]}", stacklevel=3)
+    if not kept:
+        raise ValueError(f"{scene.name}: the VAD found speech in none of the {n} samples")
+
+
+def _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, extra):
+    """The :class:`SampleBank` of the kept samples (``extra``: timings etc. for ``meta``)."""
+    kept = np.asarray(kept)
+    meta = {
+        "scene": scene.name, "scene_path": str(scene.path) if scene.path else None,
+        "bank_key": key, "rir_key": rplan["key"], "features": list(features),
+        "feature_params": params, "n_dropped": len(dropped), "dropped": dropped,
+        "sample_index": kept.tolist(), "clips": clips, "format": _BANK_VERSION, **extra,
+    }
+    return SampleBank(
+        features=feats,
+        room=np.asarray(rplan["room"], np.int32)[kept],
+        spot=np.asarray(rplan["spot"], np.int32)[kept],
+        keys=np.asarray(rplan["keys"], np.uint32)[kept],
+        positions=np.asarray(rplan["positions"], np.float32)[kept],
+        travel=np.asarray(scene.travel, np.float32),
+        room_names=tuple(scene.room_names),
+        mic_xyz=np.asarray(rplan["mic_xyz"], np.float64),
+        fs=int(scene.fs),
+        meta=meta,
+    )
+
+
 def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, progress=True,
-                jobs=None) -> list:
+                jobs=None, layout_batch=None) -> list:
     """Build (or load from the cache) the SampleBanks of many scenes (e.g. random layouts).
 
-    Each scene is its own cache entry (the one :func:`build_bank` writes, atomically), so
-    an interrupted run keeps every finished layout and the next run builds only the rest.
+    Each scene is its own cache entry, the one :func:`build_bank` reads and writes
+    (atomically, after the layout is done), so an interrupted run keeps every finished
+    layout and the next run builds only the rest. With the ``'jax'`` backend the layouts
+    are built together (:mod:`jaxssl.data.batched`: RIRs of ``layout_batch`` layouts per
+    vmapped call, layouts grouped by wall count, batched mixing and features); other
+    backends loop over :func:`build_bank`.
 
     Args:
       scenes: iterable of :class:`jaxssl.scene.Scene` (e.g. ``random_home(settings, i)``).
-      features, cache_dir, backend, jobs: as in :func:`build_bank`.
+      features, cache_dir, backend, jobs: as in :func:`build_bank` (``jobs``: RIR worker
+        processes of the pyroomacoustics backend).
       progress: one tqdm bar over the layouts.
+      layout_batch: layouts per vmapped RIR call (JAX backend; default
+        :data:`LAYOUT_BATCH`).
 
     Returns:
-      ``list[SampleBank]`` in the order of ``scenes`` (stack with :func:`stack_banks`).
+      ``list[SampleBank]`` in the order of ``scenes`` (stack with :func:`stack_banks`);
+      ``meta['timings']`` of a built layout is its share of its batch's seconds.
     """
     from tqdm.auto import tqdm
 
@@ -410,13 +439,34 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
     scenes = list(scenes)
     if not scenes:
         raise ValueError("scenes: need at least one scene")
-    banks = []
+    layout_batch = LAYOUT_BATCH if layout_batch is None else int(layout_batch)
+    if layout_batch < 1:
+        raise ValueError(f"layout_batch: must be >= 1, got {layout_batch}")
+    banks = [None] * len(scenes)
+    todo = []
     with tqdm(total=len(scenes), desc="layouts", unit="layout", disable=not progress) as bar:
-        for scene in scenes:
-            banks.append(build_bank(scene, features, jobs=jobs, cache_dir=cache_dir,
-                                    backend=backend, progress=False))
-            bar.update()
+        for i, scene in enumerate(scenes):
+            plan = _plan_bank(scene, features, backend, cache_dir)
+            if plan[3].exists():
+                banks[i] = _cached(plan[3])
+                bar.update()
+            elif plan[0]["backend"] == "jax":
+                todo.append((i, scene, plan))
+            else:
+                banks[i] = build_bank(scene, features, jobs=jobs, cache_dir=cache_dir,
+                                      backend=backend, progress=False)
+                bar.update()
+        if todo:
+            from jaxssl.data.batched import build_batched
+
+            for i, bank in build_batched(todo, features, layout_batch):
+                banks[i] = bank
+                bar.update()
     return banks
+
+
+#: Layouts per vmapped RIR call in :func:`build_banks` (JAX backend).
+LAYOUT_BATCH = 4
 
 
 def _save_bank(path, bank: SampleBank):

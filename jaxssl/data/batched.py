@@ -1,0 +1,440 @@
+"""Batched SampleBanks for many layouts: RIRs, mixing and features in JAX, one compile.
+
+:func:`jaxssl.data.build_banks` uses this path when the acoustic backend is ``'jax'``.
+It computes the same bank as :func:`jaxssl.data.build_bank` (same cache key, same
+per-sample recipe, see :mod:`jaxssl.data.bank`), but
+
+* RIRs of several layouts in one ``vmap`` of
+  :func:`jaxssl.scene.acoustics.jax_backend.render_layout` (layouts grouped by wall and
+  source count, so shapes are fixed and each group compiles once; the sources of a
+  layout are padded by repeating its last one); the per-position RIR cache of
+  :func:`render_rirs` is not written (16 mics x 0.4 s RIRs are ~0.4 MB per position:
+  ~20 GB for 1,000 homes); only the bank is cached;
+* mixing (speech ⊛ RIR by FFT, Habets diffuse noise in the STFT domain, sensor noise,
+  input gain) jitted and vmapped over samples and mics in float32; the random draws
+  (speech excerpt, level, white noises) are the per-sample path's NumPy draws from the
+  sample key, so both paths mix the same signals;
+* WebRTC VAD stays per sample on the host, on mic 0 only (as in the per-sample path;
+  ~0.5 ms per sample, see ``evals/bench_bank.py``);
+* features by the same jitted chunk functions as :func:`build_bank`.
+
+The two paths agree to float32 round-off (RIRs from a differently batched kernel,
+float32 instead of float64 mixing); in rare cases that moves a WebRTC VAD frame
+decision and so the cut of one sample. Whichever path builds a layout first writes its
+cache entry (atomically); the other path then loads it.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+
+import numpy as np
+
+__all__ = ["render_layouts", "mix_batch", "diffuse_noise_jax", "vad_starts", "host_draws",
+           "build_batched", "MIX_CHUNK"]
+
+#: Samples per jitted mixing call (fixed: one compile; the last chunk is padded).
+MIX_CHUNK = 16
+
+
+# ----------------------------------------------------------------------------- RIRs
+
+def _bucket(plan):
+    return len(plan["geom"][0]), len(plan["positions"])
+
+
+@functools.lru_cache(maxsize=32)
+def _render_fn(cfg):
+    import jax
+
+    from jaxssl.scene.acoustics import jax_backend as jb
+
+    return jax.jit(jax.vmap(lambda lay, m, s, k: jb.render_layout(lay, m, s, k, cfg)))
+
+
+def _as_jax_layout(stacked):
+    import jax
+    import jax.numpy as jnp
+
+    dtype = jnp.zeros(()).dtype
+    arr = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), stacked)
+    return arr._replace(walls=arr.walls._replace(mask=jnp.asarray(stacked.walls.mask)))
+
+
+def render_layouts(plans, *, n_sources=None, caps_state=None):
+    """RIRs of several layouts with the same wall count, one jitted ``vmap`` call.
+
+    Args:
+      plans: :func:`jaxssl.scene.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
+        with the same number of walls, mic array, fs and acoustic settings.
+      n_sources: pad every layout's sources to this count (default: the largest).
+      caps_state: optional dict kept between calls: candidate slots never shrink below
+        the largest seen before, so calls of one wall count share one compile.
+
+    Returns:
+      list of float32 ``[S_l, M, taps]`` RIRs, equal (to float32 round-off) to
+      ``jax_backend.render`` of each layout (default tail key, same length policy).
+
+    Raises:
+      ValueError: mixed wall counts / settings, or a candidate-slot overflow.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from jaxssl.scene.acoustics import jax_backend as jb
+    from jaxssl.scene.acoustics.jax_backend import _DELAY, _setting, _setting_opt
+
+    plans = list(plans)
+    p0 = plans[0]
+    n_walls = len(p0["geom"][0])
+    for i, p in enumerate(plans):
+        if len(p["geom"][0]) != n_walls or p["fs"] != p0["fs"] or \
+                p["mic_xyz"].shape != p0["mic_xyz"].shape:
+            raise ValueError(f"plans[{i}]: wall count / fs / mic count differ from plans[0]")
+    fs, settings = int(p0["fs"]), p0["settings"]
+    order = int(_setting(settings, "ism_order"))
+    use_tail = bool(_setting(settings, "ray_tracing"))
+    air = bool(_setting(settings, "air_absorption"))
+    max_taps = int(round(float(_setting(settings, "rir_max_len_s")) * fs))
+    diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
+    import pyroomacoustics as pra
+
+    hpf = bool(pra.constants.get("rir_hpf_enable"))
+    s_max = max(len(p["positions"]) for p in plans) if n_sources is None else int(n_sources)
+    lays, srcs = [], []
+    for p in plans:
+        corners, walls, floor, ceiling, height = p["geom"]
+        lays.append(jb.prepare_layout(corners, height, walls, floor, ceiling, fs=fs,
+                                      air_absorption=air, n_walls=n_walls))
+        pos = np.asarray(p["positions"], np.float64)
+        srcs.append(np.concatenate([pos, np.repeat(pos[-1:], s_max - len(pos), 0)]))
+    arr = _as_jax_layout(jb.stack_layouts(lays))
+    dtype = jnp.zeros(()).dtype
+    mics = jnp.asarray(np.stack([p["mic_xyz"] for p in plans]), dtype)
+    src = jnp.asarray(np.stack(srcs), dtype)
+    src_caps = jb.suggest_src_caps(arr, src, n_walls=n_walls, order=order)
+    if caps_state is not None and "src_caps" in caps_state:
+        src_caps = tuple(max(a, b) for a, b in zip(src_caps, caps_state["src_caps"],
+                                                   strict=True))
+    caps = jb.suggest_caps(arr, mics, src, n_walls=n_walls, order=order, src_caps=src_caps)
+    if caps_state is not None:
+        if "caps" in caps_state:
+            caps = tuple(max(a, b) for a, b in zip(caps, caps_state["caps"], strict=True))
+        caps_state.update(src_caps=src_caps, caps=caps)
+    cfg = jb.make_config(fs=fs, order=order, n_walls=n_walls, n_bands=lays[0].wall_alpha.shape[1],
+                         n_taps=max_taps, caps=caps, tail=use_tail, highpass=hpf,
+                         diffraction=diffraction, decay="fitzroy", src_caps=src_caps)
+    keys = jnp.broadcast_to(jax.random.PRNGKey(0), (len(plans), 2))
+    rirs, t_max, overflow = _render_fn(cfg)(arr, mics, src, keys)
+    if bool(jnp.any(overflow)):
+        raise ValueError(f"caps: {cfg.caps} slots overflowed")
+    rirs = np.asarray(rirs, np.float32)
+    t_max = np.asarray(t_max)
+    out = []
+    for i, p in enumerate(plans):
+        s = len(p["positions"])
+        n = max_taps
+        if not use_tail:  # render()'s length policy: pyroomacoustics' ISM length
+            n = min(max_taps, int(math.ceil(float(t_max[i, :s].max()) * fs + _DELAY + 1)) + 1)
+        out.append(rirs[i, :s, :, :n])
+    return out
+
+
+# ----------------------------------------------------------------------------- mixing
+
+def _periodic_hann(n):
+    return 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n) / n)
+
+
+def diffuse_noise_jax(white, mixing, n_samples: int):
+    """:func:`jaxssl.scene.noise.diffuse_noise` of given white noise (jittable, float32).
+
+    Args:
+      white: ``[M, n_samples + nfft]`` the white draws (``rng.standard_normal``).
+      mixing: ``[nfft//2 + 1, M, M]`` :func:`jaxssl.scene.noise.diffuse_mixing`.
+      n_samples: output length (static).
+
+    Returns:
+      ``[M, n_samples]`` unit power per mic: scipy ``stft`` (Hann, 50 % overlap,
+      ``boundary='even'``, padded) → per-bin mixing → ``istft`` (``boundary=True``) →
+      samples ``nfft//2 .. nfft//2 + n_samples``, as the NumPy reference does.
+    """
+    import jax.numpy as jnp
+
+    nfft = 2 * (mixing.shape[0] - 1)
+    hop = nfft // 2
+    dt = white.dtype
+    win = jnp.asarray(_periodic_hann(nfft), dt)
+    x = jnp.pad(white, ((0, 0), (hop, hop)), mode="reflect")  # scipy's even_ext
+    n_ext = x.shape[-1]
+    nadd = (-(n_ext - nfft) % hop) % nfft
+    x = jnp.pad(x, ((0, 0), (0, nadd)))
+    n_seg = (x.shape[-1] - nfft) // hop + 1
+    halves = x.reshape(x.shape[0], -1, hop)  # [M, n_seg + 1, hop]
+    frames = jnp.concatenate([halves[:, :-1], halves[:, 1:]], axis=-1) * win  # [M, n_seg, nfft]
+    z = jnp.fft.rfft(frames, axis=-1)  # [M, n_seg, F] (scipy's 1/sum(win) cancels below)
+    a = jnp.asarray(mixing, dt)
+    z = jnp.einsum("fij,jtf->itf", a, z.real) + 1j * jnp.einsum("fij,jtf->itf", a, z.imag)
+    y = jnp.fft.irfft(z, n=nfft, axis=-1) * win  # [M, n_seg, nfft]
+    # overlap-add of 50 %-overlapping frames: first halves + previous frames' second halves
+    first, second = y[..., :hop], y[..., hop:]
+    zero = jnp.zeros_like(first[:, :1])
+    ola = (jnp.concatenate([first, zero], 1) + jnp.concatenate([zero, second], 1))
+    ola = ola.reshape(ola.shape[0], -1)  # [M, (n_seg + 1) hop]
+    w2 = win**2
+    norm = jnp.zeros(((n_seg + 1) * hop,), dt)
+    norm = norm.reshape(n_seg + 1, hop).at[:-1].add(w2[:hop]).at[1:].add(w2[hop:]).reshape(-1)
+    out = ola / jnp.where(norm > 1e-10, norm, 1.0)
+    out = out[:, hop:][:, hop : hop + n_samples]  # istft's boundary cut, then the reference's
+    p = jnp.mean(out**2)
+    return jnp.where(p > 0, out / jnp.sqrt(jnp.where(p > 0, p, 1.0)), out)
+
+
+@functools.lru_cache(maxsize=16)
+def _mix_fn(n_src: int, n_taps: int, seg_n: int, onset: int, diffuse: bool, sensor: bool,
+            agc_peak: float):
+    import jax
+    import jax.numpy as jnp
+
+    n_rev = n_src + n_taps - 1
+    n_fft = 2 ** math.ceil(math.log2(n_rev))
+
+    def one(src, rir, white, sens, snr_gain, sensor_gain, mixing):
+        s = jnp.fft.rfft(src, n=n_fft)
+        h = jnp.fft.rfft(rir, n=n_fft, axis=-1)
+        rev = jnp.fft.irfft(s[None] * h, n=n_fft, axis=-1)[:, :n_rev]
+        p_speech = jnp.mean(rev[:, onset : onset + seg_n] ** 2)
+        rec = rev
+        if diffuse:
+            rec = rec + diffuse_noise_jax(white, mixing, n_rev) * jnp.sqrt(p_speech * snr_gain)
+        if sensor:
+            rec = rec + sens * jnp.sqrt(p_speech * sensor_gain)
+        peak = jnp.max(jnp.abs(rec))
+        gain = jnp.where(peak > 0, agc_peak / jnp.where(peak > 0, peak, 1.0), 1.0)
+        return rec * gain, p_speech, gain
+
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, None, None, None)))
+
+
+@functools.lru_cache(maxsize=16)
+def _cut_fn(seg_n: int):
+    import jax
+    import jax.numpy as jnp
+
+    def one(rec, start):
+        padded = jnp.pad(rec, ((0, 0), (0, seg_n)))
+        return jax.lax.dynamic_slice_in_dim(padded, start, seg_n, axis=-1)
+
+    return jax.jit(jax.vmap(one))
+
+
+def mix_batch(sources, rirs, whites, sensors, mixing, scene):
+    """Recordings of a batch of samples with the same signal lengths (see :func:`mix_sample`).
+
+    Args:
+      sources: ``[N, T_s]`` source signals (``draw_speech``; excerpt at ``LEAD_S``).
+      rirs: ``[N, M, taps]``.
+      whites: ``[N, M, T_s + taps - 1 + nfft]`` diffuse-noise white draws (ignored when
+        ``noise.kind = 'none'``); sensors: ``[N, M, T_s + taps - 1]`` sensor-noise draws
+        (ignored without ``noise.sensor_noise_db``).
+      mixing: :func:`jaxssl.scene.noise.diffuse_mixing` of the array.
+      scene: the scene (``fs``, ``speech``, ``noise``).
+
+    Returns:
+      ``(rec [N, M, T_s + taps - 1] (device array, after the input gain),
+      speech_power [N], agc_gain [N])``.
+    """
+    import jax.numpy as jnp
+
+    from jaxssl.data.bank import AGC_PEAK
+    from jaxssl.scene.sources import LEAD_S
+
+    fs = int(scene.fs)
+    nspec = scene.noise
+    kind = getattr(nspec, "kind", "diffuse")
+    if kind not in ("diffuse", "none"):
+        raise ValueError(f"noise.kind: expected 'diffuse' or 'none', got {kind!r}")
+    sensor_db = getattr(nspec, "sensor_noise_db", None)
+    seg_n = int(round(float(scene.speech.segment_s) * fs))
+    fn = _mix_fn(int(sources.shape[-1]), int(rirs.shape[-1]), seg_n, int(round(LEAD_S * fs)),
+                 kind == "diffuse", sensor_db is not None, float(AGC_PEAK))
+    snr_gain = 10 ** (-float(getattr(nspec, "snr_db", 0.0)) / 10) if kind == "diffuse" else 0.0
+    sensor_gain = 10 ** (float(sensor_db) / 10) if sensor_db is not None else 0.0
+    f32 = jnp.float32
+    rec, p, g = fn(jnp.asarray(sources, f32), jnp.asarray(rirs, f32), jnp.asarray(whites, f32),
+                   jnp.asarray(sensors, f32), f32(snr_gain), f32(sensor_gain),
+                   jnp.asarray(mixing, f32))
+    return rec, p, g
+
+
+def vad_starts(ch0, scene):
+    """WebRTC VAD onset (sample) of each recording's mic 0, or None (as :func:`mix_sample`)."""
+    from jaxssl.signal.vad import NoSpeechError, vad_segment
+
+    spec = scene.speech
+    fs = int(scene.fs)
+    out = []
+    for x in np.asarray(ch0, np.float64):
+        try:
+            _, start = vad_segment(x, fs, float(spec.segment_s), channel=0,
+                                   aggressiveness=int(getattr(spec, "vad_aggressiveness", 3)),
+                                   frame_ms=int(getattr(spec, "vad_frame_ms", 20)))
+            out.append((start, None))
+        except NoSpeechError as e:
+            out.append((None, str(e)))
+    return out
+
+
+def host_draws(keys, scene, n_mics, n_taps):
+    """Per-sample NumPy draws of :func:`mix_sample`: sources and white noises.
+
+    Returns ``(sources [N, T_s], whites [N, M, T_s + taps - 1 + nfft] float32,
+    sensors [N, M, T_s + taps - 1] float32, infos)``; all sources must have one length.
+    """
+    from jaxssl.scene import noise as noise_mod
+    from jaxssl.scene.acoustics.rirs import TAG_NOISE, TAG_SPEECH, sample_rng
+    from jaxssl.scene.sources import draw_speech
+
+    fs = int(scene.fs)
+    nspec = scene.noise
+    kind = getattr(nspec, "kind", "diffuse")
+    sensor = getattr(nspec, "sensor_noise_db", None) is not None
+    nfft = int(noise_mod.NOISE_DEFAULTS["nfft"])
+    srcs, whites, sensors, infos = [], [], [], []
+    for k in keys:
+        src, info = draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, fs,
+                                scene_path=scene.path)
+        n_rev = len(src) + n_taps - 1
+        rng = sample_rng(k, TAG_NOISE)
+        w = (rng.standard_normal((n_mics, n_rev + nfft)).astype(np.float32)
+             if kind == "diffuse" else np.zeros((n_mics, n_rev + nfft), np.float32))
+        s = (rng.standard_normal((n_mics, n_rev)).astype(np.float32) if sensor
+             else np.zeros((n_mics, n_rev), np.float32))
+        srcs.append(src)
+        whites.append(w)
+        sensors.append(s)
+        infos.append(info)
+    lens = {len(s) for s in srcs}
+    if len(lens) != 1:
+        raise ValueError(f"sources: expected one signal length per batch, got {sorted(lens)}")
+    return np.stack(srcs), np.stack(whites), np.stack(sensors), infos
+
+
+def _now():
+    return np.array([time.perf_counter(), time.process_time()])
+
+
+def _pad_rows(x, n):
+    """``x`` with its last row repeated up to ``n`` rows."""
+    return x if len(x) == n else np.concatenate([x, np.repeat(x[-1:], n - len(x), 0)])
+
+
+def _mix_layout(scene, rplan, rirs, mixing, chunk):
+    """VAD cuts of every sample of one layout: ``(cuts [n_kept, M, seg_n], kept, dropped,
+    clips)`` (the per-sample path's :func:`jaxssl.data.bank.mix_sample` + VAD, batched)."""
+    import jax.numpy as jnp
+
+    from jaxssl.scene.acoustics.rirs import TAG_SPEECH, sample_rng
+    from jaxssl.scene.sources import draw_speech
+
+    fs = int(scene.fs)
+    seg_n = int(round(float(scene.speech.segment_s) * fs))
+    keys = np.asarray(rplan["keys"])
+    n, m, taps = rirs.shape
+    # source lengths (cheap draws, redone in host_draws) group the samples into fixed shapes
+    lengths = np.array([len(draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, fs,
+                                        scene_path=scene.path)[0]) for k in keys])
+    batches = [idx[s : s + chunk] for ln in np.unique(lengths)
+               for idx in [np.flatnonzero(lengths == ln)] for s in range(0, len(idx), chunk)]
+    cuts, starts_all, clips = {}, {}, {}
+    cut_fn = _cut_fn(seg_n)
+    draws = host_draws(keys[batches[0]], scene, m, taps) if batches else None
+    for b, idx in enumerate(batches):
+        srcs, whites, sensors, infos = draws
+        rec, _, _ = mix_batch(_pad_rows(srcs, chunk), _pad_rows(rirs[idx], chunk),
+                              _pad_rows(whites, chunk), _pad_rows(sensors, chunk), mixing,
+                              scene)
+        if b + 1 < len(batches):  # host draws of the next chunk while the device mixes
+            draws = host_draws(keys[batches[b + 1]], scene, m, taps)
+        res = vad_starts(np.asarray(rec[: len(idx), 0]), scene)
+        st = np.array([0 if r[0] is None else r[0] for r in res] + [0] * (chunk - len(idx)))
+        cut = np.asarray(cut_fn(rec, jnp.asarray(st, jnp.int32)))
+        for j, i in enumerate(idx):
+            starts_all[int(i)] = res[j]
+            cuts[int(i)] = cut[j]
+            clips[int(i)] = infos[j]["clip"]
+    kept = [i for i in range(n) if starts_all[i][0] is not None]
+    dropped = [[i, starts_all[i][1]] for i in range(n) if starts_all[i][0] is None]
+    out = np.stack([cuts[i] for i in kept]) if kept else np.zeros((0, m, seg_n), np.float32)
+    return out, kept, dropped, [clips[i] for i in kept]
+
+
+def build_batched(todo, features, layout_batch):
+    """Build the banks of ``todo = [(index, scene, (rir plan, params, key, path)), ...]``
+    (JAX backend), yielding ``(index, SampleBank)`` per layout as it is done; each bank is
+    saved to its cache path (atomically, in a background thread; all saves are finished
+    when the generator ends)."""
+    import concurrent.futures as cf
+
+    from jaxssl.data import bank as bank_mod
+    from jaxssl.scene import noise as noise_mod
+
+    groups = {}
+    for item in todo:
+        groups.setdefault(len(item[2][0]["geom"][0]), []).append(item)
+    saver = cf.ThreadPoolExecutor(1)
+    pending = []
+    mixings = {}
+    try:
+        for _, items in sorted(groups.items()):
+            s_max = max(len(it[2][0]["positions"]) for it in items)
+            caps_state = {}
+            for b in range(0, len(items), layout_batch):
+                part = items[b : b + layout_batch]
+                plans = [it[2][0] for it in part]
+                t0 = _now()
+                plans_p = plans + [plans[-1]] * (layout_batch - len(plans))
+                rirs = render_layouts(plans_p, n_sources=s_max, caps_state=caps_state)
+                t_rir = (_now() - t0) / len(part)
+                for (i, scene, (rplan, params, key, path)), h in zip(part, rirs, strict=False):
+                    mic = rplan["mic_xyz"]
+                    mk = (mic.tobytes(), int(scene.fs))
+                    if mk not in mixings:
+                        mixings[mk] = noise_mod.diffuse_mixing(
+                            mic, int(scene.fs), int(noise_mod.NOISE_DEFAULTS["nfft"]))
+                    t1 = _now()
+                    cuts, kept, dropped, clips = _mix_layout(scene, rplan, h, mixings[mk],
+                                                             MIX_CHUNK)
+                    bank_mod._check_kept(scene, kept, dropped, len(h))
+                    t2 = _now()
+                    feats = bank_mod._compute_features(cuts, features, scene, mic, params,
+                                                       False)
+                    t3 = _now()
+                    extra = {
+                        "backend": "jax", "pipeline": "batched",
+                        "timings": {"rirs": float(t_rir[0]), "mixing": float(t2[0] - t1[0]),
+                                    "features": float(t3[0] - t2[0])},
+                        "cpu_seconds": {"rirs": float(t_rir[1]),
+                                        "mixing": float(t2[1] - t1[1]),
+                                        "features": float(t3[1] - t2[1])},
+                        "rir_render_seconds": float(t_rir[0]), "n_rirs_rendered": len(h),
+                        "n_taps": int(h.shape[-1]), "layout_batch": len(part),
+                    }
+                    bank = bank_mod._assemble(scene, features, rplan, params, key, feats, kept,
+                                              dropped, clips, extra)
+                    for f in [f for f in pending if f.done()]:
+                        f.result()  # raise a failed save here
+                    pending = [f for f in pending if not f.done()]
+                    while len(pending) > 2:  # bounded memory: wait for the oldest save
+                        pending.pop(0).result()
+                    pending.append(saver.submit(bank_mod._save_bank, path,
+                                                bank._replace(meta=dict(bank.meta))))
+                    bank.meta["path"] = str(path)
+                    bank.meta["cache_hit"] = False
+                    yield i, bank
+    finally:
+        for f in pending:
+            f.result()
+        saver.shutdown()
