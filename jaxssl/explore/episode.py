@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxssl._checks import check_array, check_unit_interval, is_traced
+from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
 
 __all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs",
            "state_bytes"]
@@ -315,7 +315,7 @@ def validate_episode_inputs(X, rooms, orders, travel, *, detector=Detector(), ro
 
 @functools.lru_cache(maxsize=64)
 def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = False,
-             sequential: bool = False):
+             sequential: int = 0):
     def one(key, X, rooms, order, travel, detector, room_mask):
         return episode(key, learner, X, rooms, order, travel, detector=detector,
                        room_mask=room_mask, always_found=always_found)
@@ -323,13 +323,14 @@ def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = Fal
     f = one
     for d in range(n_order_axes):
         if sequential and d == n_order_axes - 1:
-            # One ordering at a time inside one compiled program (lax.map): learners whose
-            # step cost depends on their fill (HARAM's step-bounded loops) pay for the
-            # batch's largest bound under vmap.
+            # Small vmapped groups of `sequential` orderings one after another inside one
+            # compiled program (lax.map): the group's states stay in cache, and learners
+            # whose step cost grows with their fill (HARAM) pay only for the group's
+            # largest fill.
             def f(keys, X, rooms, orders, travel, detector, room_mask, g=f):
                 return jax.lax.map(
                     lambda ko: g(ko[0], X, rooms, ko[1], travel, detector, room_mask),
-                    (keys, orders))
+                    (keys, orders), batch_size=None if sequential == 1 else sequential)
         else:
             f = jax.vmap(f, in_axes=(0, None, None, 0, None, None, None))
     if stacked:
@@ -371,8 +372,11 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
         chunks). ``None``: as many as fit ``memory_budget`` bytes of learner
         state (x4 for the scan's temporaries).
       memory_budget: bytes, used when ``batch_size`` is None.
-      sequential: run the orderings one after another inside one compiled program
-        (``lax.map``) instead of ``vmap``; same results, often faster for HARAM.
+      sequential: run groups of ``batch_size`` orderings (default 16) one after
+        another inside one compiled program (``lax.map`` over vmapped groups)
+        instead of one vmap over all; same results, faster for HARAM on CPU
+        (its per-step cost follows the group's largest fill).
+        ``batch_size=1``: strictly one ordering at a time.
 
     Key splitting does not depend on ``batch_size``: results are identical for
     any chunking.
@@ -404,7 +408,10 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
               and bool(jnp.all(orders >= 0)))
     detector = Detector(*(jnp.asarray(v, fdt) for v in detector))
     rooms = jnp.asarray(rooms, jnp.int32)
-    f = _batched(learner, n_order_axes, stacked, always, bool(sequential))
+    seq = 0
+    if sequential:
+        seq = 16 if batch_size is None else check_int("batch_size", batch_size, min_value=1)
+    f = _batched(learner, n_order_axes, stacked, always, seq)
     if n_order_axes == 0:
         return f(keys, X, rooms, orders, travel, detector, room_mask)
     ax = 1 if stacked else 0  # the ordering axis that is chunked

@@ -262,46 +262,68 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         return a.sum(-1, dtype=jnp.int32) if quantized else a.sum(-1)
 
     def overlap(w, fc, dt):
-        """``|fc ∧ w_k|`` for every row, as float ``[rows]``.
+        """``|fc ∧ w_k|`` for every row of ``w [..., rows, cols]``, as float ``[..., rows]``.
 
         The sum runs in two stages, first over ``g`` column blocks element-wise
         (vectorises well; uint16 holds 8 uint8 values without overflow), then
         along the rows: ~2-3x faster on CPU than one long reduction.
         """
         m = jnp.minimum(w, fc)
-        rows, cols = m.shape
+        cols = m.shape[-1]
         g = max(d for d in range(1, 9) if cols % d == 0)
+        m = m.reshape(m.shape[:-1] + (g, cols // g))
         if quantized:
-            part = m.astype(jnp.uint16).reshape(rows, g, cols // g).sum(1, dtype=jnp.uint16)
+            part = m.astype(jnp.uint16).sum(-2, dtype=jnp.uint16)
             return part.sum(-1, dtype=jnp.int32).astype(dt)
-        return m.reshape(rows, g, cols // g).sum(1).sum(-1)
+        return m.sum(-2).sum(-1)
 
     def overlap_prefix(w, fc, bound, dt):
         """:func:`overlap` of the first ``bound`` rows only (others 0), in row blocks.
 
-        ``bound`` must not depend on batched values (``run_ordering`` passes the
-        step index, which bounds the fill count): then under ``vmap`` the loop
-        and its slices stay unbatched. ``w`` is threaded through the loop and
-        returned; callers use the returned matrix for their in-place row write,
-        else XLA copies the whole matrix every step to keep the loop operand
-        alive. ``bound=None``: all rows, no loop.
+        ``bound`` is the fill count ``n`` (rows past it are empty). Under
+        ``vmap`` a custom batching rule runs the block loop to the batch's
+        largest fill with an unbatched counter, so blocks stay contiguous
+        slices (not gathers) and ``w`` is only read, never carried: the
+        caller's row write stays in place.
 
         Returns:
-          ``(overlaps [rows], w)``.
+          ``overlaps [rows]`` (float ``dt``).
         """
-        if bound is None:
-            return overlap(w, fc, dt), w
-        rows = w.shape[0]
+        return _prefix(w, fc, jnp.asarray(bound, jnp.int32), dt)
+
+    def _prefix_loop(w, fc, bound, dt, axis):
+        rows = w.shape[axis]
         block = min(_BLOCK, rows)
         n_blocks = (jnp.minimum(bound, rows) + block - 1) // block
 
-        def body(b, carry):
-            acc, w = carry
+        def body(b, acc):
             start = jnp.minimum(b * block, rows - block)
-            blk = jax.lax.dynamic_slice_in_dim(w, start, block, axis=0)
-            return jax.lax.dynamic_update_slice_in_dim(acc, overlap(blk, fc, dt), start, 0), w
+            blk = jax.lax.dynamic_slice_in_dim(w, start, block, axis=axis)
+            return jax.lax.dynamic_update_slice_in_dim(acc, overlap(blk, fc, dt), start, axis)
 
-        return jax.lax.fori_loop(0, n_blocks, body, (jnp.zeros((rows,), dt), w))
+        return jax.lax.fori_loop(0, n_blocks, body, jnp.zeros(w.shape[:axis + 1], dt))
+
+    @functools.cache
+    def _prefix_fn(dt):
+        @jax.custom_batching.custom_vmap
+        def f(w, fc, bound):
+            return _prefix_loop(w, fc, bound, dt, 0)
+
+        @f.def_vmap
+        def rule(axis_size, in_batched, w, fc, bound):
+            w_b, fc_b, bound_b = in_batched
+            if not w_b:
+                w = jnp.broadcast_to(w, (axis_size,) + w.shape)
+            if not fc_b:
+                fc = jnp.broadcast_to(fc, (axis_size,) + fc.shape)
+            if bound_b:
+                bound = jnp.max(bound)
+            return _prefix_loop(w, fc[:, None, :], bound, dt, 1), True
+
+        return f
+
+    def _prefix(w, fc, bound, dt):
+        return _prefix_fn(jnp.dtype(dt))(w, fc, bound)
 
     def shrink(old, inp):
         """Eq. 3.4 (fast learning: the element-wise minimum, exactly)."""
@@ -332,15 +354,14 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             n_clusters=z, cluster_overflow=z,
         )
 
-    def update(state, x, room, num=None, bound=None):
+    def update(state, x, room, num=None, cnum=None):
         dt = state.wr.dtype
         cap = state.w.shape[0]
         n_rooms = state.wr.shape[1] // 2
         room = jnp.asarray(room, jnp.int32)
         fc, fcs = code(x, dt)
         if num is None:
-            num, w = overlap_prefix(state.w, fc, bound, dt)
-            state = state._replace(w=w)
+            num = overlap_prefix(state.w, fc, state.n, dt)
         valid = jnp.arange(cap) < state.n
         same = valid & (state.room == room)
         rc = room_code(room, n_rooms, dt)
@@ -388,12 +409,12 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         )
         if not hierarchical:
             return new
-        return _cluster_update(new, j, row, row_sum, commit, modify, dt, bound)
+        return _cluster_update(new, j, row, row_sum, commit, modify, dt, cnum)
 
-    def _cluster_update(state, j, p, p_sum, commit, modify, dt, bound):
+    def _cluster_update(state, j, p, p_sum, commit, modify, dt, cnum):
         ccap = state.cw.shape[0]
-        cnum, cw = overlap_prefix(state.cw, p, bound, dt)
-        state = state._replace(cw=cw)
+        if cnum is None:  # else |x ∧ C| from the scoring pass: a new node is p = x (λ = 1)
+            cnum = overlap_prefix(state.cw, p, state.n_clusters, dt)
         cvalid = jnp.arange(ccap) < state.n_clusters
         choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
         passing = cvalid & (cnum / p_sum.astype(dt) >= cluster_vigilance)
@@ -417,13 +438,14 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             cluster_overflow=state.cluster_overflow + c_over.astype(jnp.int32),
         )
 
-    def active_nodes(state, fc, dt, bound):
+    def active_nodes(state, fc, dt, cnum):
         cap = state.w.shape[0]
         valid = jnp.arange(cap) < state.n
         if not hierarchical:
             return valid
         ccap = state.cw.shape[0]
-        cnum, _ = overlap_prefix(state.cw, fc, bound, dt)
+        if cnum is None:
+            cnum = overlap_prefix(state.cw, fc, state.n_clusters, dt)
         cvalid = jnp.arange(ccap) < state.n_clusters
         choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
         k = min(top_clusters, ccap)
@@ -431,13 +453,13 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         chosen = jnp.zeros((ccap,), bool).at[top].set(cvalid[top])
         return valid & chosen[jnp.maximum(state.cluster, 0)]
 
-    def scores(state, x, num=None, bound=None):
+    def scores(state, x, num=None, cnum=None):
         dt = state.wr.dtype
         n_rooms = state.wr.shape[1] // 2
         fc, _ = code(x, dt)
         if num is None:
-            num, _ = overlap_prefix(state.w, fc, bound, dt)
-        active = active_nodes(state, fc, dt, bound)
+            num = overlap_prefix(state.w, fc, state.n, dt)
+        active = active_nodes(state, fc, dt, cnum)
         any_active = active.any()
         if rule == "mlaram":
             a = num / (predict_alpha_u + state.w_sum.astype(dt))
@@ -462,11 +484,13 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         return jnp.where(own.any(0), best, jnp.zeros_like(best))
 
     def step(state, x, room, t):
-        """scores then update at step ``t`` (so ``n <= t``), sharing one pass."""
+        """scores then update, sharing one pass over the nodes (and clusters)."""
         dt = state.wr.dtype
-        num, w = overlap_prefix(state.w, code(x, dt)[0], t, dt)
-        s = scores(state, x, num, t)
-        return update(state._replace(w=w), x, room, num, t), s
+        fc = code(x, dt)[0]
+        num = overlap_prefix(state.w, fc, state.n, dt)
+        cnum = overlap_prefix(state.cw, fc, state.n_clusters, dt) if hierarchical else None
+        s = scores(state, x, num, cnum)
+        return update(state, x, room, num, cnum if lam == 1.0 else None), s
 
     learner = Learner(init=init, update=lambda s, x, r: update(s, x, r),
                       scores=lambda s, x: scores(s, x))
