@@ -36,6 +36,9 @@ __all__ = [
     "random_expectation",
     "per_ordering_metrics",
     "summarize",
+    "summarize_values",
+    "block_sums",
+    "summarize_blocks",
     "STEP_METRICS",
 ]
 
@@ -112,6 +115,84 @@ def per_ordering_metrics(trace) -> dict[str, np.ndarray]:
     }
 
 
+def block_sums(values, block: int = 10) -> np.ndarray:
+    """Sums over blocks of ``block`` steps of ``[..., T]`` values: ``[..., T // block]``.
+
+    A block with any NaN (padding) step is NaN; a trailing partial block is dropped.
+    """
+    v = np.asarray(values, np.float64)
+    n_blocks = v.shape[-1] // block
+    v = v[..., : n_blocks * block]
+    return v.reshape(v.shape[:-1] + (n_blocks, block)).sum(-1)
+
+
+def _interval_rows(values: dict, lead: int, level, n_boot, seed):
+    """Normal and bootstrap intervals of every ``[*lead, T]`` array of ``values`` at once.
+
+    The metrics are stacked on one axis so a single bootstrap call (one set of resampling
+    weights) serves them all; the draws depend only on the lead shape, so each metric's
+    interval equals a separate call with the same seed.
+    """
+    names = list(values)
+    v = np.stack([np.asarray(values[k], np.float64) for k in names], axis=lead)
+    boot = hierarchical_bootstrap_ci if lead == 2 else bootstrap_ci
+    nci = normal_ci(v, axes=lead, level=level)
+    bci = boot(v, level=level, n_boot=n_boot, seed=seed)
+    return names, nci, bci
+
+
+def summarize_values(values: dict, *, lead: int, extra=None, level: float = 0.95,
+                     n_boot: int = 2000, seed: int = 0) -> list[dict]:
+    """Tidy rows of per-ordering step values.
+
+    Args:
+      values: ``{metric: [O, T]}`` (``lead=1``) or ``{metric: [L, O, T]}`` (``lead=2``:
+        hierarchical bootstrap layouts -> orderings; normal CI pooled over L*O); NaN =
+        padding (not counted).
+      extra: dict of columns put first in every row (e.g. ``{"arm": ..., "n_rooms": ...}``).
+      level, n_boot, seed: interval settings.
+
+    Returns:
+      one dict per metric x step: ``**extra, metric, step, mean, ci_low, ci_high,
+      boot_low, boot_high, n`` (n = values used).
+    """
+    if lead not in (1, 2):
+        raise ValueError(f"lead: expected 1 ([O, T]) or 2 ([L, O, T]), got {lead!r}")
+    extra = dict(extra or {})
+    names, nci, bci = _interval_rows(values, lead, level, n_boot, seed)
+    rows = []
+    for j, name in enumerate(names):
+        for s in range(nci.mean.shape[-1]):
+            rows.append({**extra, "metric": name, "step": s + 1,
+                         "mean": float(nci.mean[j, s]), "ci_low": float(nci.low[j, s]),
+                         "ci_high": float(nci.high[j, s]), "boot_low": float(bci.low[j, s]),
+                         "boot_high": float(bci.high[j, s]), "n": int(nci.n[j, s])})
+    return rows
+
+
+def _block_rows(w, lead, extra, block, level, n_boot, seed):
+    names, nci, bci = _interval_rows({"w": w}, lead, level, n_boot, seed)
+    flat = w.reshape(-1, w.shape[-1])
+    blocks = []
+    for b in range(w.shape[-1]):
+        col = flat[:, b][np.isfinite(flat[:, b])]
+        q25, med, q75 = np.quantile(col, [0.25, 0.5, 0.75]) if col.size else (np.nan,) * 3
+        blocks.append({**extra, "block": b + 1, "first_step": b * block + 1,
+                       "last_step": (b + 1) * block, "mean": float(nci.mean[0, b]),
+                       "ci_low": float(nci.low[0, b]), "ci_high": float(nci.high[0, b]),
+                       "boot_low": float(bci.low[0, b]), "boot_high": float(bci.high[0, b]),
+                       "q25": float(q25), "median": float(med), "q75": float(q75),
+                       "n": int(nci.n[0, b])})
+    return blocks
+
+
+def summarize_blocks(wrong_visits, *, lead: int, extra=None, block: int = 10,
+                     level: float = 0.95, n_boot: int = 2000, seed: int = 0) -> list[dict]:
+    """Rows of wrong visits per block (:func:`block_sums` of ``[*lead, T]`` per-step values)."""
+    w = block_sums(wrong_visits, block)
+    return _block_rows(w, lead, dict(extra or {}), block, level, n_boot, seed)
+
+
 def summarize(trace, *, arm: str = "arm", level: float = 0.95, n_boot: int = 2000,
               seed: int = 0, block: int = 10) -> tuple[list[dict], list[dict]]:
     """Tidy rows of every step metric and of the wrong-visit blocks.
@@ -135,28 +216,8 @@ def summarize(trace, *, arm: str = "arm", level: float = 0.95, n_boot: int = 200
     lead = np.asarray(trace.valid).ndim - 1
     if lead not in (1, 2):
         raise ValueError(f"trace: expected leading [O, T] or [L, O, T], got {np.shape(trace.valid)}")
-    boot = hierarchical_bootstrap_ci if lead == 2 else bootstrap_ci
-    rows = []
-    for name, v in per_ordering_metrics(trace).items():
-        nci = normal_ci(v, axes=lead, level=level)
-        bci = boot(v, level=level, n_boot=n_boot, seed=seed)
-        for s in range(v.shape[-1]):
-            rows.append({"arm": arm, "metric": name, "step": s + 1,
-                         "mean": float(nci.mean[s]), "ci_low": float(nci.low[s]),
-                         "ci_high": float(nci.high[s]), "boot_low": float(bci.low[s]),
-                         "boot_high": float(bci.high[s]), "n": int(nci.n[s])})
+    rows = summarize_values(per_ordering_metrics(trace), lead=lead, extra={"arm": arm},
+                            level=level, n_boot=n_boot, seed=seed)
     w = wrong_visits_per_block(trace, block)
-    nci = normal_ci(w, axes=lead, level=level)
-    bci = boot(w, level=level, n_boot=n_boot, seed=seed)
-    flat = w.reshape(-1, w.shape[-1])
-    q25, med, q75 = np.quantile(flat, [0.25, 0.5, 0.75], axis=0) if flat.size else (
-        np.zeros(w.shape[-1]),) * 3
-    blocks = []
-    for b in range(w.shape[-1]):
-        blocks.append({"arm": arm, "block": b + 1, "first_step": b * block + 1,
-                       "last_step": (b + 1) * block, "mean": float(nci.mean[b]),
-                       "ci_low": float(nci.low[b]), "ci_high": float(nci.high[b]),
-                       "boot_low": float(bci.low[b]), "boot_high": float(bci.high[b]),
-                       "q25": float(q25[b]), "median": float(med[b]), "q75": float(q75[b]),
-                       "n": int(nci.n[b])})
+    blocks = _block_rows(w, lead, {"arm": arm}, block, level, n_boot, seed)
     return rows, blocks

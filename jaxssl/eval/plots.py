@@ -10,7 +10,10 @@ Hit-rate curves use the **cumulative** definition of the original code
 within 1 / 2 visits, averaged over orderings), which is what the thesis's
 Figs. 4.7 / 4.8 plot; bands are 95 % percentile-bootstrap intervals over
 orderings (the thesis used seaborn's default, also a bootstrap). Each figure
-says so in its axis label.
+says so in its axis label. Multi-layout runs (``summary['kind'] == 'layouts'``,
+:mod:`jaxssl.eval.multi`) get the model curves pooled over homes with
+hierarchical-bootstrap bands, :func:`fig_rooms` (per-step first-hit rate after
+20 / 60 / 120 samples against the number of rooms) and :func:`rooms_table`.
 
 References: thesis seeds/000 Figs. 4.4, 4.5, 4.7, 4.8 and chapter 5's headline.
 """
@@ -25,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["load_run", "fig_wrong_visits", "fig_mics", "fig_models", "fig_keyframes",
-           "hit_table", "draw_all", "FIGURES"]
+           "fig_rooms", "hit_table", "rooms_table", "rooms_table_text", "draw_all", "FIGURES",
+           "LAYOUT_FIGURES"]
 
 CUM_LABEL = "cumulative, CIESSL-py definition"
 VISIT_COLORS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown")
@@ -47,22 +51,30 @@ def _read_csv(path):
 
 def load_run(run_dir) -> dict:
     """Parse a run folder: ``summary`` (dict), ``steps[arm][metric]`` -> column arrays,
-    ``blocks[arm]`` -> ``[O, n_blocks]`` wrong visits, ``visits`` rows."""
+    ``blocks[arm]`` -> ``[O, n_blocks]`` wrong visits, ``visits`` rows.
+
+    Multi-layout runs: ``steps`` holds the rows pooled over homes (``n_rooms = all``),
+    ``steps_by_rooms[n_rooms][arm][metric]`` the per-room-count ones; ``blocks`` and
+    ``visits`` are empty (not written for them).
+    """
     run_dir = Path(run_dir)
     if not (run_dir / "summary.json").is_file():
         raise FileNotFoundError(f"{run_dir}: not a run folder (no summary.json)")
     summary = json.loads((run_dir / "summary.json").read_text())
-    steps: dict = defaultdict(dict)
     acc: dict = defaultdict(lambda: defaultdict(list))
     for r in _read_csv(run_dir / "steps.csv"):
-        acc[(r["arm"], r["metric"])]["step"].append(int(r["step"]))
+        g = r.get("n_rooms", "all")
+        acc[(g, r["arm"], r["metric"])]["step"].append(int(r["step"]))
         for k in ("mean", "ci_low", "ci_high", "boot_low", "boot_high"):
-            acc[(r["arm"], r["metric"])][k].append(float(r[k]))
-    for (arm, metric), cols in acc.items():
-        steps[arm][metric] = {k: np.asarray(v) for k, v in cols.items()}
+            acc[(g, r["arm"], r["metric"])][k].append(float(r[k]))
+    by_rooms: dict = defaultdict(lambda: defaultdict(dict))
+    for (g, arm, metric), cols in acc.items():
+        by_rooms[g][arm][metric] = {k: np.asarray(v) for k, v in cols.items()}
+    steps = dict(by_rooms.pop("all", {}))
     blocks: dict = defaultdict(dict)
-    for r in _read_csv(run_dir / "wrong_visits_blocks.csv"):
-        blocks[r["arm"]][(int(r["ordering"]), int(r["block"]))] = float(r["wrong_visits"])
+    if (run_dir / "wrong_visits_blocks.csv").is_file():
+        for r in _read_csv(run_dir / "wrong_visits_blocks.csv"):
+            blocks[r["arm"]][(int(r["ordering"]), int(r["block"]))] = float(r["wrong_visits"])
     bl = {}
     for arm, d in blocks.items():
         n_o = 1 + max(o for o, _ in d)
@@ -71,9 +83,11 @@ def load_run(run_dir) -> dict:
         for (o, b), v in d.items():
             a[o, b - 1] = v
         bl[arm] = a
-    visits = _read_csv(run_dir / "visits.csv")
-    return {"dir": run_dir, "summary": summary, "steps": dict(steps), "blocks": bl,
-            "visits": visits}
+    visits = _read_csv(run_dir / "visits.csv") if (run_dir / "visits.csv").is_file() else []
+    return {"dir": run_dir, "summary": summary, "steps": steps, "blocks": bl,
+            "visits": visits,
+            "steps_by_rooms": {int(g): dict(v) for g, v in sorted(by_rooms.items(),
+                                                                  key=lambda kv: int(kv[0]))}}
 
 
 def _arms_in(run, group):
@@ -149,7 +163,13 @@ def fig_models(run, out) -> str:
         ax.set_ylim(0, 1)
         ax.set_ylabel(f"{title} rate\n({CUM_LABEL})", fontsize=9)
     axes[1].set_xlabel("number of samples")
-    axes[0].set_title("Model comparison (95 % bootstrap bands over orderings)", fontsize=10)
+    if run["summary"].get("kind") == "layouts":
+        s = run["summary"]
+        axes[0].set_title(f"Model comparison, {s['n_layouts']} random homes x {s['orderings']} "
+                          "orderings\n(95 % hierarchical bootstrap bands: homes, then "
+                          "orderings; random guess = mean 1/R, 2/R)", fontsize=9)
+    else:
+        axes[0].set_title("Model comparison (95 % bootstrap bands over orderings)", fontsize=10)
     axes[1].legend(fontsize=8, loc="lower right")
     return _save(fig, out)
 
@@ -246,11 +266,110 @@ def hit_table(run) -> str:
     return "\n".join(lines) + "\n" + note
 
 
+def fig_rooms(run, out) -> str:
+    """First-hit rate (per step) after 20 / 60 / 120 samples vs the number of rooms, 95 % bars.
+
+    One panel per step; per arm the pooled mean over homes x orderings of the
+    given room count with its hierarchical-bootstrap interval (homes, then
+    orderings); the random guess 1/R as a dashed line.
+    """
+    plt = _plt()
+    s = run["summary"]
+    steps = s["headline_steps"]
+    by = run["steps_by_rooms"]
+    rooms = sorted(by)
+    arms = [a["name"] for a in s["config"]["arms"]]
+    fig, axes = plt.subplots(1, len(steps), figsize=(3.6 * len(steps) + 0.8, 3.6),
+                             sharey=True, squeeze=False)
+    width = 0.6 / max(len(arms), 1)
+    for ax, t in zip(axes[0], steps, strict=True):
+        for j, arm in enumerate(arms):
+            xs, ys, lo, hi = [], [], [], []
+            for r in rooms:
+                d = by[r].get(arm, {}).get("first_hit")
+                if d is None or t not in d["step"]:
+                    continue
+                k = int(np.nonzero(d["step"] == t)[0][0])
+                if not np.isfinite(d["mean"][k]):
+                    continue
+                xs.append(r + (j - (len(arms) - 1) / 2) * width)
+                ys.append(d["mean"][k])
+                lo.append(d["mean"][k] - d["boot_low"][k])
+                hi.append(d["boot_high"][k] - d["mean"][k])
+            ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o-", ms=4, lw=1.2, capsize=3, label=arm)
+        rr = np.linspace(rooms[0] - 0.4, rooms[-1] + 0.4, 50)
+        ax.plot(rr, 1 / rr, "k--", lw=1, label="random guess 1/R")
+        ax.set_xticks(rooms)
+        ax.set_xlabel("number of rooms")
+        ax.set_title(f"sample {t}", fontsize=10)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("first-hit rate (per step)")
+    counts = ", ".join(f"{r}: {s['n_layouts_by_rooms'][str(r)]}" for r in rooms)
+    fig.suptitle(f"First hit vs number of rooms: {s['n_layouts']} random homes ({counts}) x "
+                 f"{s['orderings']} orderings; 95 % hierarchical bootstrap", fontsize=9)
+    axes[0][-1].legend(fontsize=7, loc="upper right")
+    return _save(fig, out)
+
+
+def _cell(c):
+    if not c or not np.isfinite(c["mean"]):
+        return "-"
+    return f"{c['mean']:.1%} [{c['boot_low']:.1%}, {c['boot_high']:.1%}]"
+
+
+def rooms_table(summary) -> str:
+    """Markdown table of a multi-layout run: first/second hit after 20/60/120 samples,
+    per arm and room count (per-step rate, hierarchical 95 % bootstrap in brackets)."""
+    steps = summary["headline_steps"]
+    head = ["arm", "rooms", "homes"] + [f"1st hit @ {t}" for t in steps] + \
+        [f"2nd hit @ {t}" for t in steps] + [f"1st hit cum @ {steps[-1]}"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rand = summary["random_expectation_by_rooms"]
+    for arm, per in summary["headline"].items():
+        for g, d in per.items():
+            cells = [arm, g, str(d["n_layouts"])]
+            cells += [_cell(d.get(f"first_hit@{t}")) for t in steps]
+            cells += [_cell(d.get(f"second_hit@{t}")) for t in steps]
+            cells.append(_cell(d.get(f"first_hit_cum@{steps[-1]}")))
+            lines.append("| " + " | ".join(cells) + " |")
+    for g, r in rand.items():
+        lines.append(f"| random guess (expected) | {g} | | " + " | ".join(
+            [f"{r['first_hit']:.1%}"] * len(steps) + [f"{r['second_hit']:.1%}"] * len(steps)
+            + [f"{r['first_hit']:.1%}"]) + " |")
+    note = (f"\n{summary['n_layouts']} random homes x {summary['orderings']} orderings, "
+            f"{summary['n_stream']} streamed samples per home. Per-step hit rate of the t-th "
+            "sample (cum = cumulative over samples 1..t, the CIESSL-py definition); brackets: "
+            "95 % hierarchical percentile bootstrap (homes, then orderings within each home).\n")
+    return "\n".join(lines) + "\n" + note
+
+
+def rooms_table_text(summary) -> str:
+    """Terminal version of :func:`rooms_table` (means only)."""
+    steps = summary["headline_steps"]
+    w = max(len(a) for a in summary["headline"]) + 2
+    cols = [f"1st@{t}" for t in steps] + [f"2nd@{t}" for t in steps]
+    lines = [f"{'arm':<{w}}{'rooms':>6}{'homes':>6}" + "".join(f"{c:>9}" for c in cols)]
+    for arm, per in summary["headline"].items():
+        for g, d in per.items():
+            vals = [d.get(f"{m}@{t}") for m in ("first_hit", "second_hit") for t in steps]
+            lines.append(f"{arm:<{w}}{g:>6}{d['n_layouts']:>6}" + "".join(
+                f"{v['mean']:>9.1%}" if v and np.isfinite(v["mean"]) else f"{'-':>9}"
+                for v in vals))
+    return "\n".join(lines) + "\n(per-step hit rates, mean over homes x orderings)"
+
+
 FIGURES = {
     "fig_4_5_wrong_visits.png": fig_wrong_visits,
     "fig_4_7_mics.png": fig_mics,
     "fig_4_8_models.png": fig_models,
     "fig_4_4_keyframes.png": fig_keyframes,
+}
+
+#: Figures of a multi-layout run (``jaxssl.eval.multi``).
+LAYOUT_FIGURES = {
+    "fig_rooms_first_hit.png": fig_rooms,
+    "fig_4_8_models.png": fig_models,
 }
 
 
@@ -264,6 +383,13 @@ def draw_all(run_dir, *, scene=None, out_dir=None) -> dict:
     out_dir = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
     done = {}
+    if run["summary"].get("kind") == "layouts":
+        for name, fn in LAYOUT_FIGURES.items():
+            done[name] = fn(run, out_dir / name)
+        table = out_dir / "table.md"
+        table.write_text(rooms_table(run["summary"]))
+        done["table.md"] = str(table)
+        return done
     for name, fn in FIGURES.items():
         if fn is fig_keyframes:
             done[name] = fn(run, out_dir / name, scene=scene)

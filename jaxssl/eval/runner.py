@@ -1,5 +1,7 @@
 """The experiment runner: scene -> bank -> auto-encoder -> features -> episodes -> metrics -> files.
 
+(Specs with random ``layouts`` instead of a ``scene`` go to :func:`jaxssl.eval.multi.run_layouts`.)
+
 ``run_experiment(spec)`` executes every arm of an :class:`~jaxssl.eval.spec.ExperimentSpec`:
 
 1. load the scene (``jaxssl.scene.scene_from_spec`` on the scene TOML with the
@@ -290,6 +292,11 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     from jaxssl.data import build_bank
     from jaxssl.explore import Detector, run_episodes
 
+    if spec.layouts is not None:
+        from jaxssl.eval.multi import run_layouts
+
+        return run_layouts(spec, orderings=orderings, out=out, jobs=jobs, cache_dir=cache_dir,
+                           figures=figures, progress=progress, print_table=print_table)
     t_start = time.perf_counter()
     timings = {}
     if orderings is not None:

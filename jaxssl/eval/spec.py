@@ -1,23 +1,30 @@
 """Experiment specs (TOML, ``evals/*.toml``): parsing and validation.
 
 A spec names a scene (with optional overrides of its TOML keys, e.g. a lower
-sample rate or image-source order for cheap runs), the auto-encoder training
+sample rate or image-source order for cheap runs) or a family of random
+layouts (``layouts``, exactly one of the two), the auto-encoder training
 policy, the detector, the statistics settings and a list of arms. Each arm is a
 feature pipeline (auto-encoder embeddings of a mic subset, GCC-PHAT, GCCFB,
 the geometry feature) plus a learner with its hyper-parameters. Every error
 names the file, the key and the reason.
 
-Format (every key but ``scene`` and ``arms`` optional; defaults shown)::
+Format (every key but ``scene``/``layouts`` and ``arms`` optional; defaults shown)::
 
     name = "<file stem>"
     description = ""
     scene = "../scenes/thesis_lab.toml"   # relative to the spec file
+    # or, instead of scene: random homes (jaxssl.scene.random_home(settings, seed)) with
+    # seeds seed..seed+n-1; samples_per_spot is raised per home so each has >= min_samples
+    # (default n_stream + 5, else the settings' samples_per_spot); see jaxssl.eval.layouts
+    layouts = { settings = "../scenes/random_homes.toml", n = 100, seed = 0, min_samples = 125 }
     orderings = 100                       # random orderings of the streamed samples
     seed = 0                              # orderings, episode key, n_stream subset
     out = "runs/<name>"                   # relative to the working directory
-    n_stream = <all>                      # streamed samples (a seeded subset of the rest)
+    n_stream = <all>                      # streamed samples (a seeded subset of the rest;
+                                          # with layouts: per layout, all if it has fewer)
 
     [scene_overrides]                     # deep-merged into the scene TOML before loading
+                                          # (with layouts: into each generated layout spec)
     fs = 8000                             # e.g. cheap runs: fs, samples_per_spot,
     acoustics = { ism_order = 1, n_rays = 100, rir_max_len_s = 0.1 }
 
@@ -26,7 +33,12 @@ Format (every key but ``scene`` and ``arms`` optional; defaults shown)::
 
     [autoencoder]                         # jaxssl.nn.autoencoder.train / select_training
     policy = "held_out"                   # n_train samples train the AE, excluded from streams
+                                          # (single scene); "pretrained" (layouts only):
+                                          # n_train samples of `layouts` held-out homes with
+                                          # seeds layout_seed.. (disjoint from the evaluated
+                                          # ones) train one AE that encodes every layout
     n_train = 35
+    layouts = 2, layout_seed = 1000000    # "pretrained" only
     config = "compact"                    # or "thesis"
     steps = 1500, batch_size = 4, lr = 1e-4, seed = 0, val_fraction = 0.1,
     patience = 5, eval_every = 100, freq_cutoff_hz = 6000.0, max_time_s = <none>
@@ -59,17 +71,19 @@ import dataclasses
 import numbers
 from pathlib import Path
 
-__all__ = ["SpecError", "ArmSpec", "AESpec", "StatsSpec", "ExperimentSpec", "load_spec",
+__all__ = ["SpecError", "ArmSpec", "AESpec", "StatsSpec", "LayoutsSpec", "ExperimentSpec",
+           "load_spec",
            "spec_from_dict", "FEATURES", "LEARNERS", "FIGURE_GROUPS"]
 
 FEATURES = ("ae", "gcc", "gccfb", "geometry")
 LEARNERS = ("haram", "mlp", "random", "frequency")
 FIGURE_GROUPS = ("mics", "models", "boxplot", "keyframes")
-_TOP = {"name", "description", "scene", "scene_overrides", "orderings", "seed", "out",
+_TOP = {"name", "description", "scene", "layouts", "scene_overrides", "orderings", "seed", "out",
         "n_stream", "detector", "autoencoder", "stats", "bank", "keyframes", "arms"}
 _ARM = {"name", "features", "mics", "learner", "params", "groups", "gccfb_bands"}
 _AE = {"policy", "n_train", "config", "steps", "batch_size", "lr", "seed", "val_fraction",
-       "patience", "eval_every", "freq_cutoff_hz", "max_time_s"}
+       "patience", "eval_every", "freq_cutoff_hz", "max_time_s", "layouts", "layout_seed"}
+_LAYOUTS = {"settings", "n", "seed", "min_samples"}
 _STATS = {"level", "n_boot", "block", "seed"}
 _DET = {"p_detect", "p_false"}
 _BANK = {"jobs"}
@@ -136,6 +150,23 @@ class AESpec:
     eval_every: int = 100
     freq_cutoff_hz: float = 6000.0
     max_time_s: float | None = None
+    layouts: int = 2
+    layout_seed: int = 1_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class LayoutsSpec:
+    """Random layouts: settings file, ``n`` homes with seeds ``seed..seed+n-1``, and the
+    minimum samples per home (``samples_per_spot`` is raised per home to reach it)."""
+
+    settings: Path
+    n: int
+    seed: int = 0
+    min_samples: int = 0
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(range(self.seed, self.seed + self.n))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,7 +185,7 @@ class ExperimentSpec:
 
     name: str
     path: Path | None
-    scene: Path
+    scene: Path | None
     scene_overrides: dict
     orderings: int
     seed: int
@@ -169,12 +200,17 @@ class ExperimentSpec:
     arms: tuple[ArmSpec, ...]
     description: str = ""
     raw: dict = dataclasses.field(default_factory=dict, repr=False)
+    layouts: LayoutsSpec | None = None
 
     def resolved(self) -> dict:
         """The full resolved config as plain JSON-able data (for the run summary)."""
         return {
             "name": self.name, "description": self.description,
-            "spec_file": str(self.path) if self.path else None, "scene": str(self.scene),
+            "spec_file": str(self.path) if self.path else None,
+            "scene": str(self.scene) if self.scene else None,
+            "layouts": ({"settings": str(self.layouts.settings), "n": self.layouts.n,
+                         "seed": self.layouts.seed, "min_samples": self.layouts.min_samples}
+                        if self.layouts else None),
             "scene_overrides": self.scene_overrides, "orderings": self.orderings,
             "seed": self.seed, "out": str(self.out), "n_stream": self.n_stream,
             "detector": {"p_detect": self.p_detect, "p_false": self.p_false},
@@ -273,11 +309,15 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
     base = Path(base_dir) if base_dir else (path.parent if path else Path.cwd())
     ctx.keys(d, _TOP, "")
     name = ctx.str(d.get("name", path.stem if path else "experiment"), "name")
-    if "scene" not in d:
-        raise ctx.err("scene", "missing (path of a scene TOML, relative to the spec file)")
-    scene = (base / ctx.str(d["scene"], "scene")).resolve()
-    if not scene.is_file():
-        raise ctx.err("scene", f"scene file not found: {scene}")
+    if ("scene" in d) == ("layouts" in d):
+        raise ctx.err("scene" if "scene" not in d else "layouts",
+                      "expected exactly one of 'scene' (a scene TOML) and 'layouts' (random "
+                      "homes), got " + ("both" if "scene" in d else "neither"))
+    scene = None
+    if "scene" in d:
+        scene = (base / ctx.str(d["scene"], "scene")).resolve()
+        if not scene.is_file():
+            raise ctx.err("scene", f"scene file not found: {scene}")
     over = d.get("scene_overrides", {})
     if not isinstance(over, dict):
         raise ctx.err("scene_overrides", "expected a table of scene TOML keys")
@@ -285,6 +325,21 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
     seed = ctx.int(d.get("seed", 0), "seed", lo=0)
     out = Path(ctx.str(d.get("out", f"runs/{name}"), "out"))
     n_stream = ctx.int(d.get("n_stream"), "n_stream", lo=1, allow_none=True)
+    layouts = None
+    if "layouts" in d:
+        lt = d["layouts"]
+        ctx.keys(lt, _LAYOUTS, "layouts.")
+        for k in ("settings", "n"):
+            if k not in lt:
+                raise ctx.err(f"layouts.{k}", "missing (layouts needs settings and n)")
+        settings = (base / ctx.str(lt["settings"], "layouts.settings")).resolve()
+        if not settings.is_file():
+            raise ctx.err("layouts.settings", f"random-home settings file not found: {settings}")
+        min_s = ctx.int(lt.get("min_samples", n_stream + 5 if n_stream else 0),
+                        "layouts.min_samples", lo=0)
+        layouts = LayoutsSpec(settings=settings, n=ctx.int(lt["n"], "layouts.n", lo=1),
+                              seed=ctx.int(lt.get("seed", 0), "layouts.seed", lo=0),
+                              min_samples=min_s)
     det = d.get("detector", {})
     ctx.keys(det, _DET, "detector.")
     p_detect = ctx.num(det.get("p_detect", 1.0), "detector.p_detect", 0, 1)
@@ -292,7 +347,8 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
     ae = d.get("autoencoder", {})
     ctx.keys(ae, _AE, "autoencoder.")
     aes = AESpec(
-        policy=ctx.str(ae.get("policy", "held_out"), "autoencoder.policy", ("held_out",)),
+        policy=ctx.str(ae.get("policy", "pretrained" if layouts else "held_out"),
+                       "autoencoder.policy", ("held_out", "pretrained")),
         n_train=ctx.int(ae.get("n_train", 35), "autoencoder.n_train", lo=1),
         config=ctx.str(ae.get("config", "compact"), "autoencoder.config", ("compact", "thesis")),
         steps=ctx.int(ae.get("steps", 1500), "autoencoder.steps", lo=1),
@@ -306,7 +362,24 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
                                0, lo_open=True),
         max_time_s=(None if ae.get("max_time_s") is None else
                     ctx.num(ae["max_time_s"], "autoencoder.max_time_s", 0, lo_open=True)),
+        layouts=ctx.int(ae.get("layouts", 2), "autoencoder.layouts", lo=1),
+        layout_seed=ctx.int(ae.get("layout_seed", 1_000_000), "autoencoder.layout_seed", lo=0),
     )
+    if layouts is None and aes.policy != "held_out":
+        raise ctx.err("autoencoder.policy", "'pretrained' trains on held-out random layouts; "
+                      "it needs 'layouts' (a single scene uses 'held_out')")
+    if layouts is not None:
+        if aes.policy != "pretrained":
+            raise ctx.err("autoencoder.policy", "'held_out' takes training samples from the "
+                          "evaluated scene; with 'layouts' use 'pretrained'")
+        lo, hi = aes.layout_seed, aes.layout_seed + aes.layouts
+        if lo < layouts.seed + layouts.n and layouts.seed < hi:
+            raise ctx.err("autoencoder.layout_seed", f"the auto-encoder's layouts (seeds "
+                          f"{lo}..{hi - 1}) overlap the evaluated ones ({layouts.seed}.."
+                          f"{layouts.seed + layouts.n - 1}); they must be disjoint")
+    elif "layouts" in ae or "layout_seed" in ae:
+        raise ctx.err("autoencoder.layouts" if "layouts" in ae else "autoencoder.layout_seed",
+                      "only used with 'pretrained' (random layouts)")
     st = d.get("stats", {})
     ctx.keys(st, _STATS, "stats.")
     stats = StatsSpec(
@@ -342,7 +415,8 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
         name=name, path=path, scene=scene, scene_overrides=copy.deepcopy(over),
         orderings=orderings, seed=seed, out=out, n_stream=n_stream, p_detect=p_detect,
         p_false=p_false, autoencoder=aes, stats=stats, jobs=jobs, keyframes=keyframes,
-        arms=arms, description=str(d.get("description", "")), raw=copy.deepcopy(d))
+        arms=arms, description=str(d.get("description", "")), raw=copy.deepcopy(d),
+        layouts=layouts)
 
 
 def load_spec(path) -> ExperimentSpec:

@@ -75,3 +75,64 @@ def test_cli_bad_spec_one_line_error(tmp_path, capsys):
 def test_cli_figures_on_missing_run(tmp_path, capsys):
     assert main(["figures", str(tmp_path)]) == 2
     assert "not a run folder" in capsys.readouterr().err
+
+
+def _layouts_base(**ae):
+    return {"layouts": {"settings": str(ROOT / "scenes" / "random_homes.toml"), "n": 10},
+            "autoencoder": {"policy": "pretrained", **ae},
+            "arms": [{"name": "a", "features": ["ae"], "learner": "haram"}]}
+
+
+def test_random_homes_spec():
+    s = load_spec(ROOT / "evals" / "random_homes.toml")
+    assert s.scene is None and s.layouts.settings.name == "random_homes.toml"
+    assert s.layouts.min_samples == 125 and s.n_stream == 120 and s.orderings == 100
+    assert s.autoencoder.policy == "pretrained" and s.autoencoder.layout_seed >= s.layouts.n
+    assert [a.name for a in s.arms] == ["HARAM+AE", "HARAM+GCC", "MLP+AE", "random"]
+    assert s.resolved()["layouts"]["n"] == s.layouts.n
+    # defaults: min_samples = n_stream + 5, seeds seed..seed+n-1, policy pretrained
+    d = _layouts_base()
+    d["n_stream"] = 30
+    d["autoencoder"] = {}
+    t = spec_from_dict(d, path="x.toml", base_dir=ROOT)
+    assert t.layouts.min_samples == 35 and t.layouts.seeds == list(range(10))
+    assert t.autoencoder.policy == "pretrained"
+
+
+@pytest.mark.parametrize("patch, key", [
+    ({"scene": "scenes/test_home.toml"}, "layouts: expected exactly one of 'scene' (a scene "
+                                         "TOML) and 'layouts' (random homes), got both"),
+    ({"layouts": {"n": 3}}, "layouts.settings: missing"),
+    ({"layouts": {"settings": "nope.toml", "n": 3}}, "layouts.settings: random-home settings "
+                                                     "file not found"),
+    ({"layouts": {"settings": "scenes/random_homes.toml", "n": 0}},
+     "layouts.n: expected an integer >= 1"),
+    ({"layouts": {"settings": "scenes/random_homes.toml", "n": 3, "seeds": 1}},
+     "layouts.seeds: unknown key"),
+    ({"autoencoder": {"policy": "held_out"}}, "autoencoder.policy: 'held_out' takes training "
+                                              "samples from the evaluated scene"),
+    ({"autoencoder": {"layout_seed": 5}}, "autoencoder.layout_seed: the auto-encoder's layouts "
+                                          "(seeds 5..6) overlap the evaluated ones (0..9)"),
+])
+def test_bad_layout_specs_name_key(patch, key):
+    d = _layouts_base()
+    d.update({k: v for k, v in patch.items() if k != "autoencoder"})
+    d["autoencoder"].update(patch.get("autoencoder", {}))
+    with pytest.raises(SpecError) as e:
+        spec_from_dict(d, path="x.toml", base_dir=ROOT)
+    assert str(e.value).startswith("x.toml: ") and key in str(e.value)
+
+
+def test_scene_spec_rejects_layout_only_keys():
+    d = _base()
+    del d["scene"]
+    with pytest.raises(SpecError, match="scene: expected exactly one .* got neither"):
+        spec_from_dict(d, path="x.toml", base_dir=ROOT)
+    for ae, msg in (({"policy": "pretrained"}, "autoencoder.policy: 'pretrained' trains on "
+                     "held-out random layouts"),
+                    ({"layouts": 3}, "autoencoder.layouts: only used with 'pretrained'")):
+        d = _base()
+        d["autoencoder"] = ae
+        with pytest.raises(SpecError) as e:
+            spec_from_dict(d, path="x.toml", base_dir=ROOT)
+        assert msg in str(e.value)
