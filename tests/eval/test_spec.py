@@ -18,7 +18,7 @@ def test_thesis_spec_arms():
                      "HARAM+AE 2 mics", "HARAM+GCC", "HARAM+GCCFB", "MLP+AE", "random"]
     assert [a.mics for a in s.arms[:4]] == [16, 8, 4, 2]
     assert s.orderings == 100 and s.n_stream == 120 and s.autoencoder.n_train == 35
-    assert s.arms[0].param_dict == {"vigilance": 0.965, "threshold": 0.02}
+    assert s.arms[0].param_dict == {"vigilance": 0.965, "threshold": 0.02, "quantized": True}
     assert s.arms[5].param_dict["vigilance"] == 0.999
     assert s.scene.name == "thesis_lab.toml" and s.scene.is_file()
     r = s.resolved()
