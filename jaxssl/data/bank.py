@@ -264,15 +264,15 @@ def _feature_fns(features, fs, n_mics, max_lag, gccfb_items):
     return fns
 
 
-def _compute_features(cuts, features, scene, mic_xyz, params, progress):
+def _compute_features(cuts, features, scene, mic_xyz, params, progress, make_fns=None):
     import jax.numpy as jnp
     from tqdm.auto import tqdm
 
     fs = int(scene.fs)
     n, m = cuts.shape[0], cuts.shape[1]
     out = {}
-    fns = _feature_fns(tuple(features), fs, m, params["max_lag"],
-                       tuple(sorted(params["gccfb"].items())))
+    fns = (make_fns or _feature_fns)(tuple(features), fs, m, params["max_lag"],
+                                     tuple(sorted(params["gccfb"].items())))
     dtypes = {"spectrum": np.uint8, "gcc": np.float32, "gccfb": np.float16}
     parts = {k: [] for k in fns}
     bar = tqdm(total=n, desc="features", unit="sample", disable=not progress, leave=False)
@@ -411,7 +411,7 @@ def _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, 
 
 
 def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, progress=True,
-                jobs=None, layout_batch=None) -> list:
+                jobs=None, layout_batch=None, keep=True) -> list:
     """Build (or load from the cache) the SampleBanks of many scenes (e.g. random layouts).
 
     Each scene is its own cache entry, the one :func:`build_bank` reads and writes
@@ -428,10 +428,14 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
       progress: one tqdm bar over the layouts.
       layout_batch: layouts per vmapped RIR call (JAX backend; default
         :data:`LAYOUT_BATCH`).
+      keep: return the banks; ``False`` returns only their cache paths (``str``) and never
+        loads cached layouts (for many layouts that do not fit in memory together:
+        ~1 MB per sample with the spectrum).
 
     Returns:
-      ``list[SampleBank]`` in the order of ``scenes`` (stack with :func:`stack_banks`);
-      ``meta['timings']`` of a built layout is its share of its batch's seconds.
+      ``list[SampleBank]`` (or ``list[str]`` paths with ``keep=False``) in the order of
+      ``scenes`` (stack with :func:`stack_banks`); ``meta['timings']`` of a built layout
+      is its share of its batch's seconds.
     """
     from tqdm.auto import tqdm
 
@@ -448,19 +452,20 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
         for i, scene in enumerate(scenes):
             plan = _plan_bank(scene, features, backend, cache_dir)
             if plan[3].exists():
-                banks[i] = _cached(plan[3])
+                banks[i] = _cached(plan[3]) if keep else str(plan[3])
                 bar.update()
             elif plan[0]["backend"] == "jax":
                 todo.append((i, scene, plan))
             else:
-                banks[i] = build_bank(scene, features, jobs=jobs, cache_dir=cache_dir,
-                                      backend=backend, progress=False)
+                b = build_bank(scene, features, jobs=jobs, cache_dir=cache_dir, backend=backend,
+                               progress=False)
+                banks[i] = b if keep else b.meta["path"]
                 bar.update()
         if todo:
             from jaxssl.data.batched import build_batched
 
             for i, bank in build_batched(todo, features, layout_batch):
-                banks[i] = bank
+                banks[i] = bank if keep else bank.meta["path"]
                 bar.update()
     return banks
 

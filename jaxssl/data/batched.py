@@ -287,39 +287,37 @@ def vad_starts(ch0, scene):
     return out
 
 
-def host_draws(keys, scene, n_mics, n_taps):
-    """Per-sample NumPy draws of :func:`mix_sample`: sources and white noises.
+def host_draws(keys, scene, n_mics, n_rev, *, out=None):
+    """Per-sample white-noise draws of :func:`jaxssl.data.bank.mix_sample`.
 
-    Returns ``(sources [N, T_s], whites [N, M, T_s + taps - 1 + nfft] float32,
-    sensors [N, M, T_s + taps - 1] float32, infos)``; all sources must have one length.
+    Args:
+      keys: ``[N, 2]`` sample keys; n_rev: recording length ``T_s + taps - 1``.
+      out: optional ``(whites, sensors)`` buffers to fill (float32, at least ``N`` rows).
+
+    Returns:
+      ``(whites [N, M, n_rev + nfft], sensors [N, M, n_rev])`` float32 (zeros where the
+      scene has no diffuse / sensor noise), the NumPy draws of ``sample_rng(key,
+      TAG_NOISE)`` in the per-sample path's order.
     """
     from jaxssl.scene import noise as noise_mod
-    from jaxssl.scene.acoustics.rirs import TAG_NOISE, TAG_SPEECH, sample_rng
-    from jaxssl.scene.sources import draw_speech
+    from jaxssl.scene.acoustics.rirs import TAG_NOISE, sample_rng
 
-    fs = int(scene.fs)
     nspec = scene.noise
-    kind = getattr(nspec, "kind", "diffuse")
+    diffuse = getattr(nspec, "kind", "diffuse") == "diffuse"
     sensor = getattr(nspec, "sensor_noise_db", None) is not None
     nfft = int(noise_mod.NOISE_DEFAULTS["nfft"])
-    srcs, whites, sensors, infos = [], [], [], []
-    for k in keys:
-        src, info = draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, fs,
-                                scene_path=scene.path)
-        n_rev = len(src) + n_taps - 1
+    n = len(keys)
+    if out is None:
+        out = (np.zeros((n, n_mics, n_rev + nfft), np.float32),
+               np.zeros((n, n_mics, n_rev), np.float32))
+    whites, sensors = out
+    for j, k in enumerate(keys):
         rng = sample_rng(k, TAG_NOISE)
-        w = (rng.standard_normal((n_mics, n_rev + nfft)).astype(np.float32)
-             if kind == "diffuse" else np.zeros((n_mics, n_rev + nfft), np.float32))
-        s = (rng.standard_normal((n_mics, n_rev)).astype(np.float32) if sensor
-             else np.zeros((n_mics, n_rev), np.float32))
-        srcs.append(src)
-        whites.append(w)
-        sensors.append(s)
-        infos.append(info)
-    lens = {len(s) for s in srcs}
-    if len(lens) != 1:
-        raise ValueError(f"sources: expected one signal length per batch, got {sorted(lens)}")
-    return np.stack(srcs), np.stack(whites), np.stack(sensors), infos
+        if diffuse:
+            whites[j] = rng.standard_normal((n_mics, n_rev + nfft))
+        if sensor:
+            sensors[j] = rng.standard_normal((n_mics, n_rev))
+    return whites[:n], sensors[:n]
 
 
 def _now():
@@ -343,32 +341,48 @@ def _mix_layout(scene, rplan, rirs, mixing, chunk):
     seg_n = int(round(float(scene.speech.segment_s) * fs))
     keys = np.asarray(rplan["keys"])
     n, m, taps = rirs.shape
-    # source lengths (cheap draws, redone in host_draws) group the samples into fixed shapes
-    lengths = np.array([len(draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, fs,
-                                        scene_path=scene.path)[0]) for k in keys])
+    speech = [draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, fs, scene_path=scene.path)
+              for k in keys]
+    lengths = np.array([len(x) for x, _ in speech])
+    # samples with one source length share a fixed shape; chunks of `chunk` samples
     batches = [idx[s : s + chunk] for ln in np.unique(lengths)
                for idx in [np.flatnonzero(lengths == ln)] for s in range(0, len(idx), chunk)]
-    cuts, starts_all, clips = {}, {}, {}
-    cut_fn = _cut_fn(seg_n)
-    draws = host_draws(keys[batches[0]], scene, m, taps) if batches else None
+    cuts, starts, cut_fn = {}, {}, _cut_fn(seg_n)
+    bufs = {}
+
+    def draws(idx):
+        n_rev = int(lengths[idx[0]]) + taps - 1
+        if n_rev not in bufs:  # two sets of buffers: one filled while the other is in use
+            bufs[n_rev] = [_alloc(chunk, m, n_rev) for _ in range(2)]
+        buf = bufs[n_rev].pop(0)
+        bufs[n_rev].append(buf)
+        w, s_ = host_draws(keys[idx], scene, m, n_rev, out=buf)
+        src = np.stack([speech[i][0] for i in idx])
+        return _pad_rows(src, chunk), _pad_rows(w, chunk), _pad_rows(s_, chunk)
+
+    nxt = draws(batches[0]) if batches else None
     for b, idx in enumerate(batches):
-        srcs, whites, sensors, infos = draws
-        rec, _, _ = mix_batch(_pad_rows(srcs, chunk), _pad_rows(rirs[idx], chunk),
-                              _pad_rows(whites, chunk), _pad_rows(sensors, chunk), mixing,
-                              scene)
+        src, w, s_ = nxt
+        rec, _, _ = mix_batch(src, _pad_rows(rirs[idx], chunk), w, s_, mixing, scene)
         if b + 1 < len(batches):  # host draws of the next chunk while the device mixes
-            draws = host_draws(keys[batches[b + 1]], scene, m, taps)
+            nxt = draws(batches[b + 1])
         res = vad_starts(np.asarray(rec[: len(idx), 0]), scene)
         st = np.array([0 if r[0] is None else r[0] for r in res] + [0] * (chunk - len(idx)))
         cut = np.asarray(cut_fn(rec, jnp.asarray(st, jnp.int32)))
         for j, i in enumerate(idx):
-            starts_all[int(i)] = res[j]
+            starts[int(i)] = res[j]
             cuts[int(i)] = cut[j]
-            clips[int(i)] = infos[j]["clip"]
-    kept = [i for i in range(n) if starts_all[i][0] is not None]
-    dropped = [[i, starts_all[i][1]] for i in range(n) if starts_all[i][0] is None]
+    kept = [i for i in range(n) if starts[i][0] is not None]
+    dropped = [[i, starts[i][1]] for i in range(n) if starts[i][0] is None]
     out = np.stack([cuts[i] for i in kept]) if kept else np.zeros((0, m, seg_n), np.float32)
-    return out, kept, dropped, [clips[i] for i in kept]
+    return out, kept, dropped, [speech[i][1]["clip"] for i in kept]
+
+
+def _alloc(n, m, n_rev):
+    from jaxssl.scene import noise as noise_mod
+
+    nfft = int(noise_mod.NOISE_DEFAULTS["nfft"])
+    return (np.zeros((n, m, n_rev + nfft), np.float32), np.zeros((n, m, n_rev), np.float32))
 
 
 def build_batched(todo, features, layout_batch):
@@ -379,6 +393,7 @@ def build_batched(todo, features, layout_batch):
     import concurrent.futures as cf
 
     from jaxssl.data import bank as bank_mod
+    from jaxssl.data.features import feature_fns
     from jaxssl.scene import noise as noise_mod
 
     groups = {}
@@ -391,11 +406,12 @@ def build_batched(todo, features, layout_batch):
         for _, items in sorted(groups.items()):
             s_max = max(len(it[2][0]["positions"]) for it in items)
             caps_state = {}
-            for b in range(0, len(items), layout_batch):
-                part = items[b : b + layout_batch]
+            size = min(layout_batch, len(items))  # one shape per wall count: pad the last batch
+            for b in range(0, len(items), size):
+                part = items[b : b + size]
                 plans = [it[2][0] for it in part]
                 t0 = _now()
-                plans_p = plans + [plans[-1]] * (layout_batch - len(plans))
+                plans_p = plans + [plans[-1]] * (size - len(plans))
                 rirs = render_layouts(plans_p, n_sources=s_max, caps_state=caps_state)
                 t_rir = (_now() - t0) / len(part)
                 for (i, scene, (rplan, params, key, path)), h in zip(part, rirs, strict=False):
@@ -410,7 +426,7 @@ def build_batched(todo, features, layout_batch):
                     bank_mod._check_kept(scene, kept, dropped, len(h))
                     t2 = _now()
                     feats = bank_mod._compute_features(cuts, features, scene, mic, params,
-                                                       False)
+                                                       False, make_fns=feature_fns)
                     t3 = _now()
                     extra = {
                         "backend": "jax", "pipeline": "batched",
