@@ -19,6 +19,8 @@ def _common(p):
     p.add_argument("--jobs", type=int, default=None, help="bank-building processes")
     p.add_argument("--cache-dir", default=None,
                    help="cache root (default $JAXSSL_CACHE, else ~/.cache/jaxssl)")
+    p.add_argument("--layouts", type=int, default=None,
+                   help="number of random homes (specs with 'layouts'; default: the spec's n)")
     p.add_argument("--no-figures", action="store_true", help="skip drawing the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -30,6 +32,15 @@ def _run(args, spec_path) -> int:
     if args.orderings is not None and args.orderings < 1:
         raise ValueError(f"--orderings: expected a positive integer, got {args.orderings}")
     spec = load_spec(spec_path)
+    if args.layouts is not None:
+        if spec.layouts is None:
+            raise ValueError(f"--layouts: {spec_path} has a single scene, not random 'layouts'")
+        if args.layouts < 1:
+            raise ValueError(f"--layouts: expected a positive integer, got {args.layouts}")
+        import dataclasses
+
+        spec = dataclasses.replace(spec, layouts=dataclasses.replace(spec.layouts,
+                                                                     n=args.layouts))
     run_experiment(spec, orderings=args.orderings, out=args.out, jobs=args.jobs,
                    cache_dir=args.cache_dir, figures=not args.no_figures,
                    progress=not args.quiet)
