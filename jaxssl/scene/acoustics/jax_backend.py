@@ -12,12 +12,17 @@ samples, pyroomacoustics' 10 Hz high-pass, length policy of
   analytic floor/ceiling images), per-octave-band reflection coefficients
   ``sqrt(1 - alpha)``, air absorption, pyroomacoustics' windowed-sinc
   fractional delays and Antoni octave-band filters (:mod:`.jax_synth`).
-  A receiver-independent beam test per source prunes the candidate table
-  before the per-receiver hit and obstruction tests (exact: it only drops
-  sequences no receiver can see); compaction slot counts (``caps``) are
-  sized by a cheap counting pass, overflow is reported, never silent;
+  Candidates come from beam tracing per source, order by order with a
+  fixed number of slots per order (:func:`jax_ism.beam_sources`), then the
+  beams that reach the mic array's disc (:func:`jax_ism.beam_subset`); only
+  those few get the exact per-mic hit and obstruction tests (exact: the
+  beams are supersets of what any receiver sees). Slot counts have
+  defaults (:func:`default_caps`); overflow is flagged, never silent, and
+  :func:`render` then re-sizes with counting passes;
 * late part (``settings.ray_tracing``): a diffuse noise tail per octave
-  band, Fitzroy-type decay of the whole volume (three axis groups: plan x,
+  band (synthesised by overlap-add of short random-phase frames,
+  :func:`jax_synth.ola_noise`; the early part is band-filtered in its own
+  short window ``n_early``), Fitzroy-type decay of the whole volume (three axis groups: plan x,
   plan y, floor + ceiling), diffuse-field (sinc) coherence between mics,
   level from the diffuse energy density, joined to the early part by the
   expected fraction of paths with more than ``K`` reflections
@@ -115,11 +120,15 @@ class RenderConfig(NamedTuple):
     decay: str = "fitzroy"
     exact_sinc: bool = False
     src_caps: tuple | None = None
+    n_early: int | None = None
+    n_arrivals: int | None = None
+    tail_frame: int = 0
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
                 hybrid=None, c=C_SOUND, diffraction=False, decay="fitzroy",
-                exact_sinc=False, src_caps=None) -> RenderConfig:
+                exact_sinc=False, src_caps=None, n_early=None, n_arrivals=None,
+                tail_frame=None) -> RenderConfig:
     """A :class:`RenderConfig`.
 
     ``caps``: slots per horizontal order for candidate images passing the hit
@@ -134,6 +143,13 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     ``src_caps``: slots per horizontal order of the per-source candidate set
     after the receiver-independent beam test (None: every candidate goes to
     the per-receiver tests).
+    ``n_early``: samples of the early (image-source) window, band-filtered on its own
+    (default: ``n_taps`` without tail, else 128 ms rounded up to a power of two);
+    arrivals past it set the overflow flag. ``n_arrivals``: visible 3-D arrivals kept
+    per (mic, source) pair before the fractional-delay pulses are built (None: all
+    slots). ``tail_frame``: frame length of the overlap-add tail synthesis
+    (:func:`jax_synth.ola_noise`; default 512 at 16 kHz, scaled with ``fs``; 0: per-band
+    noise filtered at full length, the slow reference).
     """
     if decay not in ("fitzroy", "eyring"):
         raise ValueError(f"decay: expected 'fitzroy' or 'eyring', got {decay!r}")
@@ -149,9 +165,19 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
             src_caps = (src_caps,) * len(n_per)
         src_caps = tuple(max(1, min(int(c_), n)) for c_, n in zip(src_caps, n_per, strict=True))
         caps = tuple(min(a, b) for a, b in zip(caps, src_caps, strict=True))
-    return RenderConfig(int(fs), int(order), int(n_walls), int(n_bands), int(n_taps), caps,
+    n_taps = int(n_taps)
+    if n_early is None:
+        n_early = n_taps if not tail else 2 ** math.ceil(math.log2(0.128 * fs))
+    n_early = max(min(int(n_early), n_taps), 1)
+    if n_arrivals is None and src_caps is not None:
+        n_arrivals = DEFAULT_ARRIVALS
+    if tail_frame is None:
+        tail_frame = 2 ** round(math.log2(512 * fs / 16000))
+    return RenderConfig(int(fs), int(order), int(n_walls), int(n_bands), n_taps, caps,
                         bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
-                        float(c), bool(diffraction), str(decay), bool(exact_sinc), src_caps)
+                        float(c), bool(diffraction), str(decay), bool(exact_sinc), src_caps,
+                        n_early, None if n_arrivals is None else int(n_arrivals),
+                        int(tail_frame))
 
 
 # ----------------------------------------------------------------------------- materials
@@ -247,21 +273,52 @@ def stack_layouts(layouts) -> Layout:
 
 # ----------------------------------------------------------------------------- kernel
 
-def _source_set(layout: Layout, src, cfg: RenderConfig, seq, length, r_h):
-    """Per-source candidate set ``(imgs, gen_ok, seq, length, r_h, overflow)``.
+class SourceSet(NamedTuple):
+    """Horizontal candidates of one source: ``imgs [K + 1, N, 2]``, ``gen_ok [N]``,
+    ``seq [N, K]``, ``length [N]`` (static NumPy), ``r_h [N, B]``, ``overflow``;
+    ``beam``: the slots come from beam tracing (:func:`jax_ism.beam_sources`), so the
+    per-receiver tests are :func:`jax_ism.beam_visible` on every slot."""
 
-    Without ``cfg.src_caps`` the full table; with it, the candidates passing the
-    generation and beam tests (:func:`jax_ism.source_candidates`).
+    imgs: jax.Array
+    gen_ok: jax.Array
+    seq: jax.Array
+    length: np.ndarray
+    r_h: jax.Array
+    overflow: jax.Array
+    beam: bool
+
+
+def _array_disc(mic_xyz):
+    """Plan-view centre ``[2]`` and radius (m, plus 1 mm) of a set of mics."""
+    c = jnp.mean(mic_xyz[:, :2], axis=0)
+    return c, jnp.max(jnp.linalg.norm(mic_xyz[:, :2] - c, axis=-1)) + 1e-3
+
+
+def _beam_caps(cfg: RenderConfig):
+    return ((1, cfg.n_walls) + tuple(cfg.src_caps[2:]))[: cfg.order + 1]
+
+
+def _source_set(layout: Layout, src, cfg: RenderConfig, mic_xyz, table=None):
+    """Per-source candidate set (:class:`SourceSet`) for the receivers ``mic_xyz [M, 3]``.
+
+    Without ``cfg.src_caps``: the full sequence table (``table = (seq, length, r_h)``);
+    with it: beam tracing order by order (``cfg.src_caps`` slots per order), then the
+    beams that reach the disc around the mics (``cfg.caps`` slots per order).
     """
     if cfg.src_caps is None:
+        seq, length, r_h = table
         imgs, gen_ok = jax_ism.horizontal_images(src[:2], layout.walls, seq, length)
-        return imgs, gen_ok, seq, length, r_h, jnp.zeros((), bool)
-    idx, seq_c, len_c, imgs_c, ok_c, overflow = jax_ism.source_candidates(
-        src[:2], layout.walls, seq, length, cfg.src_caps)
-    return imgs_c, ok_c, seq_c, len_c, r_h[idx], overflow
+        return SourceSet(imgs, gen_ok, seq, length, r_h, jnp.zeros((), bool), False)
+    bcaps = _beam_caps(cfg)
+    bset, ovf = jax_ism.beam_sources(src[:2], layout.walls, cfg.order, bcaps)
+    centre, radius = _array_disc(mic_xyz)
+    sub, ovf2 = jax_ism.beam_subset(bset, layout.walls, bcaps, centre, radius, cfg.caps)
+    length = jax_ism.beam_lengths(cfg.caps)
+    r_h = _wall_reflection(layout, cfg, sub.seq, length)
+    return SourceSet(sub.imgs, sub.ok, sub.seq, length, r_h, ovf | ovf2, True)
 
 
-def _images(layout: Layout, mic, src, cfg: RenderConfig, sset):
+def _images(layout: Layout, mic, src, cfg: RenderConfig, sset: SourceSet):
     """Visible 3-D images of one (mic, source) pair (``sset`` from :func:`_source_set`).
 
     Returns:
@@ -270,10 +327,17 @@ def _images(layout: Layout, mic, src, cfg: RenderConfig, sset):
       absorption.
     """
     walls = layout.walls
-    imgs, gen_ok, seq, length, r_h, overflow_s = sset
-    idx, valid, overflow = jax_ism.visible_candidates(mic[:2], src[:2], imgs, gen_ok, walls,
-                                                      seq, length, cfg.caps)
-    overflow = overflow | overflow_s
+    imgs, seq, length, r_h = sset.imgs, sset.seq, sset.length, sset.r_h
+    if sset.beam:
+        valid = jax_ism.beam_visible(mic[:2], src[:2],
+                                     jax_ism.BeamSet(imgs, seq, None, None, sset.gen_ok),
+                                     walls, length)
+        idx = jnp.arange(seq.shape[0], dtype=jnp.int32)
+        overflow = sset.overflow
+    else:
+        idx, valid, overflow = jax_ism.visible_candidates(mic[:2], src[:2], imgs, sset.gen_ok,
+                                                          walls, seq, length, cfg.caps)
+        overflow = overflow | sset.overflow
     z_all, nf_all, nc_all = jax_ism.vertical_images(src[2], layout.height, cfg.order)  # [V]
     r_floor = jnp.sqrt(1.0 - layout.floor_alpha)
     r_ceil = jnp.sqrt(1.0 - layout.ceil_alpha)
@@ -310,11 +374,20 @@ def _images(layout: Layout, mic, src, cfg: RenderConfig, sset):
 
 
 def _early(layout: Layout, mic, src, cfg: RenderConfig, sset):
-    """Early-part band trains ``[n_taps, B]``, the longest arrival (s) and the overflow flag."""
+    """Early-part band trains ``[n_early, B]``, the longest arrival (s) and the overflow flag."""
     _, _, amp, dist, ok, overflow = _images(layout, mic, src, cfg, sset)
     tau = jnp.where(ok, dist / cfg.c + _DELAY / cfg.fs, 0.0)
-    trains = jax_synth.build_trains(tau, amp, cfg.n_taps, cfg.fs, cfg.exact_sinc)
-    return trains, jnp.max(tau), overflow
+    t_max = jnp.max(tau)
+    if cfg.n_arrivals is not None:
+        idx, valid, ovf = jax_ism._compact(ok, cfg.n_arrivals)
+        tau = jnp.where(valid, tau[idx], 0.0)
+        amp = jnp.where(valid[:, None], amp[idx], 0.0)
+        overflow = overflow | ovf
+    n_early = cfg.n_early or cfg.n_taps
+    if n_early < cfg.n_taps:
+        overflow = overflow | (t_max * cfg.fs + _DELAY + 2 >= n_early)
+    trains = jax_synth.build_trains(tau, amp, n_early, cfg.fs, cfg.exact_sinc)
+    return trains, t_max, overflow
 
 
 def visible_images(layout: Layout, mic, src, cfg: RenderConfig):
@@ -327,11 +400,17 @@ def visible_images(layout: Layout, mic, src, cfg: RenderConfig):
       ``(pos [N, 3] metres, order [N] int, amp [N, B], ok [N] bool, overflow)``;
       only entries with ``ok`` are images.
     """
-    seq, length = jax_ism.sequence_table(cfg.n_walls, cfg.order)
-    r_h = _wall_reflection(layout, cfg, seq, length)
-    sset = _source_set(layout, src, cfg, seq, length, r_h)
+    sset = _source_set(layout, src, cfg, mic[None], _table(layout, cfg))
     pos, order, amp, _, ok, overflow = _images(layout, mic, src, cfg, sset)
     return pos, order, amp, ok, overflow
+
+
+def _table(layout: Layout, cfg: RenderConfig):
+    """``(seq, length, r_h)`` of the full sequence table (None with beam tracing)."""
+    if cfg.src_caps is not None:
+        return None
+    seq, length = jax_ism.sequence_table(cfg.n_walls, cfg.order)
+    return seq, length, _wall_reflection(layout, cfg, seq, length)
 
 
 def _wall_reflection(layout: Layout, cfg: RenderConfig, seq, length):
@@ -342,8 +421,8 @@ def _wall_reflection(layout: Layout, cfg: RenderConfig, seq, length):
         r = r * jnp.where(jnp.max(scat, axis=-1, keepdims=True) > 0, jnp.sqrt(1.0 - scat), 1.0)
     out = jnp.ones((seq.shape[0], r.shape[-1]), r.dtype)
     for level in range(cfg.order):
-        w = np.maximum(seq[:, level], 0)
-        out = out * jnp.where((length > level)[:, None], r[w], 1.0)
+        w = jnp.maximum(seq[:, level], 0)
+        out = out * jnp.where(jnp.asarray(length > level)[:, None], r[w], 1.0)
     return out
 
 
@@ -384,7 +463,8 @@ def _diffracted(layout: Layout, mic, src, cfg: RenderConfig, dcorner):
     amp = gain / length * jnp.exp(-0.5 * layout.air * length)
     amp = jnp.where(direct, 0.0, amp)
     tau = length / cfg.c + _DELAY / cfg.fs
-    train = jax_synth.build_trains(tau[None], amp[None], cfg.n_taps, cfg.fs, cfg.exact_sinc)
+    train = jax_synth.build_trains(tau[None], amp[None], cfg.n_early or cfg.n_taps, cfg.fs,
+                                   cfg.exact_sinc)
     return length, direct, train
 
 
@@ -403,16 +483,22 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
       ``(rirs [S, M, n_taps], t_max [S, M] (s, last early arrival incl. the
       filter delay), overflow [S, M] bool)``.
     """
-    seq, length = jax_ism.sequence_table(cfg.n_walls, cfg.order)
-    r_h = _wall_reflection(layout, cfg, seq, length)
+    table = _table(layout, cfg)
     n_fft = 2 ** math.ceil(math.log2(2 * cfg.n_taps))
-    dtype = r_h.dtype
+    n_early = cfg.n_early or cfg.n_taps
+    split = n_early < cfg.n_taps or cfg.tail_frame > 0
+    n_fft_e = 2 ** math.ceil(math.log2(2 * n_early)) if split else n_fft
+    dtype = layout.wall_alpha.dtype
+    t_axis = (jnp.arange(cfg.n_taps) - _DELAY) / cfg.fs
     if cfg.tail:
         volume, surface, delta = _room_stats(layout, cfg)
         env = jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta, cfg.order,
                                       cfg.c, _DELAY)
-        mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, n_fft, cfg.c)
-        t_axis = (jnp.arange(cfg.n_taps) - _DELAY) / cfg.fs
+        if cfg.tail_frame > 0:
+            mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, cfg.tail_frame, cfg.c)
+            amp_t, spec = jax_synth.ola_envelope(env, cfg.fs, cfg.tail_frame, _DELAY)
+        else:
+            mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, n_fft, cfg.c)
     if cfg.tail or cfg.diffraction:
         dcorner = jax_paths.corner_distances(layout.walls)
 
@@ -424,19 +510,29 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
             onset = path / cfg.c
             if train_d is not None:
                 trains = trains + train_d
-                t_max = jnp.where(direct, t_max, jnp.maximum(t_max, onset + _DELAY / cfg.fs))
+                t_d = onset + _DELAY / cfg.fs
+                t_max = jnp.where(direct, t_max, jnp.maximum(t_max, t_d))
+                if n_early < cfg.n_taps:
+                    overflow = overflow | (~direct & (t_d * cfg.fs + _DELAY + 2 >= n_early))
         return trains, t_max, overflow, onset
 
     def one_source(args):
         s, skey = args
-        sset = _source_set(layout, s, cfg, seq, length, r_h)
+        sset = _source_set(layout, s, cfg, mic_xyz, table)
         trains, t_max, overflow, onset = jax.vmap(lambda m: one_pair(m, s, sset))(mic_xyz)
-        if cfg.tail:
+        # no late sound before the shortest path around the walls can arrive
+        gate = (t_axis[None, :] >= onset[:, None]).astype(dtype)  # [M, T]
+        if cfg.tail and cfg.tail_frame == 0:  # reference: per-band noise, full-length filter
             noise = jax_synth.coherent_noise(skey, mix, cfg.n_taps, n_fft, dtype)  # [M, T]
-            # no late sound before the shortest path around the walls can arrive
-            gate = (t_axis[None, :] >= onset[:, None]).astype(dtype)  # [M, T]
+            trains = jnp.pad(trains, ((0, 0), (0, cfg.n_taps - n_early), (0, 0)))
             trains = trains + (noise * gate)[..., None] * env[None]
-        return jax_synth.band_filter(trains, cfg.fs, n_fft), t_max, overflow
+            return jax_synth.band_filter(trains, cfg.fs, n_fft), t_max, overflow
+        early = jax_synth.band_filter(trains, cfg.fs, n_fft_e)
+        rir = jnp.pad(early, ((0, 0), (0, cfg.n_taps - n_early)))
+        if cfg.tail:
+            noise = jax_synth.ola_noise(skey, mix, spec, cfg.n_taps, dtype)  # [M, T]
+            rir = rir + noise * gate * amp_t[None]
+        return rir, t_max, overflow
 
     keys = jax.vmap(lambda s: _position_key(key, s))(src_xyz)
     rirs, t_max, overflow = jax.lax.map(one_source, (src_xyz, keys))
@@ -540,16 +636,37 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     mic_j = jnp.asarray(mic_xyz, dtype)
     src_j = jnp.asarray(src_xyz, dtype)
     n_walls = layout.walls.a.shape[0]
-    src_caps = suggest_src_caps(arr, src_j, n_walls=n_walls, order=order) if prune else None
-    if caps is None:
-        caps = suggest_caps(arr, mic_j, src_j, n_walls=n_walls, order=order, src_caps=src_caps)
     if diffraction is None:
         diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
-    cfg = make_config(fs=fs, order=order, n_walls=n_walls, n_bands=layout.wall_alpha.shape[1],
-                      n_taps=max_taps, caps=caps, tail=use_tail, highpass=hpf,
-                      diffraction=diffraction, decay=decay, src_caps=src_caps)
-    rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
-    if bool(jnp.any(overflow)):
+    if prune:
+        src_caps, caps0 = default_caps(n_walls, order)
+        caps = caps0 if caps is None else caps
+    else:
+        src_caps = None
+        if caps is None:
+            caps = _pow2(_full_hit_counts(arr, mic_j, src_j, n_walls, order))
+    n_arr, n_early = None, None
+    for _attempt in range(4):
+        cfg = make_config(fs=fs, order=order, n_walls=n_walls,
+                          n_bands=layout.wall_alpha.shape[1], n_taps=max_taps, caps=caps,
+                          tail=use_tail, highpass=hpf, diffraction=diffraction, decay=decay,
+                          src_caps=src_caps, n_arrivals=n_arr, n_early=n_early)
+        rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
+        if not bool(jnp.any(overflow)):
+            break
+        # rare: more candidates than slots -> size them with the counting passes, retry
+        n_arr = None if cfg.n_arrivals is None else 2 * cfg.n_arrivals
+        n_early = 2 * cfg.n_early
+        if src_caps is not None:
+            src_caps = tuple(max(a, b) for a, b in zip(
+                src_caps, suggest_src_caps(arr, src_j, n_walls=n_walls, order=order),
+                strict=True))
+            caps = tuple(max(a, b) for a, b in zip(cfg.caps, suggest_caps(
+                arr, mic_j, src_j, n_walls=n_walls, order=order, src_caps=src_caps),
+                strict=True))
+        else:
+            caps = tuple(2 * c for c in cfg.caps)
+    else:
         raise ValueError(f"caps: {cfg.caps} slots overflowed; pass larger caps")
     if use_tail:
         n = max_taps
@@ -559,39 +676,53 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     return np.asarray(rirs[..., :n])
 
 
+def _count_caps(n_walls: int, order: int) -> tuple:
+    """Slots per order of the sizing pass's beam tracing: every survivor up to order K - 1."""
+    caps, n = [1], 1
+    for k in range(1, order + 1):
+        n = n * (n_walls if k == 1 else n_walls - 1)
+        caps.append(min(n, 1 << 15))
+    return tuple(caps)
+
+
 @functools.lru_cache(maxsize=16)
 def _src_count_fn(n_walls: int, order: int):
-    seq, length = jax_ism.sequence_table(n_walls, order)
+    caps = _count_caps(n_walls, order)
 
     def count(walls, src_xyz):
-        return jnp.max(jax.vmap(lambda s: jax_ism.source_counts(s[:2], walls, seq, length))(
-            src_xyz), axis=0)
+        return jnp.max(jax.vmap(lambda s: jax_ism.beam_sources(s[:2], walls, order, caps,
+                                                               counts_only=True))(src_xyz),
+                       axis=0)
 
     return jax.jit(count)
 
 
 @functools.lru_cache(maxsize=16)
 def _count_fn(n_walls: int, order: int, src_caps):
-    seq, length = jax_ism.sequence_table(n_walls, order)
+    bcaps = ((1, n_walls) + tuple(src_caps[2:]))[: order + 1]
 
     def count(walls, mic_xyz, src_xyz):
+        centre, radius = _array_disc(mic_xyz)
+
         def per_source(s):
-            if src_caps is None:
-                sq, ln = seq, length
-                imgs, ok = jax_ism.horizontal_images(s[:2], walls, seq, length)
-            else:
-                _, sq, ln, imgs, ok, _ = jax_ism.source_candidates(s[:2], walls, seq, length,
-                                                                   src_caps)
-
-            def per_mic(m):
-                hit, _ = jax_ism.hit_test(m[:2], imgs, walls, sq, ln, ok)
-                return jnp.stack([jnp.sum(hit[a:b]) for a, b in jax_ism.order_ranges(ln)])
-
-            return jnp.max(jax.vmap(per_mic)(mic_xyz), axis=0)
+            bset, _ = jax_ism.beam_sources(s[:2], walls, order, bcaps)
+            return jax_ism.beam_subset(bset, walls, bcaps, centre, radius, bcaps,
+                                       counts_only=True)
 
         return jnp.max(jax.vmap(per_source)(src_xyz), axis=0).astype(jnp.int32)
 
     return jax.jit(count)
+
+
+def _full_hit_counts(arr, mic_j, src_j, n_walls, order):
+    """Hit-test survivors per order over the full sequence table (``prune=False`` sizing)."""
+    seq, length = jax_ism.sequence_table(n_walls, order)
+
+    def per_source(s):
+        return jnp.max(jax.vmap(lambda m: jax_ism.hit_counts(m[:2], s[:2], arr.walls, seq,
+                                                             length))(mic_j), axis=0)
+
+    return np.asarray(jnp.max(jax.lax.map(per_source, src_j), axis=0))
 
 
 def _pow2(counts):
@@ -606,22 +737,50 @@ def _over_layouts(fn, layout, *args):
     return fn(layout.walls, *args)
 
 
+#: Default visible 3-D arrivals per (mic, source) pair with beam tracing (measured maximum
+#: on random homes at order 3: ~40).
+DEFAULT_ARRIVALS = 128
+#: Default beam-tracing slots per order 2, 3, ... (orders 0 and 1 always hold 1 and W):
+#: measured maxima on random homes (44-52 walls, order 3) are ~200 and ~800.
+DEFAULT_SRC_CAPS = (512, 2048, 4096, 8192)
+#: Default slots per order 1, 2, 3, ... of the beams reaching the array (measured maxima
+#: on random homes ~8, ~24, ~64).
+DEFAULT_CAPS = (32, 64, 128, 256, 512)
+
+
+def default_caps(n_walls: int, order: int) -> tuple[tuple, tuple]:
+    """``(src_caps, caps)`` used by :func:`render` before any overflow (no sizing pass)."""
+    src = (1, int(n_walls)) + tuple(DEFAULT_SRC_CAPS[k - 2] if k - 2 < len(DEFAULT_SRC_CAPS)
+                                    else DEFAULT_SRC_CAPS[-1] for k in range(2, order + 1))
+    arr = (1,) + tuple(DEFAULT_CAPS[min(k - 1, len(DEFAULT_CAPS) - 1)]
+                       for k in range(1, order + 1))
+    return src[: order + 1], arr
+
+
 def suggest_src_caps(layout: Layout, src_xyz, *, n_walls: int, order: int) -> tuple:
-    """Slots per horizontal order for the per-source candidate sets (powers of two)."""
-    return _pow2(_over_layouts(_src_count_fn(int(n_walls), int(order)), layout, src_xyz))
+    """Beam-tracing slots per horizontal order (powers of two) holding every survivor.
+
+    Args:
+      layout: :class:`Layout` (or stacked layouts: the maximum over them).
+      src_xyz: ``[S, 3]`` (or ``[L, S, 3]``).
+    """
+    counts = _over_layouts(_src_count_fn(int(n_walls), int(order)), layout, src_xyz)
+    return ((1, int(n_walls)) + _pow2(counts)[2:])[: int(order) + 1]
 
 
 def suggest_caps(layout: Layout, mic_xyz, src_xyz, *, n_walls: int, order: int,
                  src_caps=None) -> tuple:
-    """Slots per horizontal order that hold every hit-test survivor (powers of two).
+    """Slots per horizontal order for the beams that reach the mic array (powers of two).
 
     Args:
       layout: :class:`Layout` (or stacked layouts: the maximum over them).
       mic_xyz: ``[M, 3]`` (or ``[L, M, 3]``); src_xyz: ``[S, 3]`` (or ``[L, S, 3]``).
       n_walls, order: as in :class:`RenderConfig`.
-      src_caps: the per-source sets' slots (see :func:`suggest_src_caps`), or None.
+      src_caps: the beam-tracing slots (default :func:`suggest_src_caps`).
     """
-    fn = _count_fn(int(n_walls), int(order), None if src_caps is None else tuple(src_caps))
+    if src_caps is None:
+        src_caps = suggest_src_caps(layout, src_xyz, n_walls=n_walls, order=order)
+    fn = _count_fn(int(n_walls), int(order), tuple(int(c) for c in src_caps))
     return _pow2(_over_layouts(fn, layout, mic_xyz, src_xyz))
 
 

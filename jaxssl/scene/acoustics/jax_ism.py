@@ -53,6 +53,13 @@ __all__ = [
     "source_counts",
     "hit_counts",
     "visible_candidates",
+    "TOL_BEAM",
+    "BeamSet",
+    "clip_to_beam",
+    "beam_lengths",
+    "beam_sources",
+    "beam_subset",
+    "beam_visible",
 ]
 
 #: Geometric tolerance in metres (pyroomacoustics' ``libroom_eps``).
@@ -421,3 +428,241 @@ def visible_candidates(mic_xy, src_xy, imgs, gen_ok, walls: Walls, seq, length, 
         excl = jnp.full(n_slots, -1, jnp.int32) if leg == 0 else sq[:, leg - 1]
         blocked = blocked | (act & _blocked(start, end, walls, excl))
     return idx, valid & ~blocked, overflow
+
+
+# ----------------------------------------------------------------------------- beam tracing
+
+#: Margin (metres) of the beam clipping: windows and wedges are widened by this much, so
+#: the beam sets are supersets of the exact (pyroomacoustics-tolerance) visible sets.
+TOL_BEAM = 1e-4
+
+
+class BeamSet(NamedTuple):
+    """Candidate image sequences of one source with their beams, grouped by order.
+
+    Attributes:
+      imgs: ``[K + 1, N, 2]`` image after ``min(l, length)`` reflections (as
+        :func:`horizontal_images`).
+      seq: ``[N, max(K, 1)]`` int32 wall indices, ``-1`` past the order.
+      win_a, win_b: ``[N, 2]`` end points of the clipped window on the last wall:
+        the part of the wall the image's beam passes through (unused for order 0).
+      ok: ``[N]`` bool, slot holds a candidate.
+
+    The orders of the slots (``length``) are static and returned separately.
+    """
+
+    imgs: jax.Array
+    seq: jax.Array
+    win_a: jax.Array
+    win_b: jax.Array
+    ok: jax.Array
+
+
+def _lin_clip(lo, hi, feas, f0, g, tol):
+    """Intersect ``[lo, hi]`` with ``{s : f0 + s g >= -tol}``."""
+    tiny = 1e-12
+    pos = g > tiny
+    neg = g < -tiny
+    root = (-tol - f0) / jnp.where(pos | neg, g, 1.0)
+    lo = jnp.where(pos, jnp.maximum(lo, root), lo)
+    hi = jnp.where(neg, jnp.minimum(hi, root), hi)
+    feas = feas & (pos | neg | (f0 >= -tol))
+    return lo, hi, feas
+
+
+def clip_to_beam(a, b, apex, wa, wb, line_a, line_n):
+    """The part of segments ``a -> b`` inside beams (broadcasting ``[..., 2]``).
+
+    A beam is the wedge from ``apex`` spanned by the window ``wa, wb`` on the room side
+    (``n . (x - line_a) <= 0``) of the window's wall line. Margins of
+    :data:`TOL_BEAM` make the result a superset.
+
+    Returns:
+      ``(lo, hi, nonempty)``: the kept part is ``a + s (b - a)``, ``lo <= s <= hi``.
+    """
+    d = b - a
+    len_d = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    ts = TOL_BEAM / jnp.maximum(len_d, EPS)
+    lo = -ts
+    hi = 1.0 + ts
+    feas = jnp.ones(lo.shape, bool)
+    e1 = wa - apex
+    e2 = wb - apex
+    flip = _cross(e1, e2) < 0
+    e1, e2 = jnp.where(flip[..., None], e2, e1), jnp.where(flip[..., None], e1, e2)
+    ap = a - apex
+    n1 = jnp.sqrt(jnp.sum(e1 * e1, axis=-1))
+    n2 = jnp.sqrt(jnp.sum(e2 * e2, axis=-1))
+    lo, hi, feas = _lin_clip(lo, hi, feas, _cross(e1, ap), _cross(e1, d), TOL_BEAM * n1)
+    lo, hi, feas = _lin_clip(lo, hi, feas, _cross(ap, e2), _cross(d, e2), TOL_BEAM * n2)
+    lo, hi, feas = _lin_clip(lo, hi, feas, -jnp.sum(line_n * (a - line_a), -1),
+                             -jnp.sum(line_n * d, -1), TOL_BEAM)
+    return lo, hi, feas & (hi >= lo)
+
+
+def _compact(ok, cap: int):
+    """The first ``cap`` true entries of ``ok [n]``: ``(idx [cap], valid [cap], overflow)``."""
+    n = ok.shape[0]
+    count = jnp.sum(ok)
+    rank = jnp.where(ok, n - jnp.arange(n, dtype=jnp.int32), 0)
+    k = min(cap, n)
+    ix = jax.lax.top_k(rank, k)[1].astype(jnp.int32)
+    if cap > n:
+        ix = jnp.concatenate([ix, jnp.zeros(cap - n, jnp.int32)])
+    return ix, jnp.arange(cap) < count, count > cap
+
+
+def beam_lengths(caps) -> np.ndarray:
+    """Static order of each slot of a :class:`BeamSet` with ``caps[k]`` slots per order."""
+    return np.concatenate([np.full(int(c), k, np.int32) for k, c in enumerate(caps)])
+
+
+def beam_sources(src_xy, walls: Walls, order: int, caps, *, counts_only: bool = False):
+    """Image sources of one source by order-by-order beam tracing (no receiver yet).
+
+    Order ``k + 1`` candidates are the ``caps[k]`` order-``k`` survivors times every
+    wall: a child is kept when its parent image lies strictly on the room side of the new
+    wall (generation) and the new wall meets the parent's beam (the wall is clipped to
+    it: :func:`clip_to_beam`); survivors are compacted into ``caps[k + 1]`` slots. The
+    per-order work is ``caps[k] x W`` instead of the ``W (W - 1)^k`` of
+    :func:`sequence_table`. The sets are supersets of the visible images of any
+    receiver (exact: a receiver sees the image only through every window).
+
+    Args:
+      src_xy: ``[2]`` metres.
+      walls: :class:`Walls`.
+      order: maximum horizontal order ``K``.
+      caps: static slots per order ``k = 0..K`` (``caps[0]`` is 1).
+      counts_only: return only the survivor count per order ``[K + 1]``.
+
+    Returns:
+      ``(BeamSet, overflow)`` with ``sum(caps)`` slots (orders from
+      :func:`beam_lengths`), or the counts.
+
+    References: P. Heckbert, P. Hanrahan, "Beam tracing polygonal objects", SIGGRAPH
+    1984; T. Funkhouser et al., JASA 115(2), 2004.
+    """
+    caps = tuple(int(c) for c in caps)
+    width = max(order, 1)
+    n_w = walls.a.shape[0]
+    dtype = walls.a.dtype
+    img0 = jnp.broadcast_to(src_xy.astype(dtype), (1, 2))
+    chain = jnp.broadcast_to(img0, (order + 1, 1, 2))
+    cur = BeamSet(chain, jnp.full((1, width), -1, jnp.int32), img0, img0,
+                  jnp.ones(1, bool))
+    parts = [cur]
+    counts = [jnp.ones((), jnp.int32)]
+    overflow = jnp.zeros((), bool)
+    for level in range(1, order + 1):
+        par = cur
+        p_img = par.imgs[level - 1]  # [P, 2]
+        n_p = p_img.shape[0]
+        wa = walls.a[None]  # [1, W, 2]
+        wb = walls.b[None]
+        wn = walls.normal[None]
+        dist = jnp.sum(wn * (wa - p_img[:, None]), -1)  # [P, W]
+        ok = par.ok[:, None] & walls.mask[None] & (dist > EPS)
+        if level >= 2:
+            last = par.seq[:, level - 2]
+            ok = ok & (jnp.arange(n_w)[None] != last[:, None])
+            lo, hi, feas = clip_to_beam(wa, wb, p_img[:, None], par.win_a[:, None],
+                                        par.win_b[:, None], walls.a[last][:, None],
+                                        walls.normal[last][:, None])
+            ok = ok & feas
+        else:
+            lo = jnp.zeros((n_p, n_w), dtype)
+            hi = jnp.ones((n_p, n_w), dtype)
+        count = jnp.sum(ok).astype(jnp.int32)
+        counts.append(count)
+        if counts_only and level == order:
+            break
+        flat = ok.reshape(-1)
+        cap = caps[level] if not counts_only else flat.shape[0]
+        ix, valid, ovf = _compact(flat, cap)
+        overflow = overflow | ovf
+        pi, wi = ix // n_w, ix % n_w
+        d = walls.b[wi] - walls.a[wi]
+        l_sel = lo.reshape(-1)[ix][:, None]
+        h_sel = hi.reshape(-1)[ix][:, None]
+        new_img = p_img[pi] + 2.0 * dist.reshape(-1)[ix][:, None] * walls.normal[wi]
+        chain = par.imgs[:, pi]
+        chain = jnp.concatenate([chain[:level], jnp.broadcast_to(
+            new_img, (order + 1 - level,) + new_img.shape)], axis=0)
+        seq = par.seq[pi].at[:, level - 1].set(wi.astype(jnp.int32))
+        cur = BeamSet(chain, seq, walls.a[wi] + l_sel * d, walls.a[wi] + h_sel * d,
+                      valid & ok.reshape(-1)[ix])
+        parts.append(cur)
+    if counts_only:
+        return jnp.stack(counts)
+    out = BeamSet(*(jnp.concatenate([getattr(p, f) for p in parts], axis=1 if f == "imgs"
+                                    else 0) for f in BeamSet._fields))
+    return out, overflow
+
+
+def beam_subset(bset: BeamSet, walls: Walls, caps_in, centre, radius, caps_out, *,
+                counts_only: bool = False):
+    """Candidates whose beam meets a disc (the mic array), compacted per order.
+
+    Superset test: the disc (``centre``, ``radius``) reaches each of the beam's three
+    boundaries (the wedge's two edges, the room side of the last wall's line) within
+    ``radius`` plus a margin.
+
+    Args:
+      bset: from :func:`beam_sources` with ``caps_in`` slots per order.
+      walls: :class:`Walls`.
+      centre: ``[2]`` disc centre; radius: metres.
+      caps_out: static slots per order of the result.
+
+    Returns:
+      ``(BeamSet, overflow)`` with ``sum(caps_out)`` slots, or the counts ``[K + 1]``.
+    """
+    lengths = beam_lengths(caps_in)
+    k_img = jnp.take_along_axis(bset.imgs, jnp.asarray(lengths)[None, :, None], axis=0)[0]
+    e1 = bset.win_a - k_img
+    e2 = bset.win_b - k_img
+    flip = _cross(e1, e2) < 0
+    e1, e2 = jnp.where(flip[:, None], e2, e1), jnp.where(flip[:, None], e1, e2)
+    c = centre - k_img
+    tol = radius + TOL_BEAM
+    n1 = jnp.maximum(jnp.sqrt(jnp.sum(e1 * e1, -1)), EPS)
+    n2 = jnp.maximum(jnp.sqrt(jnp.sum(e2 * e2, -1)), EPS)
+    last = jnp.maximum(jnp.take_along_axis(
+        bset.seq, np.maximum(lengths - 1, 0)[:, None], axis=1)[:, 0], 0)
+    side = jnp.sum(walls.normal[last] * (centre - walls.a[last]), -1)
+    ok = (_cross(e1, c) / n1 >= -tol) & (_cross(c, e2) / n2 >= -tol) & (side <= tol)
+    ok = bset.ok & (ok | (jnp.asarray(lengths) == 0))
+    ranges = order_ranges(lengths)
+    if counts_only:
+        return jnp.stack([jnp.sum(ok[a:b]) for a, b in ranges]).astype(jnp.int32)
+    idx, valid, overflow = _compact_orders(ok, ranges, tuple(int(c_) for c_ in caps_out))
+    out = BeamSet(bset.imgs[:, idx], bset.seq[idx], bset.win_a[idx], bset.win_b[idx], valid)
+    return out, overflow
+
+
+def beam_visible(mic_xy, src_xy, bset: BeamSet, walls: Walls, lengths):
+    """Exact visibility (hit and obstruction tests) of every slot of a beam set, ``[N]`` bool.
+
+    Same tests and tolerances as :func:`visible_candidates` (pyroomacoustics' DFS), with
+    the legs of each order tested only up to that order.
+
+    Args:
+      mic_xy, src_xy: ``[2]`` metres.
+      bset: a :class:`BeamSet`; lengths: its static slot orders (:func:`beam_lengths`).
+    """
+    ok, hits = hit_test(mic_xy, bset.imgs, walls, bset.seq, lengths, bset.ok)
+    width = bset.seq.shape[1]
+    blocked = []
+    for k, (a, b) in enumerate(order_ranges(lengths)):
+        n = b - a
+        if n == 0:
+            continue
+        h = hits[:, a:b]
+        sq = bset.seq[a:b]
+        blk = jnp.zeros(n, bool)
+        for leg in range(k + 1):
+            start = jnp.broadcast_to(src_xy, (n, 2)) if leg == 0 else h[leg]
+            end = h[min(leg + 1, width)] if leg < k else jnp.broadcast_to(mic_xy, (n, 2))
+            excl = jnp.full(n, -1, jnp.int32) if leg == 0 else sq[:, leg - 1]
+            blk = blk | _blocked(start, end, walls, excl)
+        blocked.append(blk)
+    return ok & ~jnp.concatenate(blocked)

@@ -39,6 +39,8 @@ __all__ = [
     "coherent_noise",
     "decay_rates",
     "tail_envelope",
+    "ola_envelope",
+    "ola_noise",
 ]
 
 #: Fractional-delay filter length (pyroomacoustics ``frac_delay_length``).
@@ -382,3 +384,71 @@ def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c:
     weight = jnp.clip(1.0 - cdf, 0.0, 1.0) * (t > 0)
     energy = 4.0 * jnp.pi * c / (volume * fs) * weight[:, None] * jnp.exp(-delta[None] * tp[:, None])
     return jnp.sqrt(energy + 1e-30) * (t > 0)[:, None]
+
+
+def ola_envelope(env, fs: float, frame: int, delay: int):
+    """Split a per-band tail envelope into a broadband gain and per-frame spectral shapes.
+
+    Args:
+      env: ``[n_taps, B]`` standard deviation per sample and octave band
+        (:func:`tail_envelope`).
+      fs: sample rate; frame: overlap-add frame length ``L`` (hop ``L / 2``).
+      delay: unused (kept for symmetry with :func:`tail_envelope`).
+
+    Returns:
+      ``(gain [n_taps], spec [n_frames, L // 2 + 1])``: ``gain^2`` is the band mean of
+      ``env^2``; ``spec`` is ``sqrt(sum_b G_b^2(f) env_b^2 / gain^2)`` at the frame
+      centres (samples ``k L / 2``), ``G_b`` the Antoni windows on the frame's grid, so
+      that band ``b`` of the synthesised tail has the variance ``env_b^2`` times its
+      share of the spectrum, as band-filtering ``noise * env_b`` would give.
+    """
+    del delay
+    n_taps, n_bands = env.shape
+    hop = frame // 2
+    n_frames = -(-n_taps // hop) + 1
+    e2 = env**2
+    gain2 = jnp.mean(e2, axis=-1)
+    centres = np.minimum(np.arange(n_frames) * hop, n_taps - 1)
+    ratio = (e2[centres] + 1e-30) / (gain2[centres, None] + 1e-30)  # [n_frames, B]
+    if n_bands == 1:
+        g2 = np.ones((1, frame // 2 + 1))
+    else:
+        g2 = antoni_windows(float(fs), int(frame), n_bands) ** 2
+    spec = jnp.sqrt(ratio @ jnp.asarray(g2, env.dtype))
+    spec = spec.at[:, 0].set(0.0).at[:, -1].set(0.0)  # no DC / Nyquist
+    return jnp.sqrt(gain2), spec
+
+
+def ola_noise(key, mix, spec, n_taps: int, dtype=jnp.float32):
+    """Diffuse-field noise ``[M, n_taps]`` with a time-varying spectrum, by overlap-add.
+
+    Frames of length ``L`` (hop ``L / 2``, frame ``k`` centred on sample ``k L / 2``)
+    hold unit-magnitude random-phase spectra, mixed between mics by ``mix`` (so the
+    cross-spectra are ``mix mix^T``, the diffuse-field sinc), shaped by ``spec[k]``,
+    inverse-FFT'd, windowed by a square-root periodic Hann window and overlap-added
+    (the squared windows sum to one). The variance at a frame centre is the mean of
+    ``spec[k]^2`` over the frequencies; between centres it is interpolated.
+
+    Args:
+      key: PRNG key.
+      mix: ``[L // 2 + 1, M, M]`` from :func:`coherence_mixing` on the frame grid.
+      spec: ``[n_frames, L // 2 + 1]`` from :func:`ola_envelope`.
+      n_taps: output length.
+
+    References: J. B. Allen, "Short term spectral analysis, synthesis, and modification
+    by discrete Fourier transform", IEEE TASSP 25(3), 1977.
+    """
+    n_freq, m, _ = mix.shape
+    frame = 2 * (n_freq - 1)
+    hop = frame // 2
+    n_frames = spec.shape[0]
+    phi = jax.random.uniform(key, (m, n_frames, n_freq), dtype, 0.0, 2.0 * np.pi)
+    z = math.sqrt(frame) * jax.lax.complex(jnp.cos(phi), jnp.sin(phi))
+    mixed = jnp.einsum("fij,jkf->ikf", mix.astype(dtype), z) * spec.astype(dtype)[None]
+    y = jnp.fft.irfft(mixed, n=frame, axis=-1)  # [M, n_frames, L]
+    win = np.sqrt(0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(frame) / frame))
+    y = y * jnp.asarray(win, dtype)
+    first, second = y[..., :hop], y[..., hop:]
+    zero = jnp.zeros_like(first[:, :1])
+    ola = jnp.concatenate([first, zero], 1) + jnp.concatenate([zero, second], 1)
+    return ola.reshape(m, -1)[:, hop : hop + n_taps]
