@@ -24,16 +24,12 @@ import sys
 import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# one XLA CPU device per core: orderings are sharded over them (pmap)
-if "--devices" in sys.argv:
-    _n = sys.argv[sys.argv.index("--devices") + 1]
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + f" --xla_force_host_platform_device_count={_n}")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from jaxssl._parallel import n_workers  # noqa: E402
 from jaxssl.learn import Learner, haram, run_orderings  # noqa: E402
 
 
@@ -95,33 +91,20 @@ def final_scores(learner, data, states):
 
 
 def fill_counts(learner, X, rooms, orders):
-    """Nodes present before each step, ``[n_orderings, n_steps]``."""
+    """Node + cluster rows present before each step, ``[n_orderings, n_steps]``."""
     probe = Learner(learner.init, learner.update,
-                    lambda st, x: jnp.broadcast_to(st.n, (1,)).astype(jnp.float32))
+                    lambda st, x: jnp.broadcast_to(st.n + st.n_clusters, (1,)).astype(jnp.float32))
     s, _ = run_orderings(probe, X, rooms, orders, n_rooms=3, batch_size=16)
     return np.asarray(s[..., 0])
 
 
 def compiled(learner, data, rooms, orders, batch):
-    """``orders -> run_orderings(...)``, compiled ahead of time (sharded over
-    the XLA CPU devices when there are several, one per core)."""
-    from jaxssl.learn._api import _run_orderings
-
-    d, r = jnp.asarray(data), jnp.asarray(rooms, jnp.int32)
-    o = jnp.asarray(orders)
-    n_dev = jax.local_device_count()
-    if n_dev == 1 or len(orders) % n_dev:
-        c = _run_orderings.lower(learner, d, r, o, 3, batch).compile()
-        return lambda orders: c(d, r, jnp.asarray(orders))
-    f = jax.pmap(lambda o: _run_orderings(learner, d, r, o, 3, batch))
-    shape = (n_dev, -1, orders.shape[1])
-    c = f.lower(o.reshape(shape)).compile()
-
-    def call(orders):
-        s, st = c(jnp.asarray(orders).reshape(shape))
-        return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), (s, st))
-
-    return call
+    """``orders -> run_orderings(...)`` (the public path: orderings split over the
+    cores by threads, ``jaxssl._parallel``), compiled by one warm-up call on the
+    same shapes."""
+    f = lambda o: run_orderings(learner, data, rooms, o, n_rooms=3, batch_size=batch)  # noqa: E731
+    jax.block_until_ready(f(orders))
+    return f
 
 
 def main(argv=None):
@@ -131,11 +114,12 @@ def main(argv=None):
                    help="orderings timed for the float32 and hierarchical paths")
     p.add_argument("--mlaram", type=int, default=8, help="orderings timed for MLARAM")
     p.add_argument("--batch", type=int, default=16,
-                   help="orderings vmapped per batch (uint8 flat path)")
+                   help="orderings vmapped per group (uint8 paths)")
     p.add_argument("--batch-other", type=int, default=1,
-                   help="orderings vmapped per batch for float32 / hierarchical (1 = unbatched)")
+                   help="orderings vmapped per group for float32 (1 = one at a time)")
+    p.add_argument("--capacity", type=int, default=128,
+                   help="HARAM node capacity (120 samples make at most 120 nodes)")
     p.add_argument("--vigilance", type=float, default=0.965)
-    p.add_argument("--devices", type=int, default=1, help="XLA CPU devices (cores) to shard over")
     args = p.parse_args(argv)
 
     X, Xq, rooms = make_data()
@@ -144,7 +128,8 @@ def main(argv=None):
     orders = np.stack([rng.permutation(n) for _ in range(args.orderings)]).astype(np.int32)
     print(f"problem: {n} samples, D = {dim}, 3 rooms, vigilance {args.vigilance}, "
           f"{args.orderings} orderings; nproc = {os.cpu_count()}, jax {jax.__version__} "
-          f"{jax.devices()[0].platform} x {jax.local_device_count()} device(s)")
+          f"{jax.devices()[0].platform}; orderings split over {n_workers()} threads "
+          f"(JAXSSL_THREADS); load average {os.getloadavg()[0]:.1f}")
     bw = copy_bandwidth_gbs()
     print(f"measured copy bandwidth (numpy, 256 MiB): {bw:.1f} GB/s")
 
@@ -155,17 +140,18 @@ def main(argv=None):
 
     rows = []
     for name, learner, data, itemsize in [
-        ("float32", haram(vigilance=args.vigilance, hierarchical=False), X.astype(np.float32), 4),
+        ("float32", haram(vigilance=args.vigilance, hierarchical=False, capacity=args.capacity),
+         X.astype(np.float32), 4),
         ("uint8 (quantized)", haram(vigilance=args.vigilance, hierarchical=False,
-                                     quantized=True), Xq, 1),
+                                     quantized=True, capacity=args.capacity), Xq, 1),
         ("uint8 + hierarchical", haram(vigilance=args.vigilance, hierarchical=True,
-                                        quantized=True), Xq, 1),
+                                        quantized=True, capacity=args.capacity), Xq, 1),
     ]:
-        fast = itemsize == 1 and "hier" not in name
+        fast = itemsize == 1
         n_ord = args.orderings if fast else args.slow_orderings
         batch = args.batch if fast else args.batch_other
         o = orders[:n_ord]
-        t = time.perf_counter()  # ahead-of-time compile, then one timed run
+        t = time.perf_counter()  # compile (one warm-up run), then one timed run
         f = compiled(learner, data, rooms, o, batch)
         t_compile = time.perf_counter() - t
         t = time.perf_counter()
@@ -193,8 +179,6 @@ def main(argv=None):
                                       np.argsort(-probas[i], 1, kind="stable"))
         fills = fill_counts(learner, data, rooms, orders[:64]).mean(0)
         useful = fills.sum() * 2 * dim * itemsize  # one read of the filled prototypes per step
-        if "hier" in name:
-            useful *= 2  # cluster prototypes too (upper bound: as many clusters as nodes)
         rows.append((f"{name}, batch {batch}, {n_ord} orderings", rate, rate / ml_rate, rate * 60, t_compile,
                      useful * n_ord / dt / 1e9, ok_proto, ok_rank,
                      float(np.asarray(st.n).mean()), int(np.asarray(st.overflow).sum())))

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
+from jaxssl._parallel import over_cores
 
 __all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs",
            "state_bytes"]
@@ -421,8 +422,11 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
         per *= int(np.prod(lead[ax + 1:])) if len(lead) > ax + 1 else 1
         batch_size = max(1, int(memory_budget // max(per, 1)))
     batch_size = min(int(batch_size), n_o)
-    if batch_size >= n_o or sequential:
-        return f(keys, X, rooms, orders, travel, detector, room_mask)
+    args = (keys, X, rooms, orders, travel, detector, room_mask)
+    if sequential:  # equal parts of the orderings on the CPU cores, concurrently
+        return over_cores(f, args, (True, False, False, True, False, False, False), axis=ax)
+    if batch_size >= n_o:
+        return f(*args)
     n_chunks = -(-n_o // batch_size)
     pad = n_chunks * batch_size - n_o
     take = np.concatenate([np.arange(n_o), np.zeros(pad, int)])

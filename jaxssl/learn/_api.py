@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
+from jaxssl._parallel import over_cores
 
 __all__ = ["Learner", "validate", "run_ordering", "run_orderings", "register_step"]
 
@@ -217,9 +218,16 @@ def run_orderings(learner: Learner, X, rooms, orders, *, n_rooms=None, batch_siz
         raise ValueError(f"orders: expected shape [n_orderings, n_steps], got {orders.shape}")
     if batch_size is not None:
         batch_size = check_int("batch_size", batch_size, min_value=1)
-    return _run_orderings(
-        learner, jnp.asarray(X), jnp.asarray(rooms, jnp.int32), orders, n_rooms, batch_size
-    )
+    # equal parts of the orderings on the CPU cores, concurrently
+    return over_cores(_orderings_fn(learner, n_rooms, batch_size),
+                        (jnp.asarray(X), jnp.asarray(rooms, jnp.int32), orders),
+                        (False, False, True))
+
+
+@functools.lru_cache(maxsize=64)
+def _orderings_fn(learner, n_rooms, batch_size):
+    return jax.jit(lambda X, rooms, orders: _run_orderings(learner, X, rooms, orders, n_rooms,
+                                                           batch_size))
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "n_rooms", "batch_size"))
