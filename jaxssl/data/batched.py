@@ -70,8 +70,9 @@ def render_layouts(plans, *, n_sources=None, caps_state=None):
       plans: :func:`jaxssl.scene.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
         with the same number of walls, mic array, fs and acoustic settings.
       n_sources: pad every layout's sources to this count (default: the largest).
-      caps_state: optional dict kept between calls: candidate slots never shrink below
-        the largest seen before, so calls of one wall count share one compile.
+      caps_state: optional dict kept between calls of one wall count: the candidate
+        slots of earlier calls are tried first (no counting pass; counted again, and
+        grown, only if they overflow), so the calls share one compile.
 
     Returns:
       list of float32 ``[S_l, M, taps]`` RIRs, equal (to float32 round-off) to
@@ -114,20 +115,31 @@ def render_layouts(plans, *, n_sources=None, caps_state=None):
     dtype = jnp.zeros(()).dtype
     mics = jnp.asarray(np.stack([p["mic_xyz"] for p in plans]), dtype)
     src = jnp.asarray(np.stack(srcs), dtype)
-    src_caps = jb.suggest_src_caps(arr, src, n_walls=n_walls, order=order)
-    if caps_state is not None and "src_caps" in caps_state:
-        src_caps = tuple(max(a, b) for a, b in zip(src_caps, caps_state["src_caps"],
-                                                   strict=True))
-    caps = jb.suggest_caps(arr, mics, src, n_walls=n_walls, order=order, src_caps=src_caps)
-    if caps_state is not None:
-        if "caps" in caps_state:
-            caps = tuple(max(a, b) for a, b in zip(caps, caps_state["caps"], strict=True))
-        caps_state.update(src_caps=src_caps, caps=caps)
-    cfg = jb.make_config(fs=fs, order=order, n_walls=n_walls, n_bands=lays[0].wall_alpha.shape[1],
-                         n_taps=max_taps, caps=caps, tail=use_tail, highpass=hpf,
-                         diffraction=diffraction, decay="fitzroy", src_caps=src_caps)
     keys = jnp.broadcast_to(jax.random.PRNGKey(0), (len(plans), 2))
-    rirs, t_max, overflow = _render_fn(cfg)(arr, mics, src, keys)
+
+    def run(src_caps, caps):
+        cfg = jb.make_config(fs=fs, order=order, n_walls=n_walls,
+                             n_bands=lays[0].wall_alpha.shape[1], n_taps=max_taps, caps=caps,
+                             tail=use_tail, highpass=hpf, diffraction=diffraction,
+                             decay="fitzroy", src_caps=src_caps)
+        return _render_fn(cfg)(arr, mics, src, keys), cfg
+
+    state = {} if caps_state is None else caps_state
+    res = None
+    if "caps" in state:  # slots of earlier calls: no counting pass unless they overflow
+        res, cfg = run(state["src_caps"], state["caps"])
+        if bool(jnp.any(res[2])):
+            res = None
+    if res is None:
+        src_caps = jb.suggest_src_caps(arr, src, n_walls=n_walls, order=order)
+        if "src_caps" in state:
+            src_caps = tuple(max(a, b) for a, b in zip(src_caps, state["src_caps"], strict=True))
+        caps = jb.suggest_caps(arr, mics, src, n_walls=n_walls, order=order, src_caps=src_caps)
+        if "caps" in state:
+            caps = tuple(max(a, b) for a, b in zip(caps, state["caps"], strict=True))
+        state.update(src_caps=src_caps, caps=caps)
+        res, cfg = run(src_caps, caps)
+    rirs, t_max, overflow = res
     if bool(jnp.any(overflow)):
         raise ValueError(f"caps: {cfg.caps} slots overflowed")
     rirs = np.asarray(rirs, np.float32)

@@ -65,22 +65,25 @@ def main(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs: must be >= 1, got {args.jobs}")
     scenes, n = _scenes(Path(args.scene), args.layouts)
-    if n > 1:
-        banks = build_banks(scenes, features, jobs=args.jobs, cache_dir=args.cache_dir,
-                            backend=args.backend, progress=not args.quiet)
-    else:
-        banks = [build_bank(s, features, jobs=args.jobs, cache_dir=args.cache_dir,
-                            backend=args.backend, progress=not args.quiet) for s in scenes]
-    total = 0
-    for i, bank in enumerate(banks):
+    if n > 1:  # many layouts: one bar, banks not held in memory (paths only)
+        import time
+
+        t = time.perf_counter()
+        paths = build_banks(scenes, features, jobs=args.jobs, cache_dir=args.cache_dir,
+                            backend=args.backend, progress=not args.quiet, keep=False)
+        total = sum(os.path.getsize(p) for p in paths)
+        print(f"{n} banks, {_mb(total)} in all, {time.perf_counter() - t:.1f} s; "
+              f"in {Path(paths[0]).parent}")
+        print(f"first: {paths[0]}")
+        print(f"last: {paths[-1]}")
+        return 0
+    for scene in scenes:
+        bank = build_bank(scene, features, jobs=args.jobs, cache_dir=args.cache_dir,
+                          backend=args.backend, progress=not args.quiet)
         size = os.path.getsize(bank.meta["path"])
-        total += size
         shapes = ", ".join(f"{k} {tuple(v.shape)} {v.dtype}" for k, v in bank.features.items())
         hit = " (cached)" if bank.meta.get("cache_hit") else ""
-        prefix = f"[{i + 1}/{n}] " if n > 1 else ""
-        print(f"{prefix}{bank.meta['scene']}: {bank.n_samples} samples, "
-              f"{len(bank.room_names)} rooms, {bank.meta['n_dropped']} dropped; {shapes}")
-        print(f"{prefix}bank: {bank.meta['path']} ({_mb(size)}){hit}")
-    if n > 1:
-        print(f"{n} banks, {_mb(total)} in all")
+        print(f"{scene.name}: {bank.n_samples} samples, {len(bank.room_names)} rooms, "
+              f"{bank.meta['n_dropped']} dropped; {shapes}")
+        print(f"bank: {bank.meta['path']} ({_mb(size)}){hit}")
     return 0

@@ -1,0 +1,119 @@
+"""The batched bank path (build_banks, JAX backend) against the per-sample build_bank."""
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from jaxssl.data import build_bank, build_banks, load_bank
+
+
+def _jax_scene(make_scene, seed):
+    # ARCTIC excerpts: one signal length, so one mixing compile (synthetic wake words vary)
+    s = make_scene(ray_tracing=True, rir_max_len_s=0.1)
+    return dataclasses.replace(s, seed=seed,
+                               acoustics=dataclasses.replace(s.acoustics, backend="jax"),
+                               speech=dataclasses.replace(s.speech, source="arctic"))
+
+
+@pytest.fixture(scope="module")
+def pair(make_scene, tmp_path_factory):
+    """Two layouts (sample seeds 0 and 1) built per sample and batched, in two caches."""
+    scenes = [_jax_scene(make_scene, seed) for seed in (0, 1)]
+    ref_root = tmp_path_factory.mktemp("per_sample")
+    new_root = tmp_path_factory.mktemp("batched")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no sample may be dropped here
+        ref = [build_bank(s, cache_dir=ref_root, progress=False) for s in scenes]
+        new = build_banks(scenes, cache_dir=new_root, progress=False, layout_batch=1)
+    return scenes, ref, new, new_root
+
+
+def test_batched_equals_per_sample_path(pair):
+    scenes, ref, new, _ = pair
+    for s, a, b in zip(scenes, ref, new, strict=True):
+        assert b.meta["pipeline"] == "batched" and not b.meta["cache_hit"]
+        assert a.meta["bank_key"] == b.meta["bank_key"]  # the same cache entry
+        assert a.meta["sample_index"] == b.meta["sample_index"] == list(range(s.n_samples))
+        for f in ("room", "spot", "keys", "positions", "travel", "mic_xyz"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+        assert a.meta["clips"] == b.meta["clips"]
+        for k in a.features:
+            assert a.features[k].dtype == b.features[k].dtype
+            assert a.features[k].shape == b.features[k].shape
+        # float32 round-off (RIRs batched differently, float32 mixing): GCC to 1e-3, the
+        # uint8 spectra off by at most a few steps in a tiny fraction of the bins (log10 of
+        # near-zero magnitudes amplifies the round-off)
+        np.testing.assert_allclose(b.feature("gcc"), a.feature("gcc"), atol=1e-3)
+        np.testing.assert_allclose(b.feature("gccfb"), a.feature("gccfb"), atol=2e-3)
+        np.testing.assert_array_equal(b.features["geometry"], a.features["geometry"])
+        d = np.abs(b.features["spectrum"].astype(int) - a.features["spectrum"].astype(int))
+        assert np.mean(d > 1) < 1e-3 and np.mean(d) < 0.01, (np.mean(d > 1), np.mean(d))
+
+
+def test_resume_and_paths(pair, tmp_path, monkeypatch):
+    import shutil
+
+    import jaxssl.data.batched as batched
+
+    scenes, _, new, _ = pair
+    # a cached layout is not rebuilt; a new one is (the cache now holds the first only)
+    shutil.copy(new[0].meta["path"], tmp_path / "x.npz")
+    (tmp_path / "banks").mkdir()
+    shutil.move(tmp_path / "x.npz", tmp_path / "banks" / f"{new[0].meta['bank_key']}.npz")
+    seen = []
+    real = batched.render_layouts
+
+    def spy(plans, **kw):
+        seen.append(len(plans))
+        return real(plans, **kw)
+
+    monkeypatch.setattr(batched, "render_layouts", spy)
+    out = build_banks(scenes, cache_dir=tmp_path, progress=False)
+    assert out[0].meta["cache_hit"] and not out[1].meta["cache_hit"] and seen == [1]
+    for a, b in zip(new, out, strict=True):
+        np.testing.assert_array_equal(a.features["gcc"], b.features["gcc"])
+    # keep=False: paths only, all hits now
+    paths = build_banks(scenes, cache_dir=tmp_path, progress=False, keep=False)
+    assert paths == [b.meta["path"] for b in out] and seen == [1]
+    assert load_bank(paths[1]).meta["bank_key"] == out[1].meta["bank_key"]
+    with pytest.raises(ValueError, match="scenes"):
+        build_banks([], cache_dir=tmp_path)
+    with pytest.raises(ValueError, match="layout_batch"):
+        build_banks(scenes, cache_dir=tmp_path, layout_batch=0)
+
+
+def test_diffuse_noise_jax_equals_numpy_reference():
+    import jax.numpy as jnp
+
+    from jaxssl import arrays
+    from jaxssl.data.batched import diffuse_noise_jax
+    from jaxssl.scene import noise
+
+    mic = arrays.uca(8, 0.05)
+    fs, n = 16000, 3001
+    a = noise.diffuse_mixing(mic, fs, 1024)
+    ref = noise.diffuse_noise(np.random.default_rng(3), mic, n, fs, mixing=a)
+    white = np.random.default_rng(3).standard_normal((8, n + 1024))
+    out = np.asarray(diffuse_noise_jax(jnp.asarray(white, jnp.float32),
+                                       jnp.asarray(a, jnp.float32), n))
+    assert out.shape == ref.shape
+    np.testing.assert_allclose(out, ref, atol=2e-5 * np.abs(ref).max())
+
+
+def test_log_spectrum_frames_equals_log_spectrum():
+    import jax.numpy as jnp
+
+    from jaxssl.data.features import log_spectrum_frames
+    from jaxssl.signal import log_spectrum
+
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((3, 8000)).astype(np.float32)
+    x[1] *= np.linspace(0, 1, 8000, dtype=np.float32) ** 4  # a wide dynamic range
+    x[2] = 0.25  # DC: all zeros by rule
+    ref = np.asarray(log_spectrum(x, fs=16000))
+    out = np.asarray(log_spectrum_frames(jnp.asarray(x), fs=16000))
+    assert out.shape == (3, 255, 255)
+    np.testing.assert_allclose(np.swapaxes(out, -1, -2), ref, atol=2e-5)
+    assert np.all(out[2] == 0)
