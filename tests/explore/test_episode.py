@@ -259,6 +259,35 @@ def test_room_mask_and_stacked_layouts(nearest_learner):
             np.testing.assert_allclose(np.asarray(tr.travel)[l, o], np.asarray(ref.travel))
 
 
+@pytest.mark.parametrize("hierarchical", [False, True])
+def test_haram_stacked_sequential_equals_single_episodes(hierarchical):
+    """HARAM's fill-bounded loops under two vmaps (layouts x ordering groups), lax.map
+    and the split over cores give exactly the single-episode results."""
+    learn = pytest.importorskip("jaxssl.learn")
+    rng = np.random.default_rng(3)
+    X = rng.integers(0, 256, (2, 12, 6)).astype(np.float32) / 255
+    rooms = np.stack([np.arange(12) % 3, np.arange(12) % 2]).astype(np.int32)
+    mask = np.array([[True, True, True], [True, True, False]])
+    travel_b = TRAVEL3.copy()
+    travel_b[3, :] = travel_b[:, 3] = 0
+    travel = np.stack([TRAVEL3, travel_b])
+    orders = np.stack([_orders(5, 12, seed=0), _orders(5, 12, seed=1)])
+    lrn = learn.haram(vigilance=0.9, capacity=12, hierarchical=hierarchical,
+                      cluster_vigilance=0.6, top_clusters=1, quantized=True)
+    key = jax.random.key(2)
+    tr = run_episodes(key, lrn, X, rooms, orders, travel, room_mask=mask, sequential=True,
+                      batch_size=2)
+    keys = jax.random.split(key, 10).reshape(2, 5)
+    one = jax.jit(lambda k, X, r, o, t, m: episode(k, lrn, X, r, o, t, room_mask=m,
+                                                    always_found=True))
+    for l in range(2):
+        for o in range(5):
+            ref = one(keys[l, o], X[l], rooms[l], orders[l, o], travel[l], mask[l])
+            np.testing.assert_array_equal(np.asarray(tr.hit_visit)[l, o],
+                                          np.asarray(ref.hit_visit))
+            np.testing.assert_array_equal(np.asarray(tr.scores)[l, o], np.asarray(ref.scores))
+
+
 def test_no_recompile_per_ordering(nearest_learner):
     X, rooms = _bank()
     orders = _orders(64, 30)
