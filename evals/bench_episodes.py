@@ -99,24 +99,28 @@ def main(argv=None):
     spec, arm, X, rooms, stream_idx, travel = thesis_inputs()
     n_rooms = travel.shape[0] - 1
     T = len(stream_idx)
+    from jaxssl._parallel import n_workers
+
     print(f"nproc {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}; X {X.shape}, "
-          f"{T} steps, {n_rooms} rooms, jax {jax.__version__}")
+          f"{T} steps, {n_rooms} rooms, jax {jax.__version__}, {n_workers()} threads; "
+          f"arm {arm.name} params {arm.param_dict}")
     orders = make_orders(stream_idx, args.orderings, spec.seed)
     key = jax.random.key(spec.seed)
     rows = []
     for name, kw in (("HARAM (hierarchical)", {}), ("flat HARAM (MLARAM rule)",
                                                      {"hierarchical": False})):
         learner = make_learner(dataclasses.replace(arm, params=arm.params + tuple(kw.items())), T)
-        t = time.perf_counter()
-        tr = run_episodes(key, learner, X, rooms, orders[:8], travel)
-        np.asarray(tr.travel)
-        t_small = time.perf_counter() - t
-        t = time.perf_counter()
-        tr = run_episodes(key, learner, X, rooms, orders, travel)
-        hv = np.asarray(tr.hit_visit)
-        dt = time.perf_counter() - t
-        rows.append((f"jaxssl run_episodes, {name}", args.orderings, dt, args.orderings / dt,
-                     f"first call (8 orderings, compile) {t_small:.1f} s"))
+        # the runner's path: groups of 16 vmapped orderings in a lax.map, split over the cores
+        times = []
+        for _ in range(2):  # first call compiles, second is warm
+            t = time.perf_counter()
+            tr = run_episodes(key, learner, X, rooms, orders, travel, sequential=True)
+            hv = np.asarray(tr.hit_visit)
+            times.append(time.perf_counter() - t)
+        rows.append((f"jaxssl run_episodes, {name}", args.orderings, times[1],
+                     args.orderings / times[1],
+                     f"first call incl. compile {times[0]:.1f} s; first-hit "
+                     f"{np.mean(hv == 1):.3f}"))
         print(rows[-1], flush=True)
         if kw:
             flat_learner, flat_hv = learner, hv
