@@ -331,15 +331,30 @@ def main(argv=None):
     print(f"AE embeddings: {stats}", flush=True)
     E_mm = minmax(E, E[train_idx].min(0), E[train_idx].max(0))
     rows.append(measure("AE16 min-max/dim (held-out)", E_mm, bank, stream_idx, orders))
-    rows.append(measure("AE16 min-max/dim + geometry", np.concatenate([E_mm, geo], 1), bank,
-                        stream_idx, orders))
-    rows.append(measure("AE16 min-max global (held-out)",
-                        minmax(E, E[train_idx].min(), E[train_idx].max()), bank, stream_idx,
+    params = runner_params(spec, bank, train_idx)
+    recon = {"runner": recon_report(params, bank, train_idx, stream_idx)}
+    # 1b. the array as one sensor: channel codes averaged, or the channel-mean spectrum encoded
+    within = float(emb[stream_idx].std(1).mean())
+    print(f"AE codes: std across the 16 mics of one sample {within:.3f} vs across samples "
+          f"{stats['std_over_stream']:.3f}", flush=True)
+    stats["std_across_mics"] = within
+    Em = emb.mean(1)
+    rows.append(measure("AE codes averaged over mics (256)",
+                        minmax(Em, Em[train_idx].min(0), Em[train_idx].max(0)), bank, stream_idx,
                         orders))
-    rows.append(measure("AE16 PCA-32 (held-out fit, min-max)", pca_fixed(E, train_idx, 32),
-                        bank, stream_idx, orders))
-    recon = {"runner": recon_report(runner_params(spec, bank, train_idx), bank, train_idx,
-                                    stream_idx)}
+    from jaxssl.nn import autoencoder as ae
+
+    mean_spec = np.round(spectra.astype(np.float32).mean(1)).astype(np.uint8)  # [n, 255, 255]
+    Ems = np.asarray(ae.encode(params, mean_spec), np.float32)
+    rows.append(measure("AE code of the mic-mean spectrum (256)",
+                        minmax(Ems, Ems[train_idx].min(0), Ems[train_idx].max(0)), bank,
+                        stream_idx, orders))
+    rows.append(measure("spectra: mic-mean, 51x51 t-f blocks",
+                        pooled_spectra(mean_spec[:, None], 5, 5), bank, stream_idx, orders))
+    Zm = spectra_pca(mean_spec[:, None], train_idx, 32)[:, 0]
+    rows.append(measure("spectra: mic-mean, PCA-32 (held-out fit, min-max)",
+                        minmax(Zm, Zm[train_idx].min(0), Zm[train_idx].max(0)), bank,
+                        stream_idx, orders))
     # 2. the spectra themselves, no AE: a linear 'auto-encoder' (PCA per channel, fitted on the
     #    held-out spectra) and block means
     pcs = spectra_pca(spectra, train_idx, 32)
@@ -354,6 +369,14 @@ def main(argv=None):
     rows.append(measure("spectra: 17x17 t-f blocks (15x15 means)", pooled_spectra(spectra, 15, 15),
                         bank, stream_idx, orders))
     rows.append(measure("spectra: mic 0 only, 51x51 t-f blocks", pooled_spectra(spectra[:, :1], 5, 5),
+                        bank, stream_idx, orders))
+    # 2b. other normalisations / fewer dimensions of the runner codes
+    rows.append(measure("AE16 min-max/dim + geometry", np.concatenate([E_mm, geo], 1), bank,
+                        stream_idx, orders))
+    rows.append(measure("AE16 min-max global (held-out)",
+                        minmax(E, E[train_idx].min(), E[train_idx].max()), bank, stream_idx,
+                        orders))
+    rows.append(measure("AE16 PCA-32 (held-out fit, min-max)", pca_fixed(E, train_idx, 32),
                         bank, stream_idx, orders))
     # 3. retrained AEs
     extra = {}
