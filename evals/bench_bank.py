@@ -9,8 +9,16 @@
    stopped and the larger orders skipped. The same source is rendered through
    ``render_polygon`` and through pyroomacoustics directly: outputs must agree bit for bit.
 3. One source per room simulation (the default) vs all sources in one room object.
+4. ``--homes N``: :func:`jaxssl.data.build_banks` (JAX backend, batched) on N random homes
+   (``scenes/random_homes.toml``, seeds ``--seed`` ..) in a fresh cache (or ``--cache-dir``;
+   ``--from-cache`` only reads the timings stored in already built banks): per layout
+   RIRs / mixing / features (wall and CPU seconds), the steady state without the first
+   batch of each wall count (which holds the compiles), the WebRTC VAD's share, and the
+   1,000-home extrapolation. ``--min-samples M`` raises samples per spot as the
+   random-homes experiment does (``jaxssl.eval.layouts.layout_scene``).
 
-Usage: ``python evals/bench_bank.py [--samples N] [--jobs 1,2] [--orders 2,3,4,5]``.
+Usage: ``python evals/bench_bank.py [--samples N] [--jobs 1,2] [--orders 2,3,4,5]``;
+``python evals/bench_bank.py --homes 8 [--features spectrum,gcc,geometry] [--min-samples 125]``.
 Results go to evals/BENCHMARKS.md, "Sample bank (bench_bank.py)".
 """
 
@@ -121,6 +129,128 @@ def sources_at_once(n: int) -> dict:
     return out
 
 
+def _home_scenes(seeds, min_samples):
+    from jaxssl.scene.random_homes import load_random_homes, random_home
+
+    settings = load_random_homes(ROOT / "scenes" / "random_homes.toml")
+    over = {"acoustics": {"backend": "jax"}}
+    if min_samples:
+        from jaxssl.eval.layouts import layout_scene
+
+        return [layout_scene(settings, s, min_samples=min_samples, overrides=over)
+                for s in seeds]
+    return [dataclasses.replace(sc, acoustics=dataclasses.replace(sc.acoustics, backend="jax"))
+            for sc in (random_home(settings, s) for s in seeds)]
+
+
+def _stored_meta(path):
+    import numpy as np
+
+    with np.load(path) as z:
+        return json.loads(str(z["meta"]))
+
+
+def vad_share(scene, n=16):
+    """Seconds per sample of the host WebRTC VAD vs the jitted mixing, one chunk of n."""
+    import jax
+    import numpy as np
+
+    from jaxssl.data import batched
+    from jaxssl.scene import noise as noise_mod
+    from jaxssl.scene.acoustics.rirs import TAG_SPEECH, rir_plan, sample_rng
+    from jaxssl.scene.sources import draw_speech
+
+    plan = rir_plan(scene)
+    keys = plan["keys"][:n]
+    taps = int(round(scene.acoustics.rir_max_len_s * scene.fs))
+    rng = np.random.default_rng(0)
+    rirs = (rng.standard_normal((n, len(plan["mic_xyz"]), taps)) *
+            np.exp(-np.arange(taps) / (0.05 * scene.fs))).astype(np.float32)
+    rirs[:, :, 40] += 1.0
+    src = np.stack([draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, scene.fs,
+                                scene_path=scene.path)[0] for k in keys])
+    mixing = noise_mod.diffuse_mixing(plan["mic_xyz"], scene.fs, 1024)
+    t = time.perf_counter()
+    w, s_ = batched.host_draws(keys, scene, len(plan["mic_xyz"]), src.shape[1] + taps - 1)
+    t_draw = time.perf_counter() - t
+    rec = jax.block_until_ready(batched.mix_batch(src, rirs, w, s_, mixing, scene)[0])  # compile
+    t = time.perf_counter()
+    rec = jax.block_until_ready(batched.mix_batch(src, rirs, w, s_, mixing, scene)[0])
+    t_mix = time.perf_counter() - t
+    ch0 = np.asarray(rec[:, 0])
+    t = time.perf_counter()
+    batched.vad_starts(ch0, scene)
+    t_vad = time.perf_counter() - t
+    return {"draws": t_draw / n, "mix": t_mix / n, "vad": t_vad / n}
+
+
+def homes(a):
+    """Section 4 (see the module docstring)."""
+    import numpy as np
+
+    from jaxssl.data import build_banks
+
+    seeds = list(range(a.seed, a.seed + a.homes))
+    t = time.perf_counter()
+    scenes = _home_scenes(seeds, a.min_samples)
+    t_scenes = time.perf_counter() - t
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        cache_dir = a.cache_dir or tmp
+        t, c = time.perf_counter(), time.process_time()
+        if a.from_cache:  # only the layouts already built (timings stored in their meta)
+            from jaxssl.data.bank import _check_features, _plan_bank
+
+            feats = _check_features(a.features)
+            plans = [_plan_bank(sc, feats, "jax", cache_dir)[3] for sc in scenes]
+            seeds = [sd for sd, p in zip(seeds, plans, strict=True) if p.exists()]
+            paths = [str(p) for p in plans if p.exists()]
+            if not paths:
+                raise SystemExit(f"--from-cache: none of the layouts is in {cache_dir}")
+        else:
+            paths = build_banks(scenes, a.features, cache_dir=cache_dir, progress=False,
+                                layout_batch=a.layout_batch, keep=False)
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        metas = [_stored_meta(p) for p in paths]
+        mib = sum(os.path.getsize(p) for p in paths) / 2**20
+        share = vad_share(scenes[0])
+    load1 = os.getloadavg()[0]
+    print(f"## build_banks, {len(seeds)} random homes (seeds {seeds[0]}..{seeds[-1]}), "
+          f"features {a.features}, layout batch {a.layout_batch}; load average "
+          f"{load0:.1f} -> {load1:.1f}")
+    print(f"scenes: {t_scenes:.1f} s; build_banks: {wall:.1f} s wall, {cpu:.1f} CPU s "
+          f"(this process); banks {mib:.0f} MiB"
+          + ("" if not a.from_cache else " (timings read from the cached banks)"))
+    print("| seed | walls | samples | RIRs s | mixing s | features s | CPU s RIRs / mixing / "
+          "features | first batch of its wall count |")
+    print("|---|---|---|---|---|---|---|---|")
+    rows = []
+    for sd, m in zip(seeds, metas, strict=True):
+        tm, cp = m["timings"], m["cpu_seconds"]
+        n = len(m["sample_index"]) + m["n_dropped"]
+        rows.append((n, tm, cp, m.get("batch_first", False)))
+        print(f"| {sd} | {m.get('n_walls', '')} | {n} | {tm['rirs']:.1f} | {tm['mixing']:.1f} | "
+              f"{tm['features']:.1f} | {cp['rirs']:.1f} / {cp['mixing']:.1f} / "
+              f"{cp['features']:.1f} | {m.get('batch_first', '')} |")
+    steady = [r for r in rows if not r[3]] or rows
+    n_s = sum(r[0] for r in steady)
+    per = {k: sum(r[1][k] for r in steady) / n_s for k in ("rirs", "mixing", "features")}
+    per_cpu = {k: sum(r[2][k] for r in steady) / n_s for k in ("rirs", "mixing", "features")}
+    mean_n = float(np.mean([r[0] for r in rows]))
+    print()
+    print(f"steady state ({len(steady)} layouts, {n_s} samples), seconds per sample: wall "
+          + " / ".join(f"{k} {v * 1e3:.1f} ms" for k, v in per.items())
+          + "; CPU " + " / ".join(f"{k} {v * 1e3:.1f} ms" for k, v in per_cpu.items()))
+    tot = sum(per.values()) * mean_n
+    print(f"per layout ({mean_n:.0f} samples): {tot:.1f} s wall -> 1,000 homes "
+          f"{tot * 1000 / 60:.0f} min (+ ~5 compiles); CPU {sum(per_cpu.values()) * mean_n:.1f} s "
+          f"-> {sum(per_cpu.values()) * mean_n * 1000 / 60 / (os.cpu_count() or 1):.0f} min "
+          f"on {os.cpu_count()} idle cores")
+    print(f"mixing split (one chunk of 16, seconds per sample): host NumPy draws "
+          f"{share['draws'] * 1e3:.1f} ms, jitted mixing {share['mix'] * 1e3:.1f} ms, "
+          f"WebRTC VAD (mic 0) {share['vad'] * 1e3:.2f} ms")
+
+
 def _sub(args, limit):
     cmd = [sys.executable, __file__, *args]
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
@@ -140,6 +270,14 @@ def main():
     ap.add_argument("--orders", default="2,3,4,5")
     ap.add_argument("--limit", type=float, default=120.0, help="seconds per source config")
     ap.add_argument("--skip-bank", action="store_true")
+    ap.add_argument("--homes", type=int, default=0, help="section 4 only: N random homes")
+    ap.add_argument("--seed", type=int, default=0, help="first random-home seed")
+    ap.add_argument("--features", default="spectrum,gcc,gccfb,geometry")
+    ap.add_argument("--min-samples", type=int, default=0)
+    ap.add_argument("--layout-batch", type=int, default=4)
+    ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--from-cache", action="store_true",
+                    help="with --homes and --cache-dir: only summarise banks already built")
     ap.add_argument("--_one", nargs=2, help=argparse.SUPPRESS)
     ap.add_argument("--_src", nargs=2, help=argparse.SUPPRESS)
     ap.add_argument("--_once", type=int, help=argparse.SUPPRESS)
@@ -152,6 +290,9 @@ def main():
         return
     if a._once:
         print(json.dumps(sources_at_once(a._once)))
+        return
+    if a.homes:
+        homes(a)
         return
 
     import pyroomacoustics as pra

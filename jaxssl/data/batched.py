@@ -164,44 +164,70 @@ def diffuse_noise_jax(white, mixing, n_samples: int):
     """:func:`jaxssl.scene.noise.diffuse_noise` of given white noise (jittable, float32).
 
     Args:
-      white: ``[M, n_samples + nfft]`` the white draws (``rng.standard_normal``).
+      white: ``[..., M, n_samples + nfft]`` the white draws (``rng.standard_normal``);
+        leading axes are samples (one matrix product per bin for all of them).
       mixing: ``[nfft//2 + 1, M, M]`` :func:`jaxssl.scene.noise.diffuse_mixing`.
       n_samples: output length (static).
 
     Returns:
-      ``[M, n_samples]`` unit power per mic: scipy ``stft`` (Hann, 50 % overlap,
-      ``boundary='even'``, padded) → per-bin mixing → ``istft`` (``boundary=True``) →
-      samples ``nfft//2 .. nfft//2 + n_samples``, as the NumPy reference does.
+      ``[..., M, n_samples]`` unit power per mic and sample: scipy ``stft`` (Hann, 50 %
+      overlap, ``boundary='even'``, padded) → per-bin mixing → ``istft``
+      (``boundary=True``) → samples ``nfft//2 .. nfft//2 + n_samples``, as the NumPy
+      reference does.
     """
+    import jax
     import jax.numpy as jnp
 
+    lead = white.shape[:-2]
+    m = white.shape[-2]
+    white = white.reshape((-1,) + white.shape[-2:])  # [C, M, L]
+    c = white.shape[0]
     nfft = 2 * (mixing.shape[0] - 1)
     hop = nfft // 2
     dt = white.dtype
     win = jnp.asarray(_periodic_hann(nfft), dt)
-    x = jnp.pad(white, ((0, 0), (hop, hop)), mode="reflect")  # scipy's even_ext
+    x = jnp.pad(white, ((0, 0), (0, 0), (hop, hop)), mode="reflect")  # scipy's even_ext
     n_ext = x.shape[-1]
     nadd = (-(n_ext - nfft) % hop) % nfft
-    x = jnp.pad(x, ((0, 0), (0, nadd)))
+    x = jnp.pad(x, ((0, 0), (0, 0), (0, nadd)))
     n_seg = (x.shape[-1] - nfft) // hop + 1
-    halves = x.reshape(x.shape[0], -1, hop)  # [M, n_seg + 1, hop]
-    frames = jnp.concatenate([halves[:, :-1], halves[:, 1:]], axis=-1) * win  # [M, n_seg, nfft]
-    z = jnp.fft.rfft(frames, axis=-1)  # [M, n_seg, F] (scipy's 1/sum(win) cancels below)
-    a = jnp.asarray(mixing, dt)
-    z = jnp.einsum("fij,jtf->itf", a, z.real) + 1j * jnp.einsum("fij,jtf->itf", a, z.imag)
-    y = jnp.fft.irfft(z, n=nfft, axis=-1) * win  # [M, n_seg, nfft]
+    halves = x.reshape(c, m, -1, hop)  # [C, M, n_seg + 1, hop]
+    frames = jnp.concatenate([halves[:, :, :-1], halves[:, :, 1:]], axis=-1) * win
+    z = jnp.fft.rfft(frames, axis=-1)  # [C, M, T, F] (scipy's 1/sum(win) cancels below)
+    f = z.shape[-1]
+    # per bin one real [M, M] @ [M, C * 2T] product (real and imaginary parts side by side)
+    zz = jnp.transpose(jnp.concatenate([z.real, z.imag], axis=2), (3, 1, 0, 2))
+    yy = jnp.matmul(jnp.asarray(mixing, dt), zz.reshape(f, m, -1)).reshape(f, m, c, 2 * n_seg)
+    yy = jnp.transpose(yy, (2, 1, 3, 0))  # [C, M, 2T, F]
+    z = jax.lax.complex(yy[:, :, :n_seg], yy[:, :, n_seg:])
+    y = jnp.fft.irfft(z, n=nfft, axis=-1) * win  # [C, M, T, nfft]
     # overlap-add of 50 %-overlapping frames: first halves + previous frames' second halves
     first, second = y[..., :hop], y[..., hop:]
-    zero = jnp.zeros_like(first[:, :1])
-    ola = (jnp.concatenate([first, zero], 1) + jnp.concatenate([zero, second], 1))
-    ola = ola.reshape(ola.shape[0], -1)  # [M, (n_seg + 1) hop]
+    zero = jnp.zeros_like(first[:, :, :1])
+    ola = jnp.concatenate([first, zero], 2) + jnp.concatenate([zero, second], 2)
+    ola = ola.reshape(c, m, -1)  # [C, M, (T + 1) hop]
     w2 = win**2
     norm = jnp.zeros(((n_seg + 1) * hop,), dt)
     norm = norm.reshape(n_seg + 1, hop).at[:-1].add(w2[:hop]).at[1:].add(w2[hop:]).reshape(-1)
     out = ola / jnp.where(norm > 1e-10, norm, 1.0)
-    out = out[:, hop:][:, hop : hop + n_samples]  # istft's boundary cut, then the reference's
-    p = jnp.mean(out**2)
-    return jnp.where(p > 0, out / jnp.sqrt(jnp.where(p > 0, p, 1.0)), out)
+    out = out[..., 2 * hop : 2 * hop + n_samples]  # istft's boundary cut, then the reference's
+    p = jnp.mean(out**2, axis=(-2, -1), keepdims=True)
+    out = jnp.where(p > 0, out / jnp.sqrt(jnp.where(p > 0, p, 1.0)), out)
+    return out.reshape(lead + (m, n_samples))
+
+
+def _fast_len(n: int) -> int:
+    """Smallest ``2^a 3^b 5^c >= n`` (an FFT size without large prime factors)."""
+    best = 2 ** math.ceil(math.log2(n))
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            q = p35 * 2 ** max(0, math.ceil(math.log2(n / p35)))
+            best = min(best, q)
+            p35 *= 3
+        p5 *= 5
+    return best
 
 
 @functools.lru_cache(maxsize=16)
@@ -211,23 +237,26 @@ def _mix_fn(n_src: int, n_taps: int, seg_n: int, onset: int, diffuse: bool, sens
     import jax.numpy as jnp
 
     n_rev = n_src + n_taps - 1
-    n_fft = 2 ** math.ceil(math.log2(n_rev))
+    n_fft = _fast_len(n_rev)
 
-    def one(src, rir, white, sens, snr_gain, sensor_gain, mixing):
+    def rev_one(src, rir):
         s = jnp.fft.rfft(src, n=n_fft)
         h = jnp.fft.rfft(rir, n=n_fft, axis=-1)
         rev = jnp.fft.irfft(s[None] * h, n=n_fft, axis=-1)[:, :n_rev]
-        p_speech = jnp.mean(rev[:, onset : onset + seg_n] ** 2)
-        rec = rev
-        if diffuse:
-            rec = rec + diffuse_noise_jax(white, mixing, n_rev) * jnp.sqrt(p_speech * snr_gain)
-        if sensor:
-            rec = rec + sens * jnp.sqrt(p_speech * sensor_gain)
-        peak = jnp.max(jnp.abs(rec))
-        gain = jnp.where(peak > 0, agc_peak / jnp.where(peak > 0, peak, 1.0), 1.0)
-        return rec * gain, p_speech, gain
+        return rev, jnp.mean(rev[:, onset : onset + seg_n] ** 2)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, None, None, None)))
+    def chunk(src, rir, white, sens, snr_gain, sensor_gain, mixing):
+        rec, p_speech = jax.vmap(rev_one)(src, rir)  # [C, M, T], [C]
+        p = p_speech[:, None, None]
+        if diffuse:
+            rec = rec + diffuse_noise_jax(white, mixing, n_rev) * jnp.sqrt(p * snr_gain)
+        if sensor:
+            rec = rec + sens * jnp.sqrt(p * sensor_gain)
+        peak = jnp.max(jnp.abs(rec), axis=(-2, -1))
+        gain = jnp.where(peak > 0, agc_peak / jnp.where(peak > 0, peak, 1.0), 1.0)
+        return rec * gain[:, None, None], p_speech, gain
+
+    return jax.jit(chunk)
 
 
 @functools.lru_cache(maxsize=16)
@@ -449,6 +478,7 @@ def build_batched(todo, features, layout_batch):
                                         "features": float(t3[1] - t2[1])},
                         "rir_render_seconds": float(t_rir[0]), "n_rirs_rendered": len(h),
                         "n_taps": int(h.shape[-1]), "layout_batch": len(part),
+                        "n_walls": int(len(rplan["geom"][0])), "batch_first": b == 0,
                     }
                     bank = bank_mod._assemble(scene, features, rplan, params, key, feats, kept,
                                               dropped, clips, extra)
