@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import functools
 import multiprocessing as mp
 import os
 import time
@@ -61,8 +62,16 @@ def sample_keys(seed: int, n: int) -> np.ndarray:
     import jax
 
     base = jax.random.PRNGKey(int(seed))
-    keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(np.arange(n, dtype=np.uint32))
-    return np.asarray(keys, dtype=np.uint32)
+    return np.asarray(_fold_in_many()(base, np.arange(n, dtype=np.uint32)), dtype=np.uint32)
+
+
+@functools.lru_cache(maxsize=1)
+def _fold_in_many():
+    """Jitted ``vmap(fold_in)`` (integer ops: the same keys as the eager call, without its
+    per-call tracing; one compile per key count)."""
+    import jax
+
+    return jax.jit(jax.vmap(jax.random.fold_in, in_axes=(None, 0)))
 
 
 def sample_rng(key, tag: int) -> np.random.Generator:
