@@ -1,0 +1,93 @@
+"""Issue 8 downstream check: first-hit curves of the same experiment with two acoustic backends.
+
+Reads two run folders of twin specs that differ only in the acoustic backend (e.g.
+`jaxssl run evals/downstream_pra.toml` and `jaxssl run evals/downstream_jax.toml`) and, per arm
+in both, draws the cumulative first-hit rate (CIESSL-py definition) of each with its 95 %
+percentile-bootstrap band over orderings. It writes a markdown table with, per arm, the hit rates
+at 20 / 120 samples of each run, the largest |difference| of the curves, and the fraction of
+steps at which each run's mean lies inside the other run's 95 % band (the issue's criterion:
+"the difference stays inside the 95 % bands").
+
+Usage: python paper_figures/fig_backends_downstream.py RUN_A RUN_B [--out DIR]
+       (default DIR = RUN_B/figures; files fig_backends_downstream.png, backends_downstream.md)
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from jaxssl.eval import plots
+
+
+def compare(run_a, run_b, metric="first_hit_cum"):
+    """Per common arm: ``{'a': cols, 'b': cols, 'max_abs_diff', 'a_in_b', 'b_in_a'}``."""
+    out = {}
+    for arm in run_a["steps"]:
+        if arm not in run_b["steps"]:
+            continue
+        a, b = run_a["steps"][arm][metric], run_b["steps"][arm][metric]
+        n = min(len(a["step"]), len(b["step"]))
+        am, bm = a["mean"][:n], b["mean"][:n]
+        a_in_b = (am >= b["boot_low"][:n] - 1e-9) & (am <= b["boot_high"][:n] + 1e-9)
+        b_in_a = (bm >= a["boot_low"][:n] - 1e-9) & (bm <= a["boot_high"][:n] + 1e-9)
+        out[arm] = {"a": a, "b": b, "n": n, "max_abs_diff": float(np.max(np.abs(am - bm))),
+                    "a_in_b": float(a_in_b.mean()), "b_in_a": float(b_in_a.mean())}
+    return out
+
+
+def _at(c, t, n):
+    k = min(t, n) - 1
+    return f"{c['mean'][k]:.1%} [{c['boot_low'][k]:.0%}, {c['boot_high'][k]:.0%}]"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run_a")
+    p.add_argument("run_b")
+    p.add_argument("--out", default=None)
+    args = p.parse_args(argv)
+    ra, rb = plots.load_run(args.run_a), plots.load_run(args.run_b)
+    la = ra["summary"]["scene_spec"].get("acoustics", {}).get("backend", args.run_a)
+    lb = rb["summary"]["scene_spec"].get("acoustics", {}).get("backend", args.run_b)
+    out = Path(args.out) if args.out else Path(args.run_b) / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["| arm | metric | " + f"{la} @ 20 | {lb} @ 20 | {la} @ 120 | {lb} @ 120 | "
+             "max abs diff | steps with " + f"{la} mean in {lb} band | steps with {lb} mean "
+             f"in {la} band |", "|---|---|---|---|---|---|---|---|---|"]
+    plt = plots._plt()
+    for metric in ("first_hit_cum", "first_hit"):
+        res = compare(ra, rb, metric)
+        if metric == "first_hit_cum":
+            fig, axes = plt.subplots(1, len(res), figsize=(4.4 * len(res), 3.6), squeeze=False)
+            for ax, (arm, r) in zip(axes[0], res.items(), strict=True):
+                plots._band(ax, r["a"], la)
+                plots._band(ax, r["b"], lb)
+                ax.set_title(arm, fontsize=10)
+                ax.set_ylim(0, 1)
+                ax.set_xlabel("number of samples")
+            axes[0][0].set_ylabel(f"first-hit rate\n({plots.CUM_LABEL})", fontsize=9)
+            axes[0][-1].legend(fontsize=8, loc="lower right")
+            fig.suptitle(f"Same experiment, acoustic backend {la} vs {lb} (95 % bootstrap bands "
+                         "over orderings)", fontsize=10)
+            fig_path = plots._save(fig, out / "fig_backends_downstream.png")
+        for arm, r in res.items():
+            n = r["n"]
+            lines.append(f"| {arm} | {metric} | {_at(r['a'], 20, n)} | {_at(r['b'], 20, n)} | "
+                         f"{_at(r['a'], 120, n)} | {_at(r['b'], 120, n)} | "
+                         f"{r['max_abs_diff']:.3f} | "
+                         f"{r['a_in_b']:.0%} | {r['b_in_a']:.0%} |")
+    sa, sb = ra["summary"], rb["summary"]
+    lines.append(f"\n{sa['orderings']} / {sb['orderings']} orderings; samples in the banks: "
+                 f"{sa['n_samples']} / {sb['n_samples']}; streams identical: "
+                 f"{sa['stream_idx'] == sb['stream_idx']}. first_hit_cum = cumulative "
+                 "(CIESSL-py), first_hit = per step.\n")
+    md = out / "backends_downstream.md"
+    md.write_text("\n".join(lines) + "\n")
+    print(fig_path)
+    print(md)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
