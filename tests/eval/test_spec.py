@@ -136,3 +136,14 @@ def test_scene_spec_rejects_layout_only_keys():
         with pytest.raises(SpecError) as e:
             spec_from_dict(d, path="x.toml", base_dir=ROOT)
         assert msg in str(e.value)
+
+
+def test_downstream_specs_differ_only_in_backend():
+    pra, jx = (load_spec(ROOT / "evals" / f"downstream_{n}.toml") for n in ("pra", "jax"))
+    assert pra.scene_overrides == {"acoustics": {"backend": "pyroomacoustics"}}
+    assert jx.scene_overrides == {"acoustics": {"backend": "jax"}}
+    assert pra.arms == jx.arms and pra.scene == jx.scene
+    keep = ("name", "scene_overrides", "out", "description", "config")
+    a, b = pra.resolved(), jx.resolved()
+    assert {k: v for k, v in a.items() if k not in keep + ("spec_file",)} == \
+        {k: v for k, v in b.items() if k not in keep + ("spec_file",)}
