@@ -14,7 +14,8 @@ Fidelity: ``--fidelity-layouts`` homes, up to two spots each (the first in
 line of sight of the array, the first occluded), mic 0 of the array: T30 per
 octave band 500 Hz - 4 kHz (Schroeder, -5 ... -35 dB), DRR (+-2.5 ms around
 the geometric direct delay; line-of-sight pairs only, an occluded pair has
-no direct sound in either backend) and total energy of both backends.
+no direct sound in either backend) and total energy of both backends, with the JAX
+tail as one volume and as coupled rooms (``jax_rooms``).
 """
 
 from __future__ import annotations
@@ -104,13 +105,11 @@ def bench_speed(settings, seed, n_layouts, n_pra):
     lays = [jb.prepare_layout(*h[1][:2], *h[1][2:], fs=fs, air_absorption=acs.air_absorption,
                               n_walls=n_w) for h in homes]
     stacked = jb.stack_layouts(lays)
-    arr = jax.tree_util.tree_map(jnp.asarray, stacked)
-    arr = arr._replace(walls=arr.walls._replace(mask=jnp.asarray(stacked.walls.mask)))
+    arr = jb.as_arrays(stacked)
     mics = jnp.asarray(np.stack([h[2] for h in homes]))
     srcs = jnp.asarray(np.stack([h[3] for h in homes]))
     t = time.perf_counter()
-    src_caps = jb.suggest_src_caps(arr, srcs, n_walls=n_w, order=acs.ism_order)
-    caps = jb.suggest_caps(arr, mics, srcs, n_walls=n_w, order=acs.ism_order, src_caps=src_caps)
+    src_caps, caps = jb.default_caps(n_w, acs.ism_order)
     t_caps = time.perf_counter() - t
     cfg = jb.make_config(fs=fs, order=acs.ism_order, n_walls=n_w,
                          n_bands=lays[0].wall_alpha.shape[1],
@@ -126,8 +125,8 @@ def bench_speed(settings, seed, n_layouts, n_pra):
     t_b = time.perf_counter() - t
     n_rirs = n_layouts * 13 * len(mic)
     rate = n_rirs / t_b
-    print(f"jax vmapped over {n_layouts} homes (padded to {n_w} walls, source sets {src_caps},"
-          f" caps {caps}; sizing pass incl. compile {t_caps:.1f} s): compile+run {t_c:.1f} s, "
+    print(f"jax vmapped over {n_layouts} homes (padded to {n_w} walls, beam slots {src_caps},"
+          f" array slots {caps}, default sizes {t_caps:.1f} s): compile+run {t_c:.1f} s, "
           f"run {t_b:.2f} s -> {rate:.0f} RIRs/s, {rate / (len(mic) / t_pra):.0f}x "
           f"pyroomacoustics; overflow {bool(res[2].any())}")
     print(f"  1,000 homes x 13 spots x 16 mics (RIRs only): {1000 * 13 * 16 / rate / 60:.1f} min "
@@ -136,10 +135,13 @@ def bench_speed(settings, seed, n_layouts, n_pra):
 
 
 def fidelity(settings, n_layouts, first_seed=100):
-    """T30 / DRR / level of both backends on ``n_layouts`` homes (mic 0, up to 2 spots each)."""
+    """T30 / DRR / level of both backends on ``n_layouts`` homes (mic 0, up to 2 spots each);
+    the JAX tail as one volume ('single') and as coupled rooms ('coupled')."""
     import shapely
 
-    rows = []
+    from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
+
+    rows = {"single": [], "coupled": []}
     for seed in range(first_seed, first_seed + n_layouts):
         sc, geom, mic, src = home(settings, seed)
         corners, height, walls, floor, ceil = geom
@@ -151,39 +153,54 @@ def fidelity(settings, n_layouts, first_seed=100):
         pick = [i for i in (np.flatnonzero(los)[:1].tolist() + np.flatnonzero(~los)[:1].tolist())]
         ref = render_polygon(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
                              settings=acs)
-        est = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
-                        settings=acs)
-        for j, i in enumerate(pick):
-            d = float(np.linalg.norm(src[i] - m0[0]))
-            br, be = _bands(ref[j, 0], sc.fs), _bands(est[j, 0], sc.fs)
-            tr = np.array([t30_np(br[b], sc.fs) for b in BANDS])
-            te = np.array([t30_np(be[b], sc.fs) for b in BANDS])
-            lvl = 10 * np.log10(np.sum(est[j, 0] ** 2) / np.sum(ref[j, 0] ** 2))
-            rows.append(dict(seed=seed, spot=i, los=bool(los[i]), t30_pra=tr, t30_jax=te,
-                             drr_pra=drr_db(ref[j, 0], d, sc.fs),
-                             drr_jax=drr_db(est[j, 0], d, sc.fs), level_db=lvl))
+        for name, rooms in (("single", None), ("coupled", rooms_of_scene(sc))):
+            est = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
+                            settings=acs, rooms=rooms)
+            for j, i in enumerate(pick):
+                d = float(np.linalg.norm(src[i] - m0[0]))
+                br, be = _bands(ref[j, 0], sc.fs), _bands(est[j, 0], sc.fs)
+                tr = np.array([t30_np(br[b], sc.fs) for b in BANDS])
+                te = np.array([t30_np(be[b], sc.fs) for b in BANDS])
+                lvl = 10 * np.log10(np.sum(est[j, 0] ** 2) / np.sum(ref[j, 0] ** 2))
+                rows[name].append(dict(seed=seed, spot=i, los=bool(los[i]), t30_pra=tr,
+                                       t30_jax=te, drr_pra=drr_db(ref[j, 0], d, sc.fs),
+                                       drr_jax=drr_db(est[j, 0], d, sc.fs), level_db=lvl))
+        print(f"  home {seed}: done ({len(rows['single'])} RIRs)", flush=True)
+    for name, rr in rows.items():
+        _report(name, rr, n_layouts, acs)
+    return rows
+
+
+def _report(name, rows, n_layouts, acs):
     t30_err = np.array([(r["t30_jax"] - r["t30_pra"]) / r["t30_pra"] for r in rows])
     los_rows = [r for r in rows if r["los"]]
     drr_err = np.array([r["drr_jax"] - r["drr_pra"] for r in los_rows])
     n_occ = len(rows) - len(los_rows)
-    print(f"fidelity over {n_layouts} homes ({len(rows)} RIRs: {len(los_rows)} line-of-sight, "
-          f"{n_occ} occluded), mic 0, order {acs.ism_order}, {acs.rir_max_len_s} s:")
+    print(f"fidelity, tail '{name}', over {n_layouts} homes ({len(rows)} RIRs: {len(los_rows)} "
+          f"line-of-sight, {n_occ} occluded), mic 0, order {acs.ism_order}, "
+          f"{acs.rir_max_len_s} s:")
     for i, b in enumerate(("500", "1k", "2k", "4k")):
         e = t30_err[:, i][np.isfinite(t30_err[:, i])]
         print(f"  T30 {b:>3} Hz: rel. error median {np.median(e):+.1%}, |err| median "
               f"{np.median(np.abs(e)):.1%}, p90 {np.quantile(np.abs(e), 0.9):.1%}, "
               f"within 15%: {np.mean(np.abs(e) <= 0.15):.0%} (n={e.size})")
+    for label, sel in (("line of sight", [r for r in rows if r["los"]]),
+                       ("occluded", [r for r in rows if not r["los"]])):
+        if sel:
+            e = np.array([(r["t30_jax"] - r["t30_pra"]) / r["t30_pra"] for r in sel]).ravel()
+            e = e[np.isfinite(e)]
+            print(f"  T30 all bands, {label}: median {np.median(e):+.1%}, within 15%: "
+                  f"{np.mean(np.abs(e) <= 0.15):.0%} (n={e.size})")
     if len(drr_err):
         print(f"  DRR (line of sight): error median {np.median(drr_err):+.1f} dB, |err| median "
               f"{np.median(np.abs(drr_err)):.1f} dB, p90 {np.quantile(np.abs(drr_err), 0.9):.1f}"
               f" dB, within 2 dB: {np.mean(np.abs(drr_err) <= 2):.0%} (n={drr_err.size})")
-    for name, sel in (("line of sight", [r for r in rows if r["los"]]),
-                      ("occluded", [r for r in rows if not r["los"]])):
+    for label, sel in (("line of sight", [r for r in rows if r["los"]]),
+                       ("occluded", [r for r in rows if not r["los"]])):
         if sel:
             lv = np.array([r["level_db"] for r in sel])
-            print(f"  total energy jax/pra ({name}): median {np.median(lv):+.1f} dB, "
+            print(f"  total energy jax/pra ({label}): median {np.median(lv):+.1f} dB, "
                   f"|.| p90 {np.quantile(np.abs(lv), 0.9):.1f} dB")
-    return rows
 
 
 def main(argv=None):

@@ -32,8 +32,11 @@ __all__ = [
 
 
 def _dispatch_jax(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz,
-                  src_xyz, *, fs, settings):
-    """Call ``jax_backend.render`` with ``render_polygon``'s arguments (clear error if absent)."""
+                  src_xyz, *, fs, settings, **kwargs):
+    """Call ``jax_backend.render`` with ``render_polygon``'s arguments (clear error if absent).
+
+    ``kwargs`` go to ``render`` (e.g. ``rooms=jax_rooms.rooms_of_scene(scene)`` for the
+    coupled-room tail)."""
     try:
         from jaxssl.scene.acoustics import jax_backend
     except ImportError as e:
@@ -48,5 +51,5 @@ def _dispatch_jax(corners, height, wall_materials, floor_material, ceiling_mater
     import numpy as np
 
     out = jax_backend.render(corners, height, wall_materials, floor_material, ceiling_material,
-                             mic_xyz, src_xyz, fs=fs, settings=settings)
+                             mic_xyz, src_xyz, fs=fs, settings=settings, **kwargs)
     return np.asarray(out, dtype=np.float32)

@@ -56,7 +56,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_finite, check_positive
-from jaxssl.scene.acoustics import jax_ism, jax_paths, jax_synth
+from jaxssl.scene.acoustics import jax_ism, jax_paths, jax_rooms, jax_synth
 
 __all__ = [
     "Layout",
@@ -65,13 +65,20 @@ __all__ = [
     "prepare_layout",
     "stack_layouts",
     "render_layout",
+    "as_arrays",
+    "default_caps",
     "visible_images",
     "suggest_caps",
     "suggest_src_caps",
     "render",
     "t30",
     "C_SOUND",
+    "VERSION",
 ]
+
+#: Version of this backend's output (part of RIR / bank cache keys): bump when RIRs change.
+#: 2: beam tracing + overlap-add tail; coupled-room tail with ``rooms``.
+VERSION = "jax-2"
 
 #: Speed of sound (m/s), pyroomacoustics' default.
 C_SOUND = 343.0
@@ -88,6 +95,8 @@ class Layout(NamedTuple):
       floor_alpha, ceil_alpha, floor_scatter, ceil_scatter: ``[B]``.
       air: ``[B]`` air energy absorption (1/m), zeros when disabled.
       area: floor area (m^2); perimeter: total wall length (m).
+      rooms: optional :class:`jax_rooms.Rooms`: the tail then follows the coupled-room
+        model (source room -> array room through the doors) instead of one volume.
     """
 
     walls: jax_ism.Walls
@@ -101,6 +110,7 @@ class Layout(NamedTuple):
     air: jax.Array
     area: jax.Array
     perimeter: jax.Array
+    rooms: jax_rooms.Rooms | None = None
 
 
 class RenderConfig(NamedTuple):
@@ -224,7 +234,7 @@ def _ccw(corners):
 
 
 def prepare_layout(corners, height, wall_materials, floor_material, ceiling_material, *, fs,
-                   air_absorption=True, n_walls=None, n_bands=None) -> Layout:
+                   air_absorption=True, n_walls=None, n_bands=None, rooms=None) -> Layout:
     """A :class:`Layout` (NumPy arrays) from ``render``'s plan arguments.
 
     Args:
@@ -238,6 +248,8 @@ def prepare_layout(corners, height, wall_materials, floor_material, ceiling_mate
       n_walls: pad to this many walls (default ``k``).
       n_bands: force the band count (``1`` only allowed for flat materials
         without air absorption; default: 1 if so, else all octave bands).
+      rooms: optional :class:`jax_rooms.Rooms` (``wall_room`` labels the edges of
+        ``corners`` as given) for the coupled-room tail.
     """
     corners = check_array("corners", corners, ndim=2, shape=(None, 2), dtype_kind="fiu")
     check_finite("corners", corners)
@@ -262,8 +274,27 @@ def prepare_layout(corners, height, wall_materials, floor_material, ceiling_mate
     wa = np.concatenate([wa, np.zeros((pad, wa.shape[1]))])
     ws = np.concatenate([ws, np.zeros((pad, ws.shape[1]))])
     perim = float(np.sum(np.linalg.norm(np.roll(c, -1, 0) - c, axis=1)))
+    if rooms is not None:
+        wr = np.asarray(rooms.wall_room)[:k]
+        if len(wr) != k:
+            raise ValueError(f"rooms: wall_room has {len(wr)} labels for {k} walls")
+        if not np.array_equal(c, corners):  # reversed: edge i is the input's edge k - 2 - i
+            wr = wr[(k - 2 - np.arange(k)) % k]
+        rooms = rooms._replace(wall_room=np.concatenate([wr, np.full(pad, -1, np.int32)]))
     return Layout(walls, np.float64(height), wa, ws, fa, ca, fsc, csc, air, np.float64(area),
-                  np.float64(perim))
+                  np.float64(perim), rooms)
+
+
+def as_arrays(layout: Layout) -> Layout:
+    """A (stacked) :class:`Layout` of NumPy arrays as JAX arrays: floats in the default
+    float dtype, integer and boolean fields (masks, room labels) kept."""
+    dtype = jnp.zeros(()).dtype
+
+    def conv(x):
+        x = np.asarray(x)
+        return jnp.asarray(x, dtype) if x.dtype.kind == "f" else jnp.asarray(x)
+
+    return jax.tree_util.tree_map(conv, layout)
 
 
 def stack_layouts(layouts) -> Layout:
@@ -492,11 +523,26 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
     t_axis = (jnp.arange(cfg.n_taps) - _DELAY) / cfg.fs
     if cfg.tail:
         volume, surface, delta = _room_stats(layout, cfg)
-        env = jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta, cfg.order,
-                                      cfg.c, _DELAY)
+        coupled = layout.rooms is not None
+        if coupled:
+            rp = jax_rooms.room_params(layout.rooms, layout.walls, layout.height,
+                                       layout.wall_alpha, layout.floor_alpha, layout.ceil_alpha,
+                                       layout.air, c=cfg.c, model=cfg.decay)
+            rates, phi = jax_rooms.coupled_modes(*rp, cfg.c)
+            rcv_room = jax_rooms.room_of(jnp.mean(mic_xyz[:, :2], axis=0), layout.rooms)
+
+        def envelope(s):
+            density = None
+            if coupled:
+                src_room = jax_rooms.room_of(s[:2], layout.rooms)
+                rr = jnp.where(rcv_room >= 0, rcv_room, jnp.maximum(src_room, 0))
+                sr = jnp.where(src_room >= 0, src_room, rr)
+                density = jax_rooms.coupled_response(rates, phi, sr, rr, t_axis)
+            return jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
+                                           cfg.order, cfg.c, _DELAY, density)
+
         if cfg.tail_frame > 0:
             mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, cfg.tail_frame, cfg.c)
-            amp_t, spec = jax_synth.ola_envelope(env, cfg.fs, cfg.tail_frame, _DELAY)
         else:
             mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, n_fft, cfg.c)
     if cfg.tail or cfg.diffraction:
@@ -522,6 +568,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         trains, t_max, overflow, onset = jax.vmap(lambda m: one_pair(m, s, sset))(mic_xyz)
         # no late sound before the shortest path around the walls can arrive
         gate = (t_axis[None, :] >= onset[:, None]).astype(dtype)  # [M, T]
+        if cfg.tail:
+            env = envelope(s)
         if cfg.tail and cfg.tail_frame == 0:  # reference: per-band noise, full-length filter
             noise = jax_synth.coherent_noise(skey, mix, cfg.n_taps, n_fft, dtype)  # [M, T]
             trains = jnp.pad(trains, ((0, 0), (0, cfg.n_taps - n_early), (0, 0)))
@@ -530,6 +578,7 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         early = jax_synth.band_filter(trains, cfg.fs, n_fft_e)
         rir = jnp.pad(early, ((0, 0), (0, cfg.n_taps - n_early)))
         if cfg.tail:
+            amp_t, spec = jax_synth.ola_envelope(env, cfg.fs, cfg.tail_frame, _DELAY)
             noise = jax_synth.ola_noise(skey, mix, spec, cfg.n_taps, dtype)  # [M, T]
             rir = rir + noise * gate * amp_t[None]
         return rir, t_max, overflow
@@ -570,7 +619,7 @@ def _setting_opt(settings, name, default):
 
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
-           diffraction=None, decay="fitzroy", prune=True):
+           diffraction=None, decay="fitzroy", prune=True, rooms=None):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -596,6 +645,9 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       decay: tail decay model, ``'fitzroy'`` (default) or ``'eyring'``.
       prune: run the receiver-independent beam test per source first
         (exact: it only drops candidates no receiver can see; much faster).
+      rooms: optional :class:`jax_rooms.Rooms` of the plan (e.g.
+        :func:`jax_rooms.rooms_of_scene`): the tail follows the coupled-room model
+        (source room to array room through the doors) instead of one volume.
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -620,7 +672,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     if max_taps <= _DELAY + 1:
         raise ValueError(f"settings.rir_max_len_s: too short for fs={fs}")
     layout = prepare_layout(corners, height, wall_materials, floor_material, ceiling_material,
-                            fs=fs, air_absorption=air)
+                            fs=fs, air_absorption=air, rooms=rooms)
     _check_inside(layout, mic_xyz, "mic_xyz")
     _check_inside(layout, src_xyz, "src_xyz")
     key = jax.random.PRNGKey(0) if key is None else key
@@ -631,8 +683,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     else:
         hpf = bool(highpass)
     dtype = jnp.zeros(()).dtype
-    arr = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), layout)
-    arr = arr._replace(walls=arr.walls._replace(mask=jnp.asarray(layout.walls.mask)))
+    arr = as_arrays(layout)
     mic_j = jnp.asarray(mic_xyz, dtype)
     src_j = jnp.asarray(src_xyz, dtype)
     n_walls = layout.walls.a.shape[0]

@@ -349,7 +349,7 @@ def decay_rates(volume, surface, areas, alphas, air, c: float, model: str = "fit
 
 
 def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c: float,
-                  delay: int):
+                  delay: int, density=None):
     """Standard deviation per sample and band of the diffuse late tail.
 
     Single-volume model: the expected energy per sample of a diffuse
@@ -369,6 +369,9 @@ def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c:
       order: image-source order already rendered.
       c: speed of sound.
       delay: samples of delay of every arrival (the fractional filter centre).
+      density: optional ``[n_taps, B]`` energy density per unit injected energy (1/m^3)
+        replacing the single volume's ``exp(-delta t) / V``, e.g. the coupled-room
+        response of :func:`jax_rooms.coupled_response` at ``t``.
 
     Returns:
       ``[n_taps, B]`` standard deviations.
@@ -382,7 +385,9 @@ def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c:
         cdf = cdf + term
         term = term * nu / (n + 1)
     weight = jnp.clip(1.0 - cdf, 0.0, 1.0) * (t > 0)
-    energy = 4.0 * jnp.pi * c / (volume * fs) * weight[:, None] * jnp.exp(-delta[None] * tp[:, None])
+    if density is None:
+        density = jnp.exp(-delta[None] * tp[:, None]) / volume
+    energy = 4.0 * jnp.pi * c / fs * weight[:, None] * density
     return jnp.sqrt(energy + 1e-30) * (t > 0)[:, None]
 
 

@@ -1,0 +1,193 @@
+"""Coupled rooms for the JAX backend's late tail: N rooms exchanging energy through doors.
+
+The diffuse energy density ``E_i`` (J/m^3) of room ``i`` (volume ``V_i``,
+equivalent absorption area ``A_i``) coupled to room ``j`` through an opening of
+area ``S_ij`` obeys (Cremer & Müller; Kuttruff, "Room Acoustics", 5th ed., 2009,
+sec. 5.7, for two rooms; the same balance for any number)::
+
+    V_i dE_i/dt = -(c/4) (A_i + sum_j S_ij) E_i + (c/4) sum_j S_ij E_j
+
+i.e. ``dE/dt = -(c/4) V^-1 K E`` with ``K = diag(A + S 1) - S`` symmetric. With
+``D = diag(sqrt(V))`` the matrix ``D^-1 K D^-1 = Q diag(lam) Q^T`` is symmetric,
+so the response of room ``R`` to unit energy injected into room ``S`` at
+``t = 0`` is the sum of exponentials::
+
+    G_RS(t) = sum_k Q_Rk Q_Sk exp(-(c/4) lam_k t) / sqrt(V_R V_S)
+
+which replaces the single-volume ``exp(-delta t) / V`` of the tail: a source
+behind a door gets a lower late level and a double-slope decay at the array.
+Per room, ``A_i = 4 V_i delta_i / c`` with the room's own decay rate
+``delta_i`` (Fitzroy over the room's walls (the acoustic polygon's edges
+labelled with the room), floor and ceiling, plus air absorption, as the
+single-volume tail); doors are full-height openings (the 2.5-D plan),
+``S_ij = width x height``.
+
+References: L. Cremer, H. A. Müller, "Principles and Applications of Room
+Acoustics", vol. 1, 1982; H. Kuttruff, "Room Acoustics", 2009; J. E. Summers,
+R. R. Torres, Y. Shimizu, "Statistical-acoustics models of energy decay in
+systems of coupled rooms", JASA 116(2), 2004.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Rooms", "make_rooms", "rooms_of_scene", "room_of", "room_params",
+           "coupled_modes", "coupled_response"]
+
+
+class Rooms(NamedTuple):
+    """Rooms of a plan as padded arrays (stackable for ``vmap``).
+
+    Attributes:
+      poly: ``[R, P, 2]`` metres, each room's outline (padding repeats the last corner).
+      area: ``[R]`` floor area of the room's interior (m^2).
+      wall_room: ``[W]`` int32, the room each acoustic-polygon wall bounds (-1: padding).
+      door_width: ``[R, R]`` metres of opening between rooms (symmetric, 0 on the diagonal).
+      mask: ``[R]`` bool, False for padding rooms.
+    """
+
+    poly: jax.Array
+    area: jax.Array
+    wall_room: jax.Array
+    door_width: jax.Array
+    mask: jax.Array
+
+
+def make_rooms(polygons, areas, wall_room, doors, *, n_rooms=None, n_vertices=None,
+               n_walls=None) -> Rooms:
+    """A :class:`Rooms` (NumPy) from room outlines, areas, wall labels and doors.
+
+    Args:
+      polygons: list of ``[p_i, 2]`` room outlines (metres).
+      areas: floor area of each room (m^2).
+      wall_room: ``[k]`` room index of each acoustic-polygon wall.
+      doors: list of ``(room_a, room_b, width_m)``.
+      n_rooms, n_vertices, n_walls: pad to these sizes (defaults: the actual ones).
+    """
+    n = len(polygons)
+    if n == 0:
+        raise ValueError("polygons: need at least one room")
+    if len(areas) != n:
+        raise ValueError(f"areas: expected {n} values, got {len(areas)}")
+    r = n if n_rooms is None else int(n_rooms)
+    p = max(len(q) for q in polygons) if n_vertices is None else int(n_vertices)
+    wr = np.asarray(wall_room, np.int32)
+    w = len(wr) if n_walls is None else int(n_walls)
+    if r < n or p < max(len(q) for q in polygons) or w < len(wr):
+        raise ValueError(f"n_rooms/n_vertices/n_walls: padding ({r}, {p}, {w}) is smaller "
+                         f"than the plan ({n}, {max(len(q) for q in polygons)}, {len(wr)})")
+    if wr.size and (wr.min() < 0 or wr.max() >= n):
+        raise ValueError(f"wall_room: indices must be in [0, {n}), got {wr.min()}..{wr.max()}")
+    poly = np.full((r, p, 2), 1e6)
+    for i, q in enumerate(polygons):
+        q = np.asarray(q, np.float64)
+        poly[i, : len(q)] = q
+        poly[i, len(q):] = q[-1]
+    dw = np.zeros((r, r))
+    for a, b, width in doors:
+        if not (0 <= a < n and 0 <= b < n) or a == b:
+            raise ValueError(f"doors: bad room pair ({a}, {b}) for {n} rooms")
+        dw[a, b] += float(width)
+        dw[b, a] += float(width)
+    area = np.ones(r)
+    area[:n] = np.asarray(areas, np.float64)
+    if np.any(area[:n] <= 0):
+        raise ValueError("areas: every room needs a positive floor area")
+    return Rooms(poly, area, np.concatenate([wr, np.full(w - len(wr), -1, np.int32)]), dw,
+                 np.arange(r) < n)
+
+
+def rooms_of_scene(scene, *, n_rooms=None, n_vertices=None, n_walls=None) -> Rooms:
+    """The :class:`Rooms` of a polygon-plan scene (rooms, doors, the acoustic polygon's labels).
+
+    Floor areas are those of the room interiors (wall centre-lines shrunk by half the
+    wall thickness).
+    """
+    from jaxssl.scene.acoustics.rirs import scene_geometry
+
+    plan = scene.plan
+    if plan.kind != "polygon":
+        raise ValueError(f"scene: coupled rooms need a polygon plan, got {plan.kind!r}")
+    wall_room = scene_geometry(scene)[5]
+    polys = [np.asarray(r.polygon, np.float64) for r in plan.rooms]
+    areas = [float(g.area) for g in plan._interior_geoms]
+    doors = [(int(d.rooms[0]), int(d.rooms[1]), float(d.width)) for d in plan.doors]
+    return make_rooms(polys, areas, wall_room, doors, n_rooms=n_rooms, n_vertices=n_vertices,
+                      n_walls=n_walls)
+
+
+def room_of(xy, rooms: Rooms):
+    """Index of the first room whose outline contains ``xy [2]`` (even-odd rule); -1 if none."""
+    a = rooms.poly
+    b = jnp.roll(rooms.poly, -1, axis=1)
+    x, y = xy[0], xy[1]
+    cond = (a[..., 1] > y) != (b[..., 1] > y)
+    dy = jnp.where(cond, b[..., 1] - a[..., 1], 1.0)
+    xc = a[..., 0] + (y - a[..., 1]) * (b[..., 0] - a[..., 0]) / dy
+    inside = (jnp.sum(cond & (x < xc), axis=-1) % 2 == 1) & rooms.mask
+    return jnp.where(jnp.any(inside), jnp.argmax(inside), -1)
+
+
+def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha, air, *,
+                c: float = 343.0, model: str = "fitzroy"):
+    """Volumes ``[R]``, absorption areas ``[R, B]`` (m^2) and opening areas ``[R, R]`` (m^2).
+
+    Each room's absorption area is ``A_i = 4 V_i delta_i / c`` with ``delta_i`` the
+    room's own decay rate (:func:`jax_synth.decay_rates` over its walls, floor and
+    ceiling: ``'fitzroy'`` (default, as the single-volume tail) or ``'eyring'``; air
+    absorption included).
+
+    Args:
+      rooms: :class:`Rooms`; walls: the layout's ``jax_ism.Walls``; height: metres.
+      wall_alpha: ``[W, B]``; floor_alpha, ceil_alpha, air: ``[B]``.
+    """
+    from jaxssl.scene.acoustics.jax_synth import decay_rates
+
+    length = jnp.linalg.norm(walls.b - walls.a, axis=-1) * walls.mask  # [W]
+    n_r = rooms.area.shape[0]
+    onehot = (rooms.wall_room[:, None] == jnp.arange(n_r)[None]) & walls.mask[:, None]  # [W, R]
+    w_area = onehot * (length * height)[:, None]  # [W, R]
+    volume = rooms.area * height
+    surface = jnp.sum(w_area, axis=0) + 2.0 * rooms.area  # [R]
+    groups_a, groups_abs = [], []
+    for comp in (0, 1):
+        wgt = w_area * walls.normal[:, comp, None] ** 2  # [W, R]
+        groups_a.append(jnp.sum(wgt, axis=0))
+        groups_abs.append(wgt.T @ wall_alpha)  # [R, B]
+    groups_a.append(2.0 * rooms.area)
+    groups_abs.append(rooms.area[:, None] * (floor_alpha + ceil_alpha)[None])
+    areas = jnp.stack(groups_a, axis=1)  # [R, 3]
+    alphas = jnp.clip(jnp.stack(groups_abs, axis=1) / jnp.maximum(areas, 1e-9)[..., None],
+                      0.0, 0.999)  # [R, 3, B]
+    rate = jax.vmap(lambda v, s_, a_, al: decay_rates(v, s_, a_, al, air, c, model))(
+        volume, surface, areas, alphas)  # [R, B]
+    a_eq = 4.0 * volume[:, None] * rate / c
+    a_eq = jnp.where(rooms.mask[:, None], a_eq, 1.0)
+    return volume, a_eq, rooms.door_width * height
+
+
+def coupled_modes(volume, a_eq, s_open, c: float):
+    """Decay rates ``[B, R]`` (1/s, energy) and mode shapes ``[B, R, R]`` of the coupled rooms.
+
+    ``G_RS(t) = sum_k phi[b, R, k] phi[b, S, k] exp(-rate[b, k] t)`` with
+    ``phi = D^-1 Q`` (see the module docstring).
+    """
+    d = jnp.sqrt(volume)
+    k_diag = a_eq.T + jnp.sum(s_open, axis=1)[None]  # [B, R]
+    k_mat = jax.vmap(jnp.diag)(k_diag) - s_open[None]
+    ks = k_mat / (d[None, :, None] * d[None, None, :])
+    lam, q = jnp.linalg.eigh(ks)
+    return 0.25 * c * lam, q / d[None, :, None]
+
+
+def coupled_response(rates, phi, src_room, rcv_room, t):
+    """Energy density ``[T, B]`` in ``rcv_room`` at times ``t [T]`` (s) after unit energy in
+    ``src_room`` at ``t = 0`` (J/m^3 per J)."""
+    w = phi[:, rcv_room, :] * phi[:, src_room, :]  # [B, R]
+    tp = jnp.clip(t, 0.0, None)
+    return jnp.einsum("bk,tbk->tb", w, jnp.exp(-rates[None] * tp[:, None, None]))
