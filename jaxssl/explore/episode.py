@@ -107,7 +107,7 @@ def _rank(tie, scores, room_mask, informed):
 
 
 def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_mask=None,
-            always_found: bool = False) -> EpisodeTrace:
+            always_found: bool = False, table=None) -> EpisodeTrace:
     """Stream the samples ``X[order]`` through ``learner`` with robot exploration.
 
     Args:
@@ -128,6 +128,9 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
         detector ``Detector(1, 0)`` and no padding steps); the update is then
         unconditional, which saves a select over the learner state per step.
         :func:`run_episodes` sets it when that holds for concrete inputs.
+      table: the learner's per-bank precomputation for its fused step
+        (``jaxssl.learn._api.fused_step(learner)[1](X)``), if the caller made it
+        once for many episodes; computed here when None.
 
     Returns:
       :class:`EpisodeTrace` with leading axis ``[n_steps]``.
@@ -154,7 +157,9 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
     state0 = learner.init(X.shape[-1], n_rooms)
     positions = jnp.arange(n_rooms)
 
-    fused = _fused_step(learner) if always_found else None
+    fused, prepare = _fused_step(learner) if always_found else (None, None)
+    if fused is not None and table is None:
+        table = prepare(X)
 
     def step(carry, inputs):
         state, n_updates = carry
@@ -167,7 +172,7 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
         if fused is not None:
             # The learner's registered one-pass scores-then-update (jaxssl.learn's runners
             # use it too): the same scores and state, half the passes over the prototypes.
-            fused_state, scores = fused(state, x, r, t)
+            fused_state, scores = fused(state, x, r, t, i, table)
         else:
             scores = learner.scores(state, x)
         ranking = _rank(tie, scores, room_mask, n_updates > 0)
@@ -228,12 +233,13 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
 
 
 def _fused_step(learner):
-    """``step(state, x, room, t) -> (state, scores)`` registered by ``jaxssl.learn``, or None."""
+    """``(step, prepare)`` registered by ``jaxssl.learn`` (step: ``(state, x, room, t, i,
+    table) -> (state, scores)``), or ``(None, prepare -> None)``."""
     try:
-        from jaxssl.learn import _api
+        from jaxssl.learn._api import fused_step
     except ImportError:  # pragma: no cover - learners from elsewhere
-        return None
-    return getattr(_api, "_STEPS", {}).get(learner)
+        return None, (lambda X: None)
+    return fused_step(learner)
 
 
 # Chunk the scan only for learner states at least this big (elements): each chunk is
@@ -317,9 +323,9 @@ def validate_episode_inputs(X, rooms, orders, travel, *, detector=Detector(), ro
 @functools.lru_cache(maxsize=64)
 def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = False,
              sequential: int = 0):
-    def one(key, X, rooms, order, travel, detector, room_mask):
+    def one(key, X, rooms, order, travel, detector, room_mask, table):
         return episode(key, learner, X, rooms, order, travel, detector=detector,
-                       room_mask=room_mask, always_found=always_found)
+                       room_mask=room_mask, always_found=always_found, table=table)
 
     f = one
     for d in range(n_order_axes):
@@ -328,12 +334,20 @@ def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = Fal
             # compiled program (lax.map): the group's states stay in cache, and learners
             # whose step cost grows with their fill (HARAM) pay only for the group's
             # largest fill.
-            def f(keys, X, rooms, orders, travel, detector, room_mask, g=f):
+            def f(keys, X, rooms, orders, travel, detector, room_mask, table, g=f):
                 return jax.lax.map(
-                    lambda ko: g(ko[0], X, rooms, ko[1], travel, detector, room_mask),
+                    lambda ko: g(ko[0], X, rooms, ko[1], travel, detector, room_mask, table),
                     (keys, orders), batch_size=None if sequential == 1 else sequential)
         else:
-            f = jax.vmap(f, in_axes=(0, None, None, 0, None, None, None))
+            f = jax.vmap(f, in_axes=(0, None, None, 0, None, None, None, None))
+
+    def with_table(keys, X, rooms, orders, travel, detector, room_mask, g=f):
+        # the learner's per-bank precomputation, once per layout, outside the
+        # loops over orderings
+        table = _fused_step(learner)[1](X) if always_found else None
+        return g(keys, X, rooms, orders, travel, detector, room_mask, table)
+
+    f = with_table
     if stacked:
         f = jax.vmap(f, in_axes=(0, 0, 0, 0, 0, None, 0))
     return jax.jit(f)

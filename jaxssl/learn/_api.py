@@ -113,26 +113,34 @@ def _chunks(n_steps: int, capacity: int):
     return out
 
 
-# Optional fused ``step(state, x, room, t) -> (new_state, scores)`` per learner,
-# equal to ``scores`` then ``update`` at step ``t`` (an unbatched scan counter:
-# at most ``t`` updates happened) but sharing work (HARAM: one pass over the
-# first ``t`` prototypes instead of two over all). Only the runners here use it.
+# Optional fused ``step(state, x, room, t, i, table) -> (new_state, scores)`` per
+# learner, equal to ``scores`` then ``update`` at step ``t`` but sharing work (HARAM:
+# one pass over the filled prototypes instead of two over all). ``i`` is the sample
+# index and ``table = prepare(X)`` a per-sample-set precomputation (or None), made
+# once per call of a runner, outside its loops over orderings. Only the runners here
+# (and jaxssl.explore) use it.
 _STEPS: dict = {}
 
 
-def register_step(learner: Learner, step) -> None:
-    """Register a fused scores-then-update ``step`` for ``learner`` (internal)."""
-    _STEPS[learner] = step
+def register_step(learner: Learner, step, prepare=None) -> None:
+    """Register a fused scores-then-update ``step`` (and its ``prepare(X)``) (internal)."""
+    _STEPS[learner] = (step, prepare)
 
 
-def _scan(learner, X, rooms, order, state, t0=0):
-    fused = _STEPS.get(learner)
+def fused_step(learner):
+    """``(step, prepare)`` registered for ``learner``, or ``(None, None)`` (internal)."""
+    step, prepare = _STEPS.get(learner, (None, None))
+    return step, (prepare or (lambda X: None))
+
+
+def _scan(learner, X, rooms, order, state, t0=0, table=None):
+    fused, _ = fused_step(learner)
 
     def step(carry, o):
         state, t = carry
         x = X[o]
         if fused is not None:
-            state, s = fused(state, x, rooms[o], t)
+            state, s = fused(state, x, rooms[o], t, o, table)
         else:
             s = learner.scores(state, x)
             state = learner.update(state, x, rooms[o])
@@ -143,19 +151,21 @@ def _scan(learner, X, rooms, order, state, t0=0):
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "n_rooms"))
-def _run_ordering(learner, X, rooms, order, n_rooms):
+def _run_ordering(learner, X, rooms, order, n_rooms, table=None):
+    if table is None:
+        table = fused_step(learner)[1](X)
     state = learner.init(X.shape[1], n_rooms)
     n_steps = order.shape[0]
     size = sum(leaf.size for leaf in jax.tree.leaves(state))
     if not hasattr(state, "narrow") or n_steps == 0 or size < _CHUNK_MIN_ELEMENTS:
-        state, s = _scan(learner, X, rooms, order, state)
+        state, s = _scan(learner, X, rooms, order, state, table=table)
         return s, state
     # Only the filled prefix of a fixed-capacity state can be non-empty: after
     # t steps at most t nodes exist. Chunk the scan so each chunk works on a
     # statically narrowed state instead of the whole capacity.
     outs = []
     for a, b, size in _chunks(n_steps, state.capacity):
-        sub, s = _scan(learner, X, rooms, order[a:b], state.narrow(size), a)
+        sub, s = _scan(learner, X, rooms, order[a:b], state.narrow(size), a, table)
         state = state.widen(sub)
         outs.append(s)
     return jnp.concatenate(outs, axis=0), state
@@ -232,8 +242,10 @@ def _orderings_fn(learner, n_rooms, batch_size):
 
 @functools.partial(jax.jit, static_argnames=("learner", "n_rooms", "batch_size"))
 def _run_orderings(learner, X, rooms, orders, n_rooms, batch_size):
+    table = fused_step(learner)[1](X)  # once, shared by every ordering
+
     def one(o):
-        return _run_ordering(learner, X, rooms, o, n_rooms)
+        return _run_ordering(learner, X, rooms, o, n_rooms, table)
 
     if batch_size is None or batch_size >= orders.shape[0]:
         return jax.vmap(one)(orders)

@@ -54,6 +54,7 @@ from ._api import Learner, register_step
 __all__ = ["HaramState", "haram"]
 
 _BLOCK = 16  # node rows per block of the prefix loop
+_TABLE_MAX = 4096  # largest sample set for the runners' pairwise overlap table
 _THESIS_KEYS = ("gamma", "alpha_phi", "alpha_r", "rho_phi", "rho_r", "lambda_phi", "lambda_r")
 
 
@@ -77,6 +78,10 @@ class HaramState(NamedTuple):
       cw_sum: ``[cluster_capacity]`` ``|C_j|``.
       n_clusters: int32 number of clusters.
       cluster_overflow: int32 nodes that found all clusters taken.
+      src: ``[capacity]`` int32: for a node that is still a copy of one input
+        (committed, never modified), that input's sample index when the runner
+        knows it (``run_ordering`` / episodes), else ``-1``. Lets the runners
+        look such nodes' overlaps up in a per-bank table (quantized mode).
     """
 
     w: jax.Array
@@ -91,6 +96,7 @@ class HaramState(NamedTuple):
     cw_sum: jax.Array
     n_clusters: jax.Array
     cluster_overflow: jax.Array
+    src: jax.Array
 
     @property
     def capacity(self) -> int:
@@ -113,6 +119,7 @@ class HaramState(NamedTuple):
         return self._replace(
             w=self.w[:size], w_sum=self.w_sum[:size], wr=self.wr[:size],
             room=self.room[:size], count=self.count[:size], cluster=self.cluster[:size],
+            src=self.src[:size],
             cw=self.cw[:cs], cw_sum=self.cw_sum[:cs],
         )
 
@@ -124,13 +131,37 @@ class HaramState(NamedTuple):
             wr=self.wr.at[:size].set(sub.wr), room=self.room.at[:size].set(sub.room),
             count=self.count.at[:size].set(sub.count),
             cluster=self.cluster.at[:size].set(sub.cluster),
+            src=self.src.at[:size].set(sub.src),
             cw=self.cw.at[:cs].set(sub.cw), cw_sum=self.cw_sum.at[:cs].set(sub.cw_sum),
         )
 
 
+@jax.custom_batching.custom_vmap
 def _set_row(m, i, row):
-    """``m.at[i].set(row)`` as a dynamic-update-slice (reliably in place on CPU)."""
+    """``m.at[i].set(row)`` as a dynamic-update-slice, in place on CPU.
+
+    Under ``vmap`` (a different row per example) XLA would turn it into a scatter
+    that rewrites the whole batched matrix every step; the batching rule instead
+    writes one row per example with a loop of in-place dynamic-update-slices.
+    """
     return jax.lax.dynamic_update_slice_in_dim(m, row[None].astype(m.dtype), i, axis=0)
+
+
+@_set_row.def_vmap
+def _set_row_rule(axis_size, in_batched, m, i, row):
+    m_b, i_b, row_b = in_batched
+    if not m_b:
+        m = jnp.broadcast_to(m, (axis_size,) + m.shape)
+    i = i if i_b else jnp.broadcast_to(i, (axis_size,))
+    row = row if row_b else jnp.broadcast_to(row, (axis_size,) + row.shape)
+    zero = jnp.zeros((), jnp.int32)
+
+    def body(b, m):
+        r = jax.lax.dynamic_index_in_dim(row, b, 0, keepdims=True)[:, None].astype(m.dtype)
+        return jax.lax.dynamic_update_slice(m, r, (jnp.asarray(b, jnp.int32),
+                                                   jnp.asarray(i[b], jnp.int32), zero))
+
+    return jax.lax.fori_loop(0, axis_size, body, m), True
 
 
 def _last_argmax(v):
@@ -277,53 +308,73 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             return part.sum(-1, dtype=jnp.int32).astype(dt)
         return m.sum(-2).sum(-1)
 
-    def overlap_prefix(w, fc, bound, dt):
+    def overlap_prefix(w, fc, bound, dt, need=None):
         """:func:`overlap` of the first ``bound`` rows only (others 0), in row blocks.
 
-        ``bound`` is the fill count ``n`` (rows past it are empty). Under
-        ``vmap`` a custom batching rule runs the block loop to the batch's
-        largest fill with an unbatched counter, so blocks stay contiguous
-        slices (not gathers) and ``w`` is only read, never carried: the
-        caller's row write stays in place.
+        ``bound`` is the fill count ``n`` (rows past it are empty). ``need``
+        (optional ``[rows]`` bool): row blocks with no needed row are skipped
+        (their overlaps are 0). Under ``vmap`` a custom batching rule runs the
+        block loop to the batch's largest fill with an unbatched counter (and
+        skips a block only if no example needs it), so blocks stay contiguous
+        slices (not gathers). ``w`` is threaded through the loop and returned:
+        callers must use the returned matrix for their row write, else XLA
+        keeps the loop's operand alive by copying the whole matrix every step.
 
         Returns:
-          ``overlaps [rows]`` (float ``dt``).
+          ``(overlaps [rows] (float dt), w)``.
         """
-        return _prefix(w, fc, jnp.asarray(bound, jnp.int32), dt)
+        if need is None:
+            need = jnp.ones(w.shape[:1], bool)
+        return _prefix_fn(jnp.dtype(dt))(w, fc, jnp.asarray(bound, jnp.int32), need)
 
-    def _prefix_loop(w, fc, bound, dt, axis):
+    def _prefix_loop(w, fc, bound, need, dt, axis):
         rows = w.shape[axis]
         block = min(_BLOCK, rows)
         n_blocks = (jnp.minimum(bound, rows) + block - 1) // block
 
-        def body(b, acc):
+        def body(b, carry):
+            acc, w = carry
             start = jnp.minimum(b * block, rows - block)
-            blk = jax.lax.dynamic_slice_in_dim(w, start, block, axis=axis)
-            return jax.lax.dynamic_update_slice_in_dim(acc, overlap(blk, fc, dt), start, axis)
+            nb = jax.lax.dynamic_slice_in_dim(need, start, block, axis=axis)
+            # slice inside the branch: a skipped block is never read
+            val = jax.lax.cond(
+                jnp.any(nb),
+                lambda: overlap(jax.lax.dynamic_slice_in_dim(w, start, block, axis=axis), fc, dt),
+                lambda: jnp.zeros(nb.shape, dt))
+            return jax.lax.dynamic_update_slice_in_dim(acc, val, start, axis), w
 
-        return jax.lax.fori_loop(0, n_blocks, body, jnp.zeros(w.shape[:axis + 1], dt))
+        return jax.lax.fori_loop(0, n_blocks, body, (jnp.zeros(w.shape[:axis + 1], dt), w))
 
     @functools.cache
     def _prefix_fn(dt):
         @jax.custom_batching.custom_vmap
-        def f(w, fc, bound):
-            return _prefix_loop(w, fc, bound, dt, 0)
+        def f(w, fc, bound, need):
+            return _prefix_loop(w, fc, bound, need, dt, 0)
 
         @f.def_vmap
-        def rule(axis_size, in_batched, w, fc, bound):
-            w_b, fc_b, bound_b = in_batched
+        def rule(axis_size, in_batched, w, fc, bound, need):
+            w_b, fc_b, bound_b, need_b = in_batched
             if not w_b:
                 w = jnp.broadcast_to(w, (axis_size,) + w.shape)
             if not fc_b:
                 fc = jnp.broadcast_to(fc, (axis_size,) + fc.shape)
+            if not need_b:
+                need = jnp.broadcast_to(need, (axis_size,) + need.shape)
             if bound_b:
                 bound = jnp.max(bound)
-            return _prefix_loop(w, fc[:, None, :], bound, dt, 1), True
+            return _prefix_loop(w, fc[:, None, :], bound, need, dt, 1), (True, True)
 
         return f
 
-    def _prefix(w, fc, bound, dt):
-        return _prefix_fn(jnp.dtype(dt))(w, fc, bound)
+    def prepare(X):
+        """Per-bank table for the runners: ``P[s, u] = |fc(X_s) ∧ fc(X_u)|``, the
+        overlap of any input with a node that is still a copy of input ``u``
+        (exact integers in quantized mode), ``[n, n]``; None when not used."""
+        if not (quantized and lam == 1.0) or X.shape[0] > _TABLE_MAX:
+            return None
+        dt = fdtype()
+        codes = jax.vmap(lambda x: code(x, dt)[0])(X)
+        return jax.lax.map(lambda c: overlap(codes, c, dt), codes)
 
     def shrink(old, inp):
         """Eq. 3.4 (fast learning: the element-wise minimum, exactly)."""
@@ -352,16 +403,18 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             cw=jnp.full((cluster_capacity, 2 * dim), one, wdt),
             cw_sum=jnp.zeros((cluster_capacity,), sdt),
             n_clusters=z, cluster_overflow=z,
+            src=jnp.full((capacity,), -1, jnp.int32),
         )
 
-    def update(state, x, room, num=None, cnum=None):
+    def update(state, x, room, num=None, cnum=None, i=None):
         dt = state.wr.dtype
         cap = state.w.shape[0]
         n_rooms = state.wr.shape[1] // 2
         room = jnp.asarray(room, jnp.int32)
         fc, fcs = code(x, dt)
         if num is None:
-            num = overlap_prefix(state.w, fc, state.n, dt)
+            num, w = overlap_prefix(state.w, fc, state.n, dt)
+            state = state._replace(w=w)
         valid = jnp.arange(cap) < state.n
         same = valid & (state.room == room)
         rc = room_code(room, n_rooms, dt)
@@ -404,6 +457,8 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             wr=state.wr.at[j].set(rrow),
             room=state.room.at[j].set(jnp.where(commit, room, state.room[j])),
             count=state.count.at[j].add(write.astype(jnp.int32)),
+            src=state.src.at[j].set(jnp.where(
+                write, jnp.where(commit, -1 if i is None else i, -1), state.src[j])),
             n=state.n + commit.astype(jnp.int32),
             overflow=state.overflow + over.astype(jnp.int32),
         )
@@ -414,7 +469,8 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
     def _cluster_update(state, j, p, p_sum, commit, modify, dt, cnum):
         ccap = state.cw.shape[0]
         if cnum is None:  # else |x ∧ C| from the scoring pass: a new node is p = x (λ = 1)
-            cnum = overlap_prefix(state.cw, p, state.n_clusters, dt)
+            cnum, cw = overlap_prefix(state.cw, p, state.n_clusters, dt)
+            state = state._replace(cw=cw)
         cvalid = jnp.arange(ccap) < state.n_clusters
         choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
         passing = cvalid & (cnum / p_sum.astype(dt) >= cluster_vigilance)
@@ -445,7 +501,7 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             return valid
         ccap = state.cw.shape[0]
         if cnum is None:
-            cnum = overlap_prefix(state.cw, fc, state.n_clusters, dt)
+            cnum, _ = overlap_prefix(state.cw, fc, state.n_clusters, dt)
         cvalid = jnp.arange(ccap) < state.n_clusters
         choice = jnp.where(cvalid, cnum / (cluster_alpha + state.cw_sum.astype(dt)), -jnp.inf)
         k = min(top_clusters, ccap)
@@ -458,7 +514,7 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         n_rooms = state.wr.shape[1] // 2
         fc, _ = code(x, dt)
         if num is None:
-            num = overlap_prefix(state.w, fc, state.n, dt)
+            num, _ = overlap_prefix(state.w, fc, state.n, dt)
         active = active_nodes(state, fc, dt, cnum)
         any_active = active.any()
         if rule == "mlaram":
@@ -483,18 +539,33 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         best = jnp.max(jnp.where(own, t, -jnp.inf), axis=0)
         return jnp.where(own.any(0), best, jnp.zeros_like(best))
 
-    def step(state, x, room, t):
-        """scores then update, sharing one pass over the nodes (and clusters)."""
+    def step(state, x, room, t, i=None, table=None):
+        """scores then update, sharing one pass over the nodes (and clusters).
+
+        With the sample index ``i`` and :func:`prepare`'s ``table``, nodes that
+        are still copies of an input take their overlap from the table and row
+        blocks made only of such nodes are skipped."""
         dt = state.wr.dtype
         fc = code(x, dt)[0]
-        num = overlap_prefix(state.w, fc, state.n, dt)
-        cnum = overlap_prefix(state.cw, fc, state.n_clusters, dt) if hierarchical else None
+        if table is None:
+            num, w = overlap_prefix(state.w, fc, state.n, dt)
+        else:
+            single = state.src >= 0
+            looked = table[i][jnp.maximum(state.src, 0)]
+            num, w = overlap_prefix(state.w, fc, state.n, dt, need=~single)
+            num = jnp.where(single, looked, num)
+        state = state._replace(w=w)
+        cnum = None
+        if hierarchical:
+            cnum, cw = overlap_prefix(state.cw, fc, state.n_clusters, dt)
+            state = state._replace(cw=cw)
         s = scores(state, x, num, cnum)
-        return update(state, x, room, num, cnum if lam == 1.0 else None), s
+        return update(state, x, room, num, cnum if lam == 1.0 else None,
+                      None if table is None else i), s
 
     learner = Learner(init=init, update=lambda s, x, r: update(s, x, r),
                       scores=lambda s, x: scores(s, x))
-    register_step(learner, step)
+    register_step(learner, step, prepare)
     return learner
 
 

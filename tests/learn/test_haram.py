@@ -254,3 +254,33 @@ def test_bad_parameters():
         haram(quantized=True, learning_rate=0.5)
     with pytest.raises(ValueError, match="capacity"):
         haram(capacity=0)
+
+
+def test_runner_paths_agree(monkeypatch):
+    """run_orderings (vmapped groups in a lax.map, split over threads, nodes that are
+    copies of an input looked up in the per-bank table) == vmap(run_ordering) == the
+    same learner with the table disabled, on data with both singleton and merged nodes."""
+    import importlib
+
+    from jaxssl.learn import run_orderings
+
+    H = importlib.import_module("jaxssl.learn.haram")  # the module (the package exports the function)
+
+    monkeypatch.setenv("JAXSSL_THREADS", "2")
+    X, rooms = clustered(43, 40, 24, noise=0.06, quant=True)
+    orders = orders_for(6, 7, 40)
+    common = dict(vigilance=0.93, hierarchical=True, cluster_vigilance=0.7, quantized=True)
+    q = haram(capacity=40, **common)
+    s1, st1 = run_orderings(q, X, rooms, orders, batch_size=2)
+    s2, st2 = jax.vmap(lambda o: run_ordering(q, X, rooms, o))(orders)
+    monkeypatch.setattr(H, "_TABLE_MAX", 0)
+    q0 = haram(capacity=41, **common)  # a distinct learner: traced without the table
+    s3, st3 = run_orderings(q0, X, rooms, orders, batch_size=2)
+    singles = np.asarray(st1.src) >= 0
+    assert singles.any() and (~singles & (np.asarray(st1.count) > 1)).any()
+    assert np.all(np.asarray(st3.src) == -1)
+    for s in (s2, s3):
+        np.testing.assert_array_equal(np.asarray(s1), np.asarray(s))
+    for st in (st2, st3):
+        np.testing.assert_array_equal(np.asarray(st1.w)[:, :40], np.asarray(st.w)[:, :40])
+        np.testing.assert_array_equal(np.asarray(st1.count)[:, :40], np.asarray(st.count)[:, :40])
