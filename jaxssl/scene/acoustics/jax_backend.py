@@ -27,9 +27,12 @@ samples, pyroomacoustics' 10 Hz high-pass, length policy of
   level from the diffuse energy density, joined to the early part by the
   expected fraction of paths with more than ``K`` reflections
   (:func:`jax_synth.tail_envelope`), and gated so that no late sound arrives
-  before the shortest path around the walls (:mod:`.jax_paths`). This is a
-  single-volume model: coupled rooms (a source behind a door) get the decay
-  and level of the whole plan;
+  before the shortest path around the walls (:mod:`.jax_paths`). Without
+  ``rooms`` this is a single-volume model (the whole plan's decay and
+  level); with ``rooms`` (:mod:`.jax_rooms`) the energy density follows the
+  coupled-room balance of the plan's rooms through their doors, from the
+  source's room to the array's room (lower level and a double-slope decay
+  behind a door);
 * optional door diffraction (``diffraction=True``): pairs without a direct
   path get the around-the-jamb path with Maekawa's attenuation
   (:mod:`.jax_paths`), so their first arrival comes from the door with the
