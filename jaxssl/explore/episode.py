@@ -353,6 +353,29 @@ def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = Fal
     return jax.jit(f)
 
 
+@functools.lru_cache(maxsize=64)
+def _stacked_flat(learner, always_found: bool, group: int):
+    """Stacked layouts x orderings as one flat batch of (layout, ordering) episodes,
+    in vmapped groups of ``group`` inside a lax.map: one level of vmap, so a
+    learner's batching rules (HARAM's fill-bounded loops, in-place row writes)
+    apply to the whole batch; each episode indexes its layout's arrays."""
+    prepare = _fused_step(learner)[1]
+
+    def one(key, lay, order, X, rooms, travel, detector, room_mask, tables):
+        table = None if tables is None else jax.tree_util.tree_map(lambda t: t[lay], tables)
+        return episode(key, learner, X[lay], rooms[lay], order, travel[lay], detector=detector,
+                       room_mask=room_mask[lay], always_found=always_found, table=table)
+
+    def f(keys, lay, orders, X, rooms, travel, detector, room_mask):
+        tables = jax.vmap(prepare)(X) if always_found else None  # once per layout
+        # lax.map with batch_size vmaps `one` over each group itself
+        return jax.lax.map(
+            lambda a: one(a[0], a[1], a[2], X, rooms, travel, detector, room_mask, tables),
+            (keys, lay, orders), batch_size=None if group == 1 else group)
+
+    return jax.jit(f)
+
+
 def state_bytes(learner, dim: int, n_rooms: int) -> int:
     """Bytes of one learner state (``learner.init(dim, n_rooms)``), without allocating it."""
     shapes = jax.eval_shape(lambda: learner.init(dim, n_rooms))
@@ -426,6 +449,15 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
     seq = 0
     if sequential:
         seq = 16 if batch_size is None else check_int("batch_size", batch_size, min_value=1)
+    if stacked and seq and n_order_axes == 1:
+        # layouts x orderings flattened into one batch, split over the CPU cores
+        n_l, n_o = lead
+        f = _stacked_flat(learner, always, seq)
+        lay = jnp.repeat(jnp.arange(n_l, dtype=jnp.int32), n_o)
+        out = over_cores(f, (keys.reshape(n_l * n_o), lay, orders.reshape(n_l * n_o, -1), X,
+                             rooms, travel, detector, room_mask),
+                         (True, True, True, False, False, False, False, False))
+        return jax.tree_util.tree_map(lambda a: a.reshape((n_l, n_o) + a.shape[1:]), out)
     f = _batched(learner, n_order_axes, stacked, always, seq)
     if n_order_axes == 0:
         return f(keys, X, rooms, orders, travel, detector, room_mask)
