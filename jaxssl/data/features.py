@@ -3,9 +3,11 @@
 :func:`log_spectrum_frames` computes :func:`jaxssl.signal.log_spectrum` (thesis preset)
 but only the kept frames and bins (255 of the 259 frames, 255 of the 513 bins) and in
 ``[frames, freq]`` order, so no complex transpose is needed; the bank transposes the
-uint8 result. :func:`feature_fns` builds the jitted per-chunk functions of the batched
-bank path (:mod:`jaxssl.data.batched`); GCC and GCCFB are the reference kernels
-(:func:`jaxssl.doa.gcc_features`, :func:`jaxssl.doa.gccfb`). The test
+uint8 result. :func:`gccfb_pairs` computes :func:`jaxssl.doa.gccfb` with the mel
+weighting of all pairs and lags as one matrix product (instead of one small product per
+pair). :func:`feature_fns` builds the jitted per-chunk functions of the batched bank
+path (:mod:`jaxssl.data.batched`); GCC is the reference kernel
+(:func:`jaxssl.doa.gcc_features`). The test
 ``tests/data_bank/test_batched.py`` checks them against the reference functions.
 """
 
@@ -15,7 +17,7 @@ import functools
 
 import numpy as np
 
-__all__ = ["log_spectrum_frames", "feature_fns"]
+__all__ = ["log_spectrum_frames", "gccfb_pairs", "feature_fns"]
 
 
 def log_spectrum_frames(x, *, fs: float):
@@ -50,6 +52,34 @@ def log_spectrum_frames(x, *, fs: float):
     return jnp.where(ok, scaled, 0.0).astype(dt)
 
 
+def gccfb_pairs(x, pairs, *, fs, n_mels, fmin, fmax, max_lag, nperseg, hop):
+    """:func:`jaxssl.doa.gccfb` of ``x [M, T]`` (same arguments and result, jittable).
+
+    ``g[p, b, d] = Σ_f w̄_b(f) (Re p̄[p, f] cos(2π f d) + Im p̄[p, f] sin(2π f d))`` with
+    ``p̄`` the frame-averaged PHAT cross-spectrum: the weighting is one
+    ``[B, F] @ [F, P·D]`` product.
+    """
+    import jax.numpy as jnp
+
+    from jaxssl.doa.gcc import _gccfb_weights
+    from jaxssl.signal import stft
+
+    dt = x.dtype
+    z = stft(x, nperseg=nperseg, noverlap=nperseg - hop, nfft=nperseg, window="hann")  # [M,F,T]
+    cpsd = z[pairs[:, 0]] * jnp.conj(z[pairs[:, 1]])  # [P, F, T]
+    mag = jnp.abs(cpsd)
+    zero = mag == 0
+    pbar = jnp.mean(jnp.where(zero, 0, cpsd / jnp.where(zero, 1, mag)), axis=-1)  # [P, F]
+    w = _gccfb_weights(fs, nperseg, n_mels, fmin, fmax, dt)  # [B, F]
+    f = np.arange(nperseg // 2 + 1) / nperseg
+    ph = 2 * np.pi * f[:, None] * np.arange(-max_lag, max_lag + 1)[None, :]  # [F, D]
+    cos, sin = jnp.asarray(np.cos(ph), dt), jnp.asarray(np.sin(ph), dt)
+    q = pbar.real[:, :, None] * cos[None] + pbar.imag[:, :, None] * sin[None]  # [P, F, D]
+    n_p, n_f, n_d = q.shape
+    g = (w @ jnp.transpose(q, (1, 0, 2)).reshape(n_f, n_p * n_d)).reshape(-1, n_p, n_d)
+    return jnp.clip(0.5 * (jnp.transpose(g, (1, 0, 2)) + 1.0), 0.0, 1.0)
+
+
 @functools.lru_cache(maxsize=16)
 def feature_fns(features, fs, n_mics, max_lag, gccfb_items):
     """Jitted chunk functions ``{name: f(cuts [C, M, T]) -> stored values}`` (as the bank's
@@ -68,5 +98,6 @@ def feature_fns(features, fs, n_mics, max_lag, gccfb_items):
     if "gcc" in features and n_mics > 1:
         fns["gcc"] = jax.jit(jax.vmap(lambda x: doa.gcc_features(x, pairs, max_lag=max_lag)))
     if "gccfb" in features and n_mics > 1:
-        fns["gccfb"] = jax.jit(jax.vmap(lambda x: doa.gccfb(x, pairs, fs=fs, **g)))
+        pj = jnp.asarray(pairs, jnp.int32)
+        fns["gccfb"] = jax.jit(jax.vmap(lambda x: gccfb_pairs(x, pj, fs=fs, **g)))
     return fns

@@ -117,3 +117,21 @@ def test_log_spectrum_frames_equals_log_spectrum():
     assert out.shape == (3, 255, 255)
     np.testing.assert_allclose(np.swapaxes(out, -1, -2), ref, atol=2e-5)
     assert np.all(out[2] == 0)
+
+
+def test_gccfb_pairs_equals_gccfb():
+    import jax.numpy as jnp
+
+    from jaxssl import arrays, doa
+    from jaxssl.data.features import gccfb_pairs
+
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((4, 4000)).astype(np.float32)
+    x[1] = np.roll(x[0], 3) + 0.3 * x[1]  # a real delay between mics 0 and 1
+    x[3] = 0.0  # a silent mic: its pairs' PHAT is 0 by rule
+    pairs = arrays.mic_pairs(4)
+    kw = dict(fs=16000, n_mels=20, fmin=100.0, fmax=8000.0, max_lag=8, nperseg=1024, hop=512)
+    ref = np.asarray(doa.gccfb(x, pairs, **kw))
+    out = np.asarray(gccfb_pairs(jnp.asarray(x), jnp.asarray(pairs, jnp.int32), **kw))
+    assert out.shape == ref.shape == (6, 20, 17)
+    np.testing.assert_allclose(out, ref, atol=2e-6)
