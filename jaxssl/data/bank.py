@@ -36,6 +36,13 @@ The whole bank is one cache entry ``<cache>/banks/<hash>.npz`` (atomic), ``hash`
 the RIR key, positions, sample keys, speech/noise specs, fs, features, their parameters
 and the library versions; the RIRs it uses are cached per position as well. Same scene
 and seed ⇒ bit-identical bank.
+
+Many layouts: :func:`build_banks` writes the same per-layout entries (one bar over the
+layouts; an interrupted run keeps every finished layout). With the ``'jax'`` backend it
+runs the batched path of :mod:`jaxssl.data.batched` (RIRs vmapped per wall count with
+one compile each, jitted mixing over chunks of samples, WebRTC VAD on mic 0 per sample
+on the host, no per-position RIR cache), whose banks equal the per-sample path's to
+float32 round-off.
 """
 
 from __future__ import annotations
