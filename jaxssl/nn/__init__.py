@@ -1,6 +1,6 @@
 """The spectrum auto-encoder (flax + optax): 255 x 255 log spectra -> 256-d embeddings in [0, 1]."""
 
-from jaxssl.nn import autoencoder
+from jaxssl.nn import autoencoder, pca
 from jaxssl.nn.autoencoder import (
     CONFIGS,
     AEConfig,
@@ -11,6 +11,7 @@ from jaxssl.nn.autoencoder import (
     init,
     load,
     macs,
+    normalize_input,
     param_count,
     reconstruct,
     save,
@@ -20,6 +21,6 @@ from jaxssl.nn.autoencoder import (
     weighted_loss,
 )
 
-__all__ = ["autoencoder", "AEConfig", "AEParams", "CONFIGS", "init", "train", "encode", "decode",
+__all__ = ["autoencoder", "pca", "AEConfig", "AEParams", "CONFIGS", "init", "train", "encode", "decode",
            "reconstruct", "freq_weights", "weighted_loss", "macs", "param_count", "save", "load",
-           "select_training", "spectra_of"]
+           "select_training", "spectra_of", "normalize_input"]

@@ -13,6 +13,12 @@ Two configurations share the input/output size and the 256-d code:
   CPU training-step time (16 first-layer channels tripled it) and the held-out comparison against
   ``'thesis'`` recorded in ``evals/BENCHMARKS.md`` (``evals/bench_autoencoder.py --compare``).
 
+- ``'compact-std'``: ``'compact'`` on per-spectrum standardised input (``input_norm``, see
+  :func:`normalize_input`). The thesis's min-max scaling takes each spectrum's offset and scale
+  from its two most extreme pixels; on the thesis lab that offset varies more between the 16
+  channels of one recording than between recordings and dominates per-channel codes
+  (``evals/diag_ae_arm.py``).
+
 The last encoder layer is followed by BatchNorm and a sigmoid instead of a Leaky-ReLU, so the
 embedding is in [0, 1] by a fixed function of the trained model (the running BatchNorm
 statistics and a sigmoid), never by statistics of the batch being encoded.
@@ -47,10 +53,16 @@ from jaxssl._checks import check_choice, check_int, check_positive, is_traced
 
 __all__ = ["AEConfig", "AEParams", "CONFIGS", "init", "train", "encode", "decode", "reconstruct",
            "freq_weights", "weighted_loss", "macs", "param_count", "save", "load",
-           "select_training", "spectra_of", "SPECTRUM_SHAPE", "EMBED_DIM"]
+           "select_training", "spectra_of", "normalize_input", "SPECTRUM_SHAPE", "EMBED_DIM",
+           "INPUT_NORMS", "STANDARD_STD"]
 
 SPECTRUM_SHAPE = (255, 255)
 EMBED_DIM = 256
+INPUT_NORMS = ("minmax", "standardize")
+#: Standard deviation of a spectrum after ``input_norm='standardize'`` (about the mean per-channel
+#: standard deviation of min-max scaled thesis-lab spectra, 0.16, so that clipping to [0, 1] at
+#: 0.5 +- 3.1 sd touches few pixels).
+STANDARD_STD = 0.16
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,12 +75,17 @@ class AEConfig:
         them with transposed convolutions. The last layer's channels are the code size.
       slope: Leaky-ReLU negative slope (0.2; the original code's ``LeakyReLU(True)`` was 1.0).
       bn_momentum: BatchNorm running-average momentum (flax convention; 0.9 = PyTorch 0.1).
+      input_norm: ``'minmax'`` (spectra used as given: the thesis's per-spectrogram min-max) or
+        ``'standardize'`` (each spectrum re-scaled to mean 0.5 and standard deviation
+        ``STANDARD_STD`` before the auto-encoder sees it, see :func:`normalize_input`). The model
+        encodes and reconstructs the normalised spectrum.
     """
 
     name: str
     layers: tuple[tuple[int, int, int], ...]
     slope: float = 0.2
     bn_momentum: float = 0.9
+    input_norm: str = "minmax"
 
     def spatial_sizes(self, size: int = SPECTRUM_SHAPE[0]) -> tuple[int, ...]:
         """Encoder feature-map sizes, input first (VALID: ``(n - k) // s + 1``)."""
@@ -78,25 +95,43 @@ class AEConfig:
         return tuple(out)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "layers": [list(layer) for layer in self.layers],
-                "slope": float(self.slope), "bn_momentum": float(self.bn_momentum)}
+        d = {"name": self.name, "layers": [list(layer) for layer in self.layers],
+             "slope": float(self.slope), "bn_momentum": float(self.bn_momentum)}
+        if self.input_norm != "minmax":  # keeps hashes / checkpoints of older configs unchanged
+            d["input_norm"] = self.input_norm
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> AEConfig:
         return cls(name=str(d["name"]), layers=tuple(tuple(int(v) for v in layer)
                                                      for layer in d["layers"]),
-                   slope=float(d["slope"]), bn_momentum=float(d["bn_momentum"]))
+                   slope=float(d["slope"]), bn_momentum=float(d["bn_momentum"]),
+                   input_norm=str(d.get("input_norm", "minmax")))
 
 
 _GEOMETRY = ((5, 2), (4, 2), (4, 2), (4, 2), (4, 2), (4, 2), (2, 2), (1, 1))
+_COMPACT = tuple((k, s, c) for (k, s), c in zip(_GEOMETRY, (8, 16, 32, 32, 64, 64, 128, 256),
+                                                 strict=True))
 CONFIGS: dict[str, AEConfig] = {
     "thesis": AEConfig("thesis", tuple((k, s, c) for (k, s), c in
                                        zip(_GEOMETRY, (128, 128, 256, 256, 512, 512, 1024, 256),
                                            strict=True))),
-    "compact": AEConfig("compact", tuple((k, s, c) for (k, s), c in
-                                         zip(_GEOMETRY, (8, 16, 32, 32, 64, 64, 128, 256),
-                                             strict=True))),
+    "compact": AEConfig("compact", _COMPACT),
+    # 'compact' on per-spectrum standardised input (evals/diag_ae_arm.py: the min-max scaling's
+    # per-channel offset/scale, set by single extreme pixels, otherwise dominates the codes)
+    "compact-std": AEConfig("compact-std", _COMPACT, input_norm="standardize"),
 }
+
+
+def _hash_part(cfg: AEConfig) -> dict:
+    """The config's cache-key form: what ``jaxssl.cache`` made of an :class:`AEConfig` before
+    ``input_norm`` existed, plus ``input_norm`` only when it is not ``'minmax'`` (so checkpoints
+    trained before the field was added keep their keys)."""
+    d = {"__dc__": "AEConfig", "name": cfg.name, "layers": cfg.layers, "slope": cfg.slope,
+         "bn_momentum": cfg.bn_momentum}
+    if cfg.input_norm != "minmax":
+        d["input_norm"] = cfg.input_norm
+    return d
 
 
 def _config(config) -> AEConfig:
@@ -105,6 +140,7 @@ def _config(config) -> AEConfig:
     else:
         check_choice("config", config, tuple(CONFIGS))
         cfg = CONFIGS[config]
+    check_choice("config.input_norm", cfg.input_norm, INPUT_NORMS)
     sizes = cfg.spatial_sizes()
     if sizes[-1] != 1:
         raise ValueError(f"config {cfg.name!r}: encoder must reduce 255 x 255 to 1 x 1, "
@@ -242,6 +278,40 @@ def _as_float(spectra):
     return x
 
 
+def _standardize(x):
+    """Per-spectrum ``clip(0.5 + STANDARD_STD * (x - mean) / sd, 0, 1)`` over the last two axes."""
+    mean = jnp.mean(x, axis=(-2, -1), keepdims=True)
+    sd = jnp.std(x, axis=(-2, -1), keepdims=True)
+    z = jnp.where(sd > 0, (x - mean) / jnp.where(sd > 0, sd, 1.0), 0.0)
+    return jnp.clip(0.5 + STANDARD_STD * z, 0.0, 1.0)
+
+
+def _prep(cfg: AEConfig, x):
+    """Float spectra -> what the model sees (``cfg.input_norm``)."""
+    return _standardize(x) if cfg.input_norm == "standardize" else x
+
+
+def normalize_input(config, spectra):
+    """The spectra as the auto-encoder of ``config`` sees (and reconstructs) them.
+
+    ``'minmax'``: unchanged (float in [0, 1]). ``'standardize'``: each spectrum separately,
+    ``clip(0.5 + STANDARD_STD * (x - mean(x)) / std(x), 0, 1)`` (a constant spectrum -> 0.5), a
+    fixed function of that spectrum alone, so a sample's code never depends on other samples.
+    Removes the per-spectrum offset and scale that min-max scaling takes from the two most
+    extreme pixels (on the thesis lab they vary more between the 16 channels of one recording
+    than between recordings).
+
+    Args:
+      config: a config name, :class:`AEConfig` or :class:`AEParams`.
+      spectra: ``[..., 255, 255]`` float in [0, 1] or uint8 (value / 255).
+    Returns:
+      float ``[..., 255, 255]`` in [0, 1].
+    """
+    cfg = config.config if isinstance(config, AEParams) else _config(config)
+    _check_spectra("spectra", spectra)
+    return _prep(cfg, _as_float(spectra))
+
+
 def _check_spectra(name, spectra):
     shape = tuple(np.shape(spectra))
     if len(shape) < 2 or shape[-2:] != SPECTRUM_SHAPE:
@@ -257,6 +327,7 @@ def _variables(p: AEParams):
 
 @jax.jit
 def _encode_flat(p: AEParams, x):
+    x = _prep(p.config, x)
     return _AutoEncoder(p.config).apply(_variables(p), x[..., None], method="encode")
 
 
@@ -324,7 +395,10 @@ def decode(params: AEParams, codes):
 
 
 def reconstruct(params: AEParams, spectra):
-    """``decode(params, encode(params, spectra))``: ``[..., 255, 255]`` -> ``[..., 255, 255]``."""
+    """``decode(params, encode(params, spectra))``: ``[..., 255, 255]`` -> ``[..., 255, 255]``.
+
+    The reconstruction is of :func:`normalize_input` ``(params, spectra)`` (= the spectra for
+    ``input_norm='minmax'``)."""
     return decode(params, encode(params, spectra))
 
 
@@ -419,6 +493,7 @@ def _make_step(cfg: AEConfig, lr: float, weights: tuple):
     weights = np.asarray(weights, np.float32)
 
     def loss_fn(params, batch_stats, x):
+        x = _prep(cfg, x)
         recon, upd = model.apply({"params": params, "batch_stats": batch_stats}, x[..., None],
                                  train=True, mutable=["batch_stats"])
         return weighted_loss(recon, x, weights), upd["batch_stats"]
@@ -432,7 +507,7 @@ def _make_step(cfg: AEConfig, lr: float, weights: tuple):
 
     @jax.jit
     def eval_sum(params, batch_stats, data, idx, mask):
-        x = _as_float(data[idx])
+        x = _prep(cfg, _as_float(data[idx]))
         recon = model.apply({"params": params, "batch_stats": batch_stats}, x[..., None])
         per = jnp.mean(jnp.asarray(weights, x.dtype)[:, None] * (recon - x) ** 2, axis=(-2, -1))
         return jnp.sum(per * mask)
@@ -452,11 +527,15 @@ def _eval_loss(eval_sum, params, stats, data, idx, chunk):
     return total / len(idx)
 
 
-def _mean_spectrum_loss(data: np.ndarray, train_idx, val_idx, weights) -> float:
-    """Validation loss of predicting the mean training spectrum (the trivial baseline)."""
+def _mean_spectrum_loss(data: np.ndarray, train_idx, val_idx, weights, cfg=None) -> float:
+    """Validation loss of predicting the mean training spectrum (the trivial baseline), in the
+    space the model reconstructs (``cfg.input_norm``)."""
     def f(i):
         x = data[i]
-        return x.astype(np.float64) / 255.0 if x.dtype == np.uint8 else x.astype(np.float64)
+        x = x.astype(np.float64) / 255.0 if x.dtype == np.uint8 else x.astype(np.float64)
+        if cfg is not None and cfg.input_norm != "minmax":
+            x = np.asarray(_prep(cfg, jnp.asarray(x, jnp.float32)), np.float64)
+        return x
     mean = sum(f(i) for i in train_idx) / len(train_idx)
     w = np.asarray(weights)[:, None]
     return float(np.mean([np.mean(w * (f(i) - mean) ** 2) for i in val_idx]))
@@ -543,7 +622,7 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
              "eval_every": int(eval_every), "freq_cutoff_hz": float(freq_cutoff_hz),
              "fs": float(fs), "nfft": int(nfft), "optimizer": "adam", "version": 1}
     cacheable = use_cache and max_time_s is None
-    ck = cache.hash_key(cfg, data, None if groups is None else np.asarray(groups), kd, hyper)
+    ck = cache.hash_key(_hash_part(cfg), data, None if groups is None else np.asarray(groups), kd, hyper)
     path = cache.entry_path("autoencoder", ck, ".msgpack", cache_dir) if cacheable else None
     if path is not None and path.exists():
         return load(path)
@@ -561,7 +640,11 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
                     "n_train": int(len(train_idx)), "n_val": int(len(val_idx)),
                     "cache_key": ck})
     if len(val_idx):
-        summary["mean_spectrum_val_loss"] = _mean_spectrum_loss(data, train_idx, val_idx, weights)
+        base = _mean_spectrum_loss(data, train_idx, val_idx, weights, cfg)
+        summary["mean_spectrum_val_loss"] = base
+        # skill over the mean spectrum: ~0 means the code carries (almost) nothing of the
+        # spectrum (the thesis recipe at lr 1e-4 / 1500 steps on the thesis lab: 0.04)
+        summary["skill_vs_mean"] = 1.0 - summary["best_val_loss"] / base if base > 0 else 0.0
     if path is not None:
         buf = io.StringIO()
         w = csv.writer(buf)

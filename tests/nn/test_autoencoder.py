@@ -304,3 +304,74 @@ def test_spectrum_layout_rows_are_frequency_bins():
     a = np.asarray(log_spectrum(jnp.asarray(x, jnp.float32), fs=fs))
     assert a.shape == (255, 255) and a.mean(axis=1).argmax() == 64
     np.testing.assert_allclose(thesis_log_spectrum(x, fs), a, atol=5e-3)
+
+
+# ------------------------------------------------------------------ input normalisation (issue 7)
+
+TINY_STD = ae.AEConfig("tiny-std", TINY.layers, input_norm="standardize")
+
+
+def test_normalize_input_matches_numpy_and_is_affine_invariant():
+    x = _toy_spectra(3, 4).astype(np.float64) / 255
+    got = np.asarray(ae.normalize_input(TINY_STD, x.astype(np.float32)), np.float64)
+    m = x.mean(axis=(1, 2), keepdims=True)
+    s = x.std(axis=(1, 2), keepdims=True)
+    ref = np.clip(0.5 + ae.STANDARD_STD * (x - m) / s, 0, 1)
+    np.testing.assert_allclose(got, ref, atol=2e-6)
+    # the per-spectrum offset/scale that min-max scaling picks from extreme pixels is gone
+    y = 0.1 + 0.6 * x
+    np.testing.assert_allclose(np.asarray(ae.normalize_input(TINY_STD, y.astype(np.float32))),
+                               got, atol=2e-6)
+    # 'minmax' configs see the spectra unchanged; a constant spectrum maps to 0.5
+    np.testing.assert_array_equal(np.asarray(ae.normalize_input("compact", x.astype(np.float32))),
+                                  x.astype(np.float32))
+    c = np.asarray(ae.normalize_input(TINY_STD, np.full((255, 255), 0.3, np.float32)))
+    assert np.all(c == 0.5)
+
+
+def test_standardized_codes_ignore_per_channel_offset_and_scale(tmp_path):
+    x = _toy_spectra(4, 2).astype(np.float32) / 255
+    y = 0.2 + 0.5 * x  # the same spectra, another min-max offset/scale
+    key = jax.random.key(1)
+    p_std = ae.init(key, TINY_STD)
+    p_mm = ae.init(key, TINY)
+    for p, invariant in ((p_std, True), (p_mm, False)):
+        zx, zy = np.asarray(ae.encode(p, x)), np.asarray(ae.encode(p, y))
+        between = np.abs(zx[0] - zx[1]).max()  # code change between two different spectra
+        change = np.abs(zy - zx).max()         # code change from the offset/scale alone
+        assert between > 0
+        if invariant:
+            assert change < 1e-2 * between
+        else:
+            assert change > 0.1 * between
+    q = ae.load(ae.save(tmp_path / "std.msgpack", p_std))  # input_norm survives a checkpoint
+    assert q.config.input_norm == "standardize"
+    np.testing.assert_array_equal(np.asarray(ae.encode(q, x)), np.asarray(ae.encode(p_std, x)))
+
+
+def test_minmax_configs_keep_their_cache_keys():
+    import dataclasses
+
+    from jaxssl import cache
+
+    @dataclasses.dataclass(frozen=True)
+    class AEConfig:  # the config class as it was before input_norm existed
+        name: str
+        layers: tuple
+        slope: float = 0.2
+        bn_momentum: float = 0.9
+
+    for name in ("compact", "thesis"):
+        cfg = ae.CONFIGS[name]
+        legacy = AEConfig(cfg.name, cfg.layers, cfg.slope, cfg.bn_momentum)
+        assert cache.hash_key(ae._hash_part(cfg)) == cache.hash_key(legacy)
+        assert "input_norm" not in cfg.to_dict()
+    std = ae.CONFIGS["compact-std"]
+    assert cache.hash_key(ae._hash_part(std)) != cache.hash_key(ae._hash_part(ae.CONFIGS["compact"]))
+    assert ae.AEConfig.from_dict(std.to_dict()) == std
+
+
+def test_bad_input_norm_raises():
+    bad = ae.AEConfig("bad", TINY.layers, input_norm="zscore")
+    with pytest.raises(ValueError, match="input_norm"):
+        ae.init(jax.random.key(0), bad)
