@@ -102,13 +102,14 @@ def recon_report(params, bank, train_idx, stream_idx, mic=0):
     return out
 
 
-def train_variant(bank, train_idx, *, lr, steps, seed=0, patience=5, eval_every=100):
+def train_variant(bank, train_idx, *, lr, steps, config="compact", seed=0, patience=5,
+                  eval_every=100):
     """Train the compact AE on the held-out samples with other hyper-parameters (cached)."""
     from jaxssl.nn import autoencoder as ae
 
     spec_tr, groups = ae.spectra_of(bank.features["spectrum"], train_idx)
     t = time.perf_counter()
-    p = ae.train(jax.random.key(seed), spec_tr, config="compact", lr=lr, batch_size=4,
+    p = ae.train(jax.random.key(seed), spec_tr, config=config, lr=lr, batch_size=4,
                  steps=steps, val_fraction=0.1, patience=patience, eval_every=eval_every,
                  fs=bank.fs, groups=groups, progress=False)
     dt = time.perf_counter() - t
@@ -295,7 +296,8 @@ def main(argv=None):
     ap.add_argument("--spec", default=str(ROOT / "evals" / "thesis.toml"))
     ap.add_argument("--orderings", type=int, default=100)
     ap.add_argument("--variants", default="1e-3:1500",
-                    help="retrained AEs as lr:steps,... ('' = none); cached like any training")
+                    help="retrained AEs as lr:steps[:config],... ('' = none); cached like any "
+                         "training")
     ap.add_argument("--vigilances", type=float, nargs="*", default=[0.9, 0.99])
     ap.add_argument("--out", default=str(ROOT / "evals" / "results" / "diag_ae_arm.json"))
     args = ap.parse_args(argv)
@@ -381,12 +383,14 @@ def main(argv=None):
     # 3. retrained AEs
     extra = {}
     for item in filter(None, args.variants.split(",")):
-        lr, steps = float(item.split(":")[0]), int(item.split(":")[1])
-        p, dt, summ = train_variant(bank, train_idx, lr=lr, steps=steps, patience=5)
+        parts = item.split(":")
+        lr, steps = float(parts[0]), int(parts[1])
+        config = parts[2] if len(parts) > 2 else "compact"
+        p, dt, summ = train_variant(bank, train_idx, lr=lr, steps=steps, config=config, patience=5)
         from jaxssl.nn import autoencoder as ae
 
         e2 = np.asarray(ae.encode(p, spectra), np.float32).reshape(n, -1)
-        tag = f"AE16 retrained lr {lr:g}, <= {steps} steps"
+        tag = f"AE16 {config} lr {lr:g}, <= {steps} steps"
         extra[tag] = {"train_s": dt, "summary": summ}
         print(f"{tag}: trained/loaded in {dt:.0f} s", flush=True)
         recon[tag] = recon_report(p, bank, train_idx, stream_idx)
