@@ -544,6 +544,9 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
             return jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
                                            cfg.order, cfg.c, _DELAY, density)
 
+        env_plan = None if coupled else envelope(None)  # one volume: same for all sources
+        if not coupled and cfg.tail_frame > 0:
+            ola_plan = jax_synth.ola_envelope(env_plan, cfg.fs, cfg.tail_frame, _DELAY)
         if cfg.tail_frame > 0:
             mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, cfg.tail_frame, cfg.c)
         else:
@@ -572,7 +575,7 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         # no late sound before the shortest path around the walls can arrive
         gate = (t_axis[None, :] >= onset[:, None]).astype(dtype)  # [M, T]
         if cfg.tail:
-            env = envelope(s)
+            env = envelope(s) if coupled else env_plan
         if cfg.tail and cfg.tail_frame == 0:  # reference: per-band noise, full-length filter
             noise = jax_synth.coherent_noise(skey, mix, cfg.n_taps, n_fft, dtype)  # [M, T]
             trains = jnp.pad(trains, ((0, 0), (0, cfg.n_taps - n_early), (0, 0)))
@@ -581,7 +584,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         early = jax_synth.band_filter(trains, cfg.fs, n_fft_e)
         rir = jnp.pad(early, ((0, 0), (0, cfg.n_taps - n_early)))
         if cfg.tail:
-            amp_t, spec = jax_synth.ola_envelope(env, cfg.fs, cfg.tail_frame, _DELAY)
+            amp_t, spec = (jax_synth.ola_envelope(env, cfg.fs, cfg.tail_frame, _DELAY)
+                           if coupled else ola_plan)
             noise = jax_synth.ola_noise(skey, mix, spec, cfg.n_taps, dtype)  # [M, T]
             rir = rir + noise * gate * amp_t[None]
         return rir, t_max, overflow

@@ -448,8 +448,11 @@ def ola_noise(key, mix, spec, n_taps: int, dtype=jnp.float32):
     hop = frame // 2
     n_frames = spec.shape[0]
     phi = jax.random.uniform(key, (m, n_frames, n_freq), dtype, 0.0, 2.0 * np.pi)
-    z = math.sqrt(frame) * jax.lax.complex(jnp.cos(phi), jnp.sin(phi))
-    mixed = jnp.einsum("fij,jkf->ikf", mix.astype(dtype), z) * spec.astype(dtype)[None]
+    a = mix.astype(dtype)
+    scale = math.sqrt(frame) * spec.astype(dtype)[None]
+    re = jnp.einsum("fij,jkf->ikf", a, jnp.cos(phi)) * scale  # real mixing of both parts
+    im = jnp.einsum("fij,jkf->ikf", a, jnp.sin(phi)) * scale
+    mixed = jax.lax.complex(re, im)
     y = jnp.fft.irfft(mixed, n=frame, axis=-1)  # [M, n_frames, L]
     win = np.sqrt(0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(frame) / frame))
     y = y * jnp.asarray(win, dtype)
