@@ -41,6 +41,12 @@ def _run(args, spec_path) -> int:
 
         spec = dataclasses.replace(spec, layouts=dataclasses.replace(spec.layouts,
                                                                      n=args.layouts))
+        a, lay = spec.autoencoder, spec.layouts
+        if a.layout_seed < lay.seed + lay.n and lay.seed < a.layout_seed + a.layouts:
+            raise ValueError(f"--layouts: {args.layouts} homes (seeds {lay.seed}.."
+                             f"{lay.seed + lay.n - 1}) would include the auto-encoder's "
+                             f"held-out homes (seeds {a.layout_seed}.."
+                             f"{a.layout_seed + a.layouts - 1})")
     run_experiment(spec, orderings=args.orderings, out=args.out, jobs=args.jobs,
                    cache_dir=args.cache_dir, figures=not args.no_figures,
                    progress=not args.quiet)

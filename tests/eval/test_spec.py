@@ -147,3 +147,14 @@ def test_downstream_specs_differ_only_in_backend():
     a, b = pra.resolved(), jx.resolved()
     assert {k: v for k, v in a.items() if k not in keep + ("spec_file",)} == \
         {k: v for k, v in b.items() if k not in keep + ("spec_file",)}
+
+
+def test_cli_layouts_flag_errors(capsys):
+    spec = str(ROOT / "evals" / "random_homes.toml")
+    assert main(["run", spec, "--layouts", "2000000"]) == 2
+    err = capsys.readouterr().err
+    assert "--layouts: 2000000 homes (seeds 0..1999999) would include the auto-encoder's" in err
+    assert main(["run", spec, "--layouts", "0"]) == 2
+    assert "--layouts: expected a positive integer" in capsys.readouterr().err
+    assert main(["run", str(TINY), "--layouts", "3"]) == 2
+    assert "has a single scene" in capsys.readouterr().err
