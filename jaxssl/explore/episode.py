@@ -129,8 +129,8 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
         unconditional, which saves a select over the learner state per step.
         :func:`run_episodes` sets it when that holds for concrete inputs.
       table: the learner's per-bank precomputation for its fused step
-        (``jaxssl.learn._api.fused_step(learner)[1](X)``), if the caller made it
-        once for many episodes; computed here when None.
+        (``jaxssl.learn._api.batch_table``), made once by a caller that runs many
+        episodes on ``X`` (:func:`run_episodes` does); None: not used.
 
     Returns:
       :class:`EpisodeTrace` with leading axis ``[n_steps]``.
@@ -157,9 +157,7 @@ def episode(key, learner, X, rooms, order, travel, *, detector=Detector(), room_
     state0 = learner.init(X.shape[-1], n_rooms)
     positions = jnp.arange(n_rooms)
 
-    fused, prepare = _fused_step(learner) if always_found else (None, None)
-    if fused is not None and table is None:
-        table = prepare(X)
+    fused = _fused_step(learner)[0] if always_found else None
 
     def step(carry, inputs):
         state, n_updates = carry
@@ -240,6 +238,14 @@ def _fused_step(learner):
     except ImportError:  # pragma: no cover - learners from elsewhere
         return None, (lambda X: None)
     return fused_step(learner)
+
+
+def _batch_table(learner, X, n_episodes, n_steps):
+    try:
+        from jaxssl.learn._api import batch_table
+    except ImportError:  # pragma: no cover
+        return None
+    return batch_table(learner, X, n_episodes, n_steps)
 
 
 # Chunk the scan only for learner states at least this big (elements): each chunk is
@@ -344,7 +350,8 @@ def _batched(learner, n_order_axes: int, stacked: bool, always_found: bool = Fal
     def with_table(keys, X, rooms, orders, travel, detector, room_mask, g=f):
         # the learner's per-bank precomputation, once per layout, outside the
         # loops over orderings
-        table = _fused_step(learner)[1](X) if always_found else None
+        table = (_batch_table(learner, X, int(np.prod(orders.shape[:-1])), orders.shape[-1])
+                 if always_found else None)
         return g(keys, X, rooms, orders, travel, detector, room_mask, table)
 
     f = with_table
@@ -359,15 +366,15 @@ def _stacked_flat(learner, always_found: bool, group: int):
     in vmapped groups of ``group`` inside a lax.map: one level of vmap, so a
     learner's batching rules (HARAM's fill-bounded loops, in-place row writes)
     apply to the whole batch; each episode indexes its layout's arrays."""
-    prepare = _fused_step(learner)[1]
-
     def one(key, lay, order, X, rooms, travel, detector, room_mask, tables):
         table = None if tables is None else jax.tree_util.tree_map(lambda t: t[lay], tables)
         return episode(key, learner, X[lay], rooms[lay], order, travel[lay], detector=detector,
                        room_mask=room_mask[lay], always_found=always_found, table=table)
 
     def f(keys, lay, orders, X, rooms, travel, detector, room_mask):
-        tables = jax.vmap(prepare)(X) if always_found else None  # once per layout
+        per_layout = orders.shape[0] // X.shape[0] or 1
+        tables = (jax.vmap(lambda x: _batch_table(learner, x, per_layout, orders.shape[-1]))(X)
+                  if always_found else None)  # once per layout
         # lax.map with batch_size vmaps `one` over each group itself
         return jax.lax.map(
             lambda a: one(a[0], a[1], a[2], X, rooms, travel, detector, room_mask, tables),

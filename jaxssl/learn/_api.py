@@ -133,6 +133,17 @@ def fused_step(learner):
     return step, (prepare or (lambda X: None))
 
 
+def batch_table(learner, X, n_episodes: int, n_steps: int):
+    """The learner's per-bank table for a batch of ``n_episodes`` episodes of
+    ``n_steps`` over ``X [n, D]``, or None when it would cost more than it saves
+    (a pairwise table is ~n² rows of work; the episodes' overlap passes up to
+    ~n_episodes·n_steps²/2)."""
+    n = X.shape[-2]
+    if n * n > n_episodes * n_steps * n_steps // 4:
+        return None
+    return fused_step(learner)[1](X)
+
+
 def _scan(learner, X, rooms, order, state, t0=0, table=None):
     fused, _ = fused_step(learner)
 
@@ -152,8 +163,6 @@ def _scan(learner, X, rooms, order, state, t0=0, table=None):
 
 @functools.partial(jax.jit, static_argnames=("learner", "n_rooms"))
 def _run_ordering(learner, X, rooms, order, n_rooms, table=None):
-    if table is None:
-        table = fused_step(learner)[1](X)
     state = learner.init(X.shape[1], n_rooms)
     n_steps = order.shape[0]
     size = sum(leaf.size for leaf in jax.tree.leaves(state))
@@ -242,7 +251,7 @@ def _orderings_fn(learner, n_rooms, batch_size):
 
 @functools.partial(jax.jit, static_argnames=("learner", "n_rooms", "batch_size"))
 def _run_orderings(learner, X, rooms, orders, n_rooms, batch_size):
-    table = fused_step(learner)[1](X)  # once, shared by every ordering
+    table = batch_table(learner, X, orders.shape[0], orders.shape[1])  # once, for all orderings
 
     def one(o):
         return _run_ordering(learner, X, rooms, o, n_rooms, table)
