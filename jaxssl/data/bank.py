@@ -425,8 +425,9 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
     (atomically, after the layout is done), so an interrupted run keeps every finished
     layout and the next run builds only the rest. With the ``'jax'`` backend the layouts
     are built together (:mod:`jaxssl.data.batched`: RIRs of ``layout_batch`` layouts per
-    vmapped call, layouts grouped by wall count, batched mixing and features); other
-    backends loop over :func:`build_bank`.
+    vmapped call, layouts grouped by wall count, batched mixing and features; layouts are
+    planned and built :data:`PLAN_CHUNK` ``* layout_batch`` at a time, so work starts
+    early); other backends loop over :func:`build_bank`.
 
     Args:
       scenes: iterable of :class:`jaxssl.scene.Scene` (e.g. ``random_home(settings, i)``).
@@ -454,31 +455,35 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
     if layout_batch < 1:
         raise ValueError(f"layout_batch: must be >= 1, got {layout_batch}")
     banks = [None] * len(scenes)
-    todo = []
+    step = PLAN_CHUNK * layout_batch  # plan (positions, keys, travel) this many, then build
     with tqdm(total=len(scenes), desc="layouts", unit="layout", disable=not progress) as bar:
-        for i, scene in enumerate(scenes):
-            plan = _plan_bank(scene, features, backend, cache_dir)
-            if plan[3].exists():
-                banks[i] = _cached(plan[3]) if keep else str(plan[3])
-                bar.update()
-            elif plan[0]["backend"] == "jax":
-                todo.append((i, scene, plan))
-            else:
-                b = build_bank(scene, features, jobs=jobs, cache_dir=cache_dir, backend=backend,
-                               progress=False)
-                banks[i] = b if keep else b.meta["path"]
-                bar.update()
-        if todo:
-            from jaxssl.data.batched import build_batched
+        for s0 in range(0, len(scenes), step):
+            todo = []
+            for i in range(s0, min(s0 + step, len(scenes))):
+                plan = _plan_bank(scenes[i], features, backend, cache_dir)
+                if plan[3].exists():
+                    banks[i] = _cached(plan[3]) if keep else str(plan[3])
+                    bar.update()
+                elif plan[0]["backend"] == "jax":
+                    todo.append((i, scenes[i], plan))
+                else:
+                    b = build_bank(scenes[i], features, jobs=jobs, cache_dir=cache_dir,
+                                   backend=backend, progress=False)
+                    banks[i] = b if keep else b.meta["path"]
+                    bar.update()
+            if todo:
+                from jaxssl.data.batched import build_batched
 
-            for i, bank in build_batched(todo, features, layout_batch):
-                banks[i] = bank if keep else bank.meta["path"]
-                bar.update()
+                for i, bank in build_batched(todo, features, layout_batch):
+                    banks[i] = bank if keep else bank.meta["path"]
+                    bar.update()
     return banks
 
 
 #: Layouts per vmapped RIR call in :func:`build_banks` (JAX backend).
 LAYOUT_BATCH = 4
+#: :func:`build_banks` plans ``PLAN_CHUNK * layout_batch`` layouts, builds them, then the next.
+PLAN_CHUNK = 32
 
 
 def _save_bank(path, bank: SampleBank):
