@@ -77,20 +77,20 @@ def runner_params(spec, bank, train_idx):
 def recon_report(params, bank, train_idx, stream_idx, mic=0):
     """How much of the per-sample spectrum variation the AE keeps (one mic, stream samples).
 
-    ``explained`` = 1 - sum|x - recon|^2 / sum|x - mean_heldout|^2 (0: no better than the mean
-    spectrum, 1: perfect); 1-NN room / spot accuracy of the reconstructions (51 x 51 block means)
+    ``explained`` = 1 - sum|x - recon|^2 / sum|x - mean_heldout|^2 with x the model's (normalised)
+    input (0: no better than the mean spectrum, 1: perfect); 1-NN room / spot accuracy of the reconstructions (51 x 51 block means)
     next to that of the inputs.
     """
     from jaxssl.nn import autoencoder as ae
 
     x_u8 = bank.features["spectrum"][:, mic]
-    x = x_u8.astype(np.float32) / 255.0
+    x = np.asarray(ae.normalize_input(params, x_u8), np.float32)  # what the model reconstructs
     r = np.asarray(ae.reconstruct(params, x_u8), np.float32)
     mean = x[train_idx].mean(0)
     s = stream_idx
     y, spot = np.asarray(bank.room)[s], np.asarray(bank.spot)[s]
     pr = pooled_spectra((r * 255).round().astype(np.uint8)[:, None], 5, 5)[s]
-    px = pooled_spectra(x_u8[:, None], 5, 5)[s]
+    px = pooled_spectra(np.round(x * 255).astype(np.uint8)[:, None], 5, 5)[s]
     out = {"mic": mic,
            "explained": float(1 - np.sum((x[s] - r[s]) ** 2) / np.sum((x[s] - mean) ** 2)),
            "mse_recon": float(np.mean((x[s] - r[s]) ** 2)),
