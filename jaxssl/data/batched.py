@@ -54,15 +54,6 @@ def _render_fn(cfg):
     return jax.jit(jax.vmap(lambda lay, m, s, k: jb.render_layout(lay, m, s, k, cfg)))
 
 
-def _as_jax_layout(stacked):
-    import jax
-    import jax.numpy as jnp
-
-    dtype = jnp.zeros(()).dtype
-    arr = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), stacked)
-    return arr._replace(walls=arr.walls._replace(mask=jnp.asarray(stacked.walls.mask)))
-
-
 def render_layouts(plans, *, n_sources=None, caps_state=None):
     """RIRs of several layouts with the same wall count, one jitted ``vmap`` call.
 
@@ -70,9 +61,9 @@ def render_layouts(plans, *, n_sources=None, caps_state=None):
       plans: :func:`jaxssl.scene.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
         with the same number of walls, mic array, fs and acoustic settings.
       n_sources: pad every layout's sources to this count (default: the largest).
-      caps_state: optional dict kept between calls of one wall count: the candidate
-        slots of earlier calls are tried first (no counting pass; counted again, and
-        grown, only if they overflow), so the calls share one compile.
+      caps_state: optional dict kept between calls of one wall count: candidate slots
+        and arrival counts of earlier calls are reused (grown only on overflow), so the
+        calls share one compile.
 
     Returns:
       list of float32 ``[S_l, M, taps]`` RIRs, equal (to float32 round-off) to
@@ -111,37 +102,38 @@ def render_layouts(plans, *, n_sources=None, caps_state=None):
                                       air_absorption=air, n_walls=n_walls))
         pos = np.asarray(p["positions"], np.float64)
         srcs.append(np.concatenate([pos, np.repeat(pos[-1:], s_max - len(pos), 0)]))
-    arr = _as_jax_layout(jb.stack_layouts(lays))
+    arr = jb.as_arrays(jb.stack_layouts(lays))
     dtype = jnp.zeros(()).dtype
     mics = jnp.asarray(np.stack([p["mic_xyz"] for p in plans]), dtype)
     src = jnp.asarray(np.stack(srcs), dtype)
     keys = jnp.broadcast_to(jax.random.PRNGKey(0), (len(plans), 2))
-
-    def run(src_caps, caps):
+    # render()'s slot policy: default slots, no sizing pass; on overflow the counting
+    # passes size the slots and the early window / arrival count double. Slots found in
+    # earlier calls of this wall count are reused (they do not change the RIRs); the early
+    # window always starts from render()'s default (it does).
+    state = {} if caps_state is None else caps_state
+    src_caps, caps = state.get("src_caps"), state.get("caps")
+    if caps is None:
+        src_caps, caps = jb.default_caps(n_walls, order)
+    n_arr, n_early = state.get("n_arrivals"), None
+    for _attempt in range(4):
         cfg = jb.make_config(fs=fs, order=order, n_walls=n_walls,
                              n_bands=lays[0].wall_alpha.shape[1], n_taps=max_taps, caps=caps,
                              tail=use_tail, highpass=hpf, diffraction=diffraction,
-                             decay="fitzroy", src_caps=src_caps)
-        return _render_fn(cfg)(arr, mics, src, keys), cfg
-
-    state = {} if caps_state is None else caps_state
-    res = None
-    if "caps" in state:  # slots of earlier calls: no counting pass unless they overflow
-        res, cfg = run(state["src_caps"], state["caps"])
-        if bool(jnp.any(res[2])):
-            res = None
-    if res is None:
-        src_caps = jb.suggest_src_caps(arr, src, n_walls=n_walls, order=order)
-        if "src_caps" in state:
-            src_caps = tuple(max(a, b) for a, b in zip(src_caps, state["src_caps"], strict=True))
-        caps = jb.suggest_caps(arr, mics, src, n_walls=n_walls, order=order, src_caps=src_caps)
-        if "caps" in state:
-            caps = tuple(max(a, b) for a, b in zip(caps, state["caps"], strict=True))
-        state.update(src_caps=src_caps, caps=caps)
-        res, cfg = run(src_caps, caps)
-    rirs, t_max, overflow = res
-    if bool(jnp.any(overflow)):
+                             decay="fitzroy", src_caps=src_caps, n_arrivals=n_arr,
+                             n_early=n_early)
+        rirs, t_max, overflow = _render_fn(cfg)(arr, mics, src, keys)
+        if not bool(jnp.any(overflow)):
+            break
+        n_arr = None if cfg.n_arrivals is None else 2 * cfg.n_arrivals
+        n_early = 2 * cfg.n_early
+        src_caps = tuple(max(a, b) for a, b in zip(
+            src_caps, jb.suggest_src_caps(arr, src, n_walls=n_walls, order=order), strict=True))
+        caps = tuple(max(a, b) for a, b in zip(cfg.caps, jb.suggest_caps(
+            arr, mics, src, n_walls=n_walls, order=order, src_caps=src_caps), strict=True))
+    else:
         raise ValueError(f"caps: {cfg.caps} slots overflowed")
+    state.update(src_caps=src_caps, caps=cfg.caps, n_arrivals=cfg.n_arrivals)
     rirs = np.asarray(rirs, np.float32)
     t_max = np.asarray(t_max)
     out = []
