@@ -54,13 +54,15 @@ def _render_fn(cfg):
     return jax.jit(jax.vmap(lambda lay, m, s, k: jb.render_layout(lay, m, s, k, cfg)))
 
 
-def render_layouts(plans, *, n_sources=None, caps_state=None):
+def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
     """RIRs of several layouts with the same wall count, one jitted ``vmap`` call.
 
     Args:
       plans: :func:`jaxssl.scene.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
         with the same number of walls, mic array, fs and acoustic settings.
       n_sources: pad every layout's sources to this count (default: the largest).
+      rooms: per layout a ``jax_rooms.Rooms`` (coupled-room tail; all padded to one shape,
+        see :func:`jaxssl.scene.acoustics.rirs.jax_rooms`) or None (one volume).
       caps_state: optional dict kept between calls of one wall count: candidate slots
         and arrival counts of earlier calls are reused (grown only on overflow), so the
         calls share one compile.
@@ -96,10 +98,11 @@ def render_layouts(plans, *, n_sources=None, caps_state=None):
     hpf = bool(pra.constants.get("rir_hpf_enable"))
     s_max = max(len(p["positions"]) for p in plans) if n_sources is None else int(n_sources)
     lays, srcs = [], []
-    for p in plans:
+    rooms = [None] * len(plans) if rooms is None else list(rooms)
+    for p, r in zip(plans, rooms, strict=True):
         corners, walls, floor, ceiling, height = p["geom"]
         lays.append(jb.prepare_layout(corners, height, walls, floor, ceiling, fs=fs,
-                                      air_absorption=air, n_walls=n_walls))
+                                      air_absorption=air, n_walls=n_walls, rooms=r))
         pos = np.asarray(p["positions"], np.float64)
         srcs.append(np.concatenate([pos, np.repeat(pos[-1:], s_max - len(pos), 0)]))
     arr = jb.as_arrays(jb.stack_layouts(lays))
@@ -428,6 +431,7 @@ def build_batched(todo, features, layout_batch):
     from jaxssl.data import bank as bank_mod
     from jaxssl.data.features import feature_fns
     from jaxssl.scene import noise as noise_mod
+    from jaxssl.scene.acoustics.rirs import jax_rooms
 
     groups = {}
     for item in todo:
@@ -438,6 +442,12 @@ def build_batched(todo, features, layout_batch):
     try:
         for _, items in sorted(groups.items()):
             s_max = max(len(it[2][0]["positions"]) for it in items)
+            plans_w = [it[1].plan for it in items]  # coupled rooms: one padded shape per group
+            poly = all(getattr(pl, "kind", None) == "polygon" for pl in plans_w)
+            pad = {"n_walls": int(len(items[0][2][0]["geom"][0])),
+                   "n_rooms": max(len(pl.rooms) for pl in plans_w),
+                   "n_vertices": max(len(r.polygon) for pl in plans_w for r in pl.rooms)
+                   } if poly else {}
             caps_state = {}
             size = min(layout_batch, len(items))  # one shape per wall count: pad the last batch
             for b in range(0, len(items), size):
@@ -445,7 +455,10 @@ def build_batched(todo, features, layout_batch):
                 plans = [it[2][0] for it in part]
                 t0 = _now()
                 plans_p = plans + [plans[-1]] * (size - len(plans))
-                rirs = render_layouts(plans_p, n_sources=s_max, caps_state=caps_state)
+                rooms = [jax_rooms(it[1], **pad) for it in part]
+                rooms = rooms + [rooms[-1]] * (size - len(rooms))
+                rirs = render_layouts(plans_p, n_sources=s_max, caps_state=caps_state,
+                                      rooms=None if rooms[0] is None else rooms)
                 t_rir = (_now() - t0) / len(part)
                 for (i, scene, (rplan, params, key, path)), h in zip(part, rirs, strict=False):
                     mic = rplan["mic_xyz"]

@@ -134,14 +134,18 @@ def test_jax_backend_dispatch_same_arguments_own_cache_entries(scene, tmp_path, 
 
     seen = []
 
+    rooms_seen = []
+
     def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz,
-               src_xyz, *, fs, settings):
+               src_xyz, *, fs, settings, rooms=None):
         seen.append((np.asarray(corners), height, len(wall_materials), np.asarray(mic_xyz),
                      np.asarray(src_xyz), fs, settings))
+        rooms_seen.append(rooms)
         return np.ones((len(src_xyz), len(mic_xyz), 100), np.float64)
 
     fake = types.ModuleType("jaxssl.scene.acoustics.jax_backend")
     fake.render = render
+    fake.VERSION = "fake-1"  # the kernel's output version goes into the cache key
     monkeypatch.setitem(sys.modules, "jaxssl.scene.acoustics.jax_backend", fake)
     monkeypatch.setattr(ac, "jax_backend", fake, raising=False)
     b = render_rirs(scene, jobs=2, cache_dir=tmp_path, backend="jax", progress=False)
@@ -154,6 +158,10 @@ def test_jax_backend_dispatch_same_arguments_own_cache_entries(scene, tmp_path, 
     assert (height, n_walls, fs, settings) == (scene.plan.ceiling_height, len(corners),
                                                scene.fs, scene.acoustics)
     assert b.rirs.dtype == np.float32 and np.all(b.rirs == 1) and b.meta["backend"] == "jax"
+    assert rooms_seen[0] is not None  # polygon plan: the coupled-room tail gets its rooms
     assert rir_plan(scene, backend="jax")["key"] != plan["key"]
+    assert rir_plan(scene, backend="jax")["version"] == "fake-1-coupled"
     again = render_rirs(scene, jobs=1, cache_dir=tmp_path, backend="jax", progress=False)
     assert len(seen) == 1 and again.meta["n_rendered"] == 0
+    fake.VERSION = "fake-2"
+    assert rir_plan(scene, backend="jax")["key"] != b.meta["key"]  # new kernel: a miss

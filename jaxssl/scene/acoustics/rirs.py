@@ -167,6 +167,20 @@ def sample_positions(scene):
     return pos, spot, room, keys
 
 
+def _polygon_plan(scene) -> bool:
+    return getattr(scene.plan, "kind", None) == "polygon"
+
+
+def jax_rooms(scene, **pad):
+    """The coupled-room description of a polygon-plan scene for the JAX backend's tail
+    (``jax_rooms.rooms_of_scene(scene, **pad)``), or None (map plans: one volume)."""
+    if not _polygon_plan(scene):
+        return None
+    from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
+
+    return rooms_of_scene(scene, **pad)
+
+
 def _mat_canon(m):
     from jaxssl.scene.acoustics.pyroom import to_pra_material
 
@@ -258,7 +272,7 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
             corners, walls, floor, ceiling, height = geom
             src = np.stack([a[4] for a in todo])
             hs = _dispatch_jax(corners, height, walls, floor, ceiling, mic_xyz, src, fs=fs,
-                               settings=settings)
+                               settings=settings, rooms=jax_rooms(scene))
             for a, h in zip(todo, hs, strict=True):
                 cache.save_npz(a[1], rir=h)
                 bar.update()
@@ -312,7 +326,12 @@ def rir_plan(scene, *, backend=None, cache_dir=None) -> dict:
     corners, walls, floor, ceiling, height, wall_room = scene_geometry(scene)
     mic_xyz = np.asarray(scene.mic_xyz(), dtype=np.float64)
     positions, spot, room, keys = sample_positions(scene)
-    version = pra.__version__ if backend == "pyroomacoustics" else "jax"
+    if backend == "pyroomacoustics":
+        version = pra.__version__
+    else:  # the JAX kernel's output version, and whether the coupled-room tail is used
+        from jaxssl.scene.acoustics.jax_backend import VERSION
+
+        version = VERSION + ("-coupled" if _polygon_plan(scene) else "")
     base = cache.hash_key(
         "rir-v1", corners, [_mat_canon(m) for m in walls], _mat_canon(floor),
         _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings), backend, version,
