@@ -195,3 +195,43 @@ def test_tail_decay_follows_fitzroy_and_joins_early_part():
     e_deep = float(jnp.sum(deep[0, 0, a:b] ** 2))
     e_hyb = float(jnp.sum(hyb[a:b] ** 2))
     assert abs(10 * np.log10(e_hyb / e_deep)) < 1.5, (e_hyb, e_deep)
+
+
+def test_directional_tail_level_matches_deep_image_sources_absorbing_ceiling():
+    """6 x 5 x 2.7 m box, reflective walls / floor, absorbing ceiling tiles, 16 kHz: tail
+    energy per 25 ms window (25-200 ms) of ``decay='directional'`` within 2.5 dB of
+    pyroomacoustics' order-40 image sources (specular truth of the box); Fitzroy's single
+    exponential is 4-8 dB too loud there (measured), so it must be further off."""
+    import pyroomacoustics as pra
+
+    from jaxssl.scene.acoustics.pyroom import to_pra_material
+
+    fs = 16000
+    box = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
+    mic = np.array([[2.0, 2.0, 0.5], [2.09, 2.0, 0.5]])
+    src = np.array([[4.5, 3.5, 1.6]])
+    names = {"east": "plasterboard", "west": "plasterboard", "north": "plasterboard",
+             "south": "plasterboard", "floor": "linoleum_on_concrete",
+             "ceiling": "ceiling_fissured_tile"}
+    room = pra.ShoeBox([6, 5, 2.7], fs=fs, materials={k: to_pra_material(m) for k, m in
+                                                     names.items()},
+                       max_order=40, air_absorption=True, ray_tracing=False)
+    room.add_source(src[0])
+    room.add_microphone_array(mic.T)
+    room.compute_rir()
+    w = int(0.025 * fs)
+    n = 8 * w
+    ref = np.stack([np.pad(h[0][:n], (0, max(0, n - len(h[0])))) for h in room.rir])
+    st = {"ism_order": 3, "ray_tracing": True, "air_absorption": True, "rir_max_len_s": 0.3}
+
+    def windows(h):
+        return 10 * np.log10(np.sum(h[:, :n].reshape(2, 8, w) ** 2, axis=(0, 2))[1:])
+
+    e_ref = windows(ref)
+    errs = {}
+    for decay in ("directional", "fitzroy"):
+        h = jb.render(box, 2.7, ["plasterboard"] * 4, "linoleum_on_concrete",
+                      "ceiling_fissured_tile", mic, src, fs=fs, settings=st, decay=decay)[0]
+        errs[decay] = windows(h) - e_ref
+    assert np.max(np.abs(errs["directional"])) < 2.5, errs  # measured +1.4..+2.1 dB
+    assert np.mean(errs["fitzroy"]) > np.mean(np.abs(errs["directional"])) + 2.0, errs

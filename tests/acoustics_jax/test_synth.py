@@ -88,3 +88,29 @@ def test_decay_rates_fitzroy_and_eyring_known_answer():
         rate = float(jax_synth.decay_rates(v, s, areas, alphas, air, 343.0, model)[0])
         # 60 dB of energy decay: exp(-rate T) = 1e-6; 0.161 = 24 ln(10) / 343
         np.testing.assert_allclose(6 * np.log(10) / rate, t_ref, rtol=2e-3)
+
+
+def test_directional_density_known_answers():
+    """Box: initial slope = Eyring rate with area-weighted -ln(1 - alpha) (equal alphas:
+    Eyring); only floor + ceiling absorbing: ``(1 - exp(-k t)) / (k t)``, ``k = c a / L_z``
+    (``|u_z|`` is uniform on [0, 1] over the sphere)."""
+    lx, ly, lz = 6.0, 4.0, 2.7
+    v, s = lx * ly * lz, 2 * (lx * ly + lx * lz + ly * lz)
+    areas = jnp.asarray([2 * ly * lz, 2 * lx * lz, 2 * lx * ly])
+    air = jnp.zeros(1)
+    eq = jnp.full((3, 1), 0.2)
+    t = jnp.asarray([1e-5, 2e-5])
+    d = np.asarray(jax_synth.directional_density(t, v, s, areas, eq, air, 343.0, n_dir=4096))
+    slope = -np.log(d[1, 0] / d[0, 0]) / 1e-5
+    rate = float(jax_synth.decay_rates(v, s, areas, eq, air, 343.0, "eyring")[0])
+    np.testing.assert_allclose(slope, rate, rtol=2e-3)
+    np.testing.assert_allclose(d[0, 0] * v, 1.0, rtol=1e-3)
+    zonly = jnp.asarray([[0.0], [0.0], [0.5]])
+    t = jnp.linspace(0.01, 0.5, 50)
+    d = np.asarray(jax_synth.directional_density(t, v, s, areas, zonly, air, 343.0,
+                                                 n_dir=4096))[:, 0] * v
+    k = 343.0 * -np.log(0.5) / lz
+    np.testing.assert_allclose(d, (1 - np.exp(-k * np.asarray(t))) / (k * np.asarray(t)),
+                               rtol=2e-3)
+    assert float(jax_synth.directional_density(jnp.asarray([-0.01]), v, s, areas, eq, air,
+                                               343.0)[0, 0]) == 0.0

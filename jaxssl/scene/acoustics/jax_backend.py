@@ -150,7 +150,10 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     image sources by ``sqrt(1 - scattering)`` in its hybrid simulator.
     ``diffraction``: add the around-corner path of occluded pairs
     (:mod:`.jax_paths`). ``decay``: tail decay model, ``'fitzroy'`` or
-    ``'eyring'`` (:func:`jax_synth.decay_rates`). ``exact_sinc``: evaluate the
+    ``'eyring'`` (:func:`jax_synth.decay_rates`), or ``'directional'`` (single volume:
+    the direction-averaged, non-exponential :func:`jax_synth.directional_density`, which
+    follows image sources in rooms with an absorbing ceiling where Fitzroy's single
+    exponential is 4-8 dB too loud at 25-200 ms; with ``rooms`` it means Fitzroy per room). ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
     ``src_caps``: slots per horizontal order of the per-source candidate set
@@ -164,8 +167,9 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     (:func:`jax_synth.ola_noise`; default 512 at 16 kHz, scaled with ``fs``; 0: per-band
     noise filtered at full length, the slow reference).
     """
-    if decay not in ("fitzroy", "eyring"):
-        raise ValueError(f"decay: expected 'fitzroy' or 'eyring', got {decay!r}")
+    if decay not in ("fitzroy", "eyring", "directional"):
+        raise ValueError(
+            f"decay: expected 'fitzroy', 'eyring' or 'directional', got {decay!r}")
     _, length = jax_ism.sequence_table(int(n_walls), int(order))
     n_per = [b - a for a, b in jax_ism.order_ranges(length)]
     if isinstance(caps, int):
@@ -475,6 +479,8 @@ def _room_stats(layout: Layout, cfg: RenderConfig):
     areas = jnp.stack([g[0] for g in groups])
     alphas = jnp.stack([g[1] / jnp.maximum(g[0], 1e-9) for g in groups])
     delta = jax_synth.decay_rates(volume, surface, areas, alphas, layout.air, cfg.c, cfg.decay)
+    if cfg.decay == "directional":
+        return volume, surface, delta, (areas, alphas)
     return volume, surface, delta
 
 
@@ -525,7 +531,7 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
     dtype = layout.wall_alpha.dtype
     t_axis = (jnp.arange(cfg.n_taps) - _DELAY) / cfg.fs
     if cfg.tail:
-        volume, surface, delta = _room_stats(layout, cfg)
+        volume, surface, delta, *groups = _room_stats(layout, cfg)
         coupled = layout.rooms is not None
         if coupled:
             rp = jax_rooms.room_params(layout.rooms, layout.walls, layout.height,
@@ -541,6 +547,9 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 rr = jnp.where(rcv_room >= 0, rcv_room, jnp.maximum(src_room, 0))
                 sr = jnp.where(src_room >= 0, src_room, rr)
                 density = jax_rooms.coupled_response(rates, phi, sr, rr, t_axis)
+            elif cfg.decay == "directional":
+                density = jax_synth.directional_density(t_axis, volume, surface, *groups[0],
+                                                 layout.air, cfg.c)
             return jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
                                            cfg.order, cfg.c, _DELAY, density)
 
@@ -626,7 +635,7 @@ def _setting_opt(settings, name, default):
 
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
-           diffraction=None, decay="fitzroy", prune=True, rooms=None):
+           diffraction=None, decay=None, prune=True, rooms=None):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -649,7 +658,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       diffraction: add the Maekawa-attenuated around-corner path (door jambs)
         for pairs without a direct path (default ``settings.jax_diffraction``
         if present, else off: pyroomacoustics has no diffraction).
-      decay: tail decay model, ``'fitzroy'`` (default) or ``'eyring'``.
+      decay: tail decay model, ``'fitzroy'``, ``'eyring'`` or ``'directional'`` (see
+        :func:`make_config`; default ``settings.jax_decay`` if present, else ``'fitzroy'``).
       prune: run the receiver-independent beam test per source first
         (exact: it only drops candidates no receiver can see; much faster).
       rooms: optional :class:`jax_rooms.Rooms` of the plan (e.g.
@@ -696,6 +706,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     n_walls = layout.walls.a.shape[0]
     if diffraction is None:
         diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
+    if decay is None:
+        decay = str(_setting_opt(settings, "jax_decay", "fitzroy"))
     if prune:
         src_caps, caps0 = default_caps(n_walls, order)
         caps = caps0 if caps is None else caps

@@ -38,6 +38,7 @@ __all__ = [
     "coherence_mixing",
     "coherent_noise",
     "decay_rates",
+    "directional_density",
     "tail_envelope",
     "ola_envelope",
     "ola_noise",
@@ -327,7 +328,9 @@ def decay_rates(volume, surface, areas, alphas, air, c: float, model: str = "fit
       model: ``'eyring'`` (one mean absorption) or ``'fitzroy'`` (the
         reverberation time is the area-weighted mean of the Eyring times of
         the three axis groups, which follows rooms with very uneven absorption,
-        e.g. an absorbing floor between reflective walls, much better).
+        e.g. an absorbing floor between reflective walls, much better);
+        ``'directional'`` gives Fitzroy's rate here (its non-exponential density is
+        :func:`directional_density`).
 
     Returns:
       ``[B]`` decay rates ``delta`` with energy ``~ exp(-delta t)``.
@@ -339,13 +342,52 @@ def decay_rates(volume, surface, areas, alphas, air, c: float, model: str = "fit
     if model == "eyring":
         mean_alpha = jnp.sum(areas[:, None] * alphas, axis=0) / surface
         rate = c * surface * -jnp.log1p(-mean_alpha) / (4.0 * volume)
-    elif model == "fitzroy":
+    elif model in ("fitzroy", "directional"):
         rate_axis = c * surface * -jnp.log1p(-alphas) / (4.0 * volume)  # [3, B]
         t_mean = jnp.sum((areas / surface)[:, None] / rate_axis, axis=0)
         rate = 1.0 / t_mean
     else:
         raise ValueError(f"model: expected 'eyring' or 'fitzroy', got {model!r}")
     return rate + c * air
+
+
+def directional_density(t, volume, surface, areas, alphas, air, c: float, n_dir: int = 512):
+    """Direction-averaged energy density ``[T, B]`` (1/m^3) per unit injected energy.
+
+    Sound travelling along the unit direction ``u`` meets the surfaces of axis group ``g``
+    (area ``S_g``, both sides) ``c |u_g| S_g / (2 V)`` times per second (exact for a box:
+    ``c |u_x| / L_x``), each time keeping ``1 - alpha_g``; with the energy spread evenly
+    over directions,
+    ``E(t) = <exp(-c t sum_g |u_g| S_g / (2 V) (-ln(1 - alpha_g)))>_u exp(-c m t) / V``
+    (quadrature over ``n_dir`` Fibonacci directions). The mean rate over ``u`` is
+    Eyring's with area-weighted ``-ln(1 - alpha)``; the spread of rates keeps the grazing
+    energy between reflective walls alive (the slow late decay Fitzroy's formula aims at)
+    while the energy towards an absorbing ceiling dies early. A single exponential with
+    Fitzroy's rate puts that energy into the first ~150 ms instead: in a 6 x 5 x 2.7 m box
+    (plasterboard walls, linoleum floor, ceiling tiles) it is 4-7 dB above order-60 image
+    sources at 25-150 ms.
+
+    Args:
+      t: ``[T]`` seconds (negative: before the direct sound, density 0).
+      volume, surface, areas, alphas, air, c: as :func:`decay_rates`.
+      n_dir: directions of the quadrature.
+
+    References: H. Kuttruff, "Room Acoustics", 2009, ch. 5 (decay in a specular
+    rectangular room); D. Fitzroy, JASA 31, 1959.
+    """
+    del surface
+    k = np.arange(n_dir) + 0.5
+    uz = 1.0 - 2.0 * k / n_dir
+    phi = np.pi * (1.0 + 5.0**0.5) * k
+    rxy = np.sqrt(1.0 - uz**2)
+    u = np.abs(np.stack([rxy * np.cos(phi), rxy * np.sin(phi), uz], axis=-1))  # [D, 3]
+    hits = jnp.asarray(u, alphas.dtype) * (areas / (2.0 * volume))[None]  # [D, 3] per metre
+    rate = c * hits @ -jnp.log1p(-alphas) + c * air[None]  # [D, B]
+    tp = jnp.clip(t, 0.0, None)
+    dens = jnp.zeros((t.shape[0], alphas.shape[-1]), alphas.dtype)
+    for d0 in range(0, n_dir, 64):  # chunks: [T, 64, B] at a time
+        dens = dens + jnp.sum(jnp.exp(-rate[None, d0 : d0 + 64] * tp[:, None, None]), axis=1)
+    return dens / (n_dir * volume) * (t > 0)[:, None]
 
 
 def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c: float,
