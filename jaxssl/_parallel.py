@@ -1,11 +1,15 @@
 """Split independent work (orderings) over the CPU cores.
 
 XLA:CPU runs the learners' small sequential loops (one scan step after another)
-on one core. :func:`over_cores` splits a batch into equal parts and runs the
-same compiled program on each part from its own Python thread (XLA releases the
-GIL while it runs), so the parts run concurrently on different cores; the
-results are concatenated on the default device. No cross-device collectives are
-involved, so a busy machine only slows it down.
+on one core, and one CPU device runs one program at a time. With several CPU
+devices (``XLA_FLAGS=--xla_force_host_platform_device_count=N``, set before JAX
+starts; the ``jaxssl`` command sets N = the number of cores unless XLA_FLAGS
+already chooses, or ``JAXSSL_CPU_DEVICES`` says otherwise), :func:`over_cores`
+splits a batch into equal parts, places part i on device i and runs the same
+compiled program on every part from its own Python thread, so the parts run
+concurrently on different cores; the results are gathered on the first device.
+No cross-device collectives are involved, so a busy machine only slows it down.
+With one device it simply calls the function.
 
 ``JAXSSL_THREADS`` (default: the number of cores) caps the number of parts.
 """
@@ -56,7 +60,8 @@ def over_cores(f, args, split, *, axis: int = 0, min_per_part: int = 2):
     if len(sizes) != 1:
         raise ValueError(f"over_cores: split arguments disagree on axis {axis}: {sizes}")
     n = sizes.pop()
-    k = min(n_workers(), n // max(min_per_part, 1))
+    devices = jax.local_devices()
+    k = min(n_workers(), len(devices), n // max(min_per_part, 1))
     if k <= 1:
         return f(*args)
     per = -(-n // k)
@@ -65,7 +70,8 @@ def over_cores(f, args, split, *, axis: int = 0, min_per_part: int = 2):
     def part(i):
         a_i = [jnp.take(a, idx[i], axis=axis) if s else a
                for a, s in zip(args, split, strict=True)]
-        return jax.block_until_ready(f(*a_i))
+        a_i = jax.device_put(a_i, devices[i])
+        return jax.device_put(jax.block_until_ready(f(*a_i)), devices[0])
 
     with ThreadPoolExecutor(k) as ex:
         outs = list(ex.map(part, range(k)))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 # Order = order in --help.
@@ -41,7 +42,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _cpu_devices() -> None:
+    """One XLA CPU device per core, so runners can split orderings over the cores
+    (``jaxssl._parallel.over_cores``). Only before JAX starts, and only when
+    ``XLA_FLAGS`` does not already choose a device count; ``JAXSSL_CPU_DEVICES=1``
+    keeps one device."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "jax" in sys.modules or "xla_force_host_platform_device_count" in flags:
+        return
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    n = os.environ.get("JAXSSL_CPU_DEVICES", str(cores))
+    if not n.isdigit() or int(n) < 1:
+        raise SystemExit(f"JAXSSL_CPU_DEVICES: expected a positive integer, got {n!r}")
+    if int(n) > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def main(argv=None) -> int:
+    _cpu_devices()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -265,6 +265,13 @@ class _Ctx:
         return v
 
 
+
+def _ae_configs() -> tuple[str, ...]:
+    """Named auto-encoder configurations (``jaxssl.nn.autoencoder.CONFIGS``)."""
+    from jaxssl.nn.autoencoder import CONFIGS
+
+    return tuple(CONFIGS)
+
 def _arm(ctx, a, i, seen):
     p = f"arms[{i}]."
     ctx.keys(a, _ARM, p)
@@ -350,7 +357,7 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
         policy=ctx.str(ae.get("policy", "pretrained" if layouts else "held_out"),
                        "autoencoder.policy", ("held_out", "pretrained")),
         n_train=ctx.int(ae.get("n_train", 35), "autoencoder.n_train", lo=1),
-        config=ctx.str(ae.get("config", "compact"), "autoencoder.config", ("compact", "thesis")),
+        config=ctx.str(ae.get("config", "compact"), "autoencoder.config", _ae_configs()),
         steps=ctx.int(ae.get("steps", 1500), "autoencoder.steps", lo=1),
         batch_size=ctx.int(ae.get("batch_size", 4), "autoencoder.batch_size", lo=1),
         lr=ctx.num(ae.get("lr", 1e-4), "autoencoder.lr", 0, lo_open=True),
