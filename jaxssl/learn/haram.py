@@ -27,6 +27,14 @@ prototype shrinks with it (``C ← C∧w``), so a cluster box always contains it
 members. At scoring time only members of the ``top_clusters`` clusters with the
 highest choice value for the input are activated.
 
+Speed (the runners' fused step, same results): the overlap pass covers only the
+filled node rows, in blocks, and under ``vmap`` a custom batching rule runs it to
+the group's largest fill with contiguous slices; row writes under ``vmap`` are
+per-example in-place updates; in quantized mode a node that is still a copy of
+one input (``state.src``) takes its overlap from a pairwise table of the sample
+set built once per batch of orderings (:func:`jaxssl.learn._api.batch_table`),
+and blocks made only of such nodes are skipped.
+
 Capacity is fixed. A sample that needs a new node when all ``capacity`` nodes
 are taken increments ``state.overflow`` and updates the best same-room node
 instead (no write when the room has no node). A full cluster layer increments
