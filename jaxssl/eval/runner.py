@@ -28,7 +28,6 @@ References: thesis seeds/000 chapter 4 (protocol: 35 AE samples, 120 streamed,
 
 from __future__ import annotations
 
-import copy
 import csv
 import dataclasses
 import hashlib
@@ -45,6 +44,7 @@ import numpy as np
 
 from jaxssl import cache
 from jaxssl.eval import metrics as M
+from jaxssl.eval.layouts import _deep_merge
 from jaxssl.eval.spec import ArmSpec, ExperimentSpec
 
 __all__ = ["run_experiment", "load_experiment_scene", "arm_features", "make_learner",
@@ -67,16 +67,6 @@ class RunResult:
 def _say(msg, progress):
     if progress:
         print(msg, file=sys.stderr, flush=True)
-
-
-def _deep_merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
 
 
 def load_experiment_scene(scene_path, overrides=None):
