@@ -20,7 +20,7 @@ import dataclasses
 import math
 from pathlib import Path
 
-__all__ = ["layout_scene", "layout_scenes"]
+__all__ = ["layout_scene", "layout_scenes", "layout_settings"]
 
 
 def _deep_merge(base: dict, over: dict) -> dict:
@@ -31,6 +31,18 @@ def _deep_merge(base: dict, over: dict) -> dict:
         else:
             out[k] = copy.deepcopy(v)
     return out
+
+
+def layout_settings(settings, room_counts=None):
+    """``settings`` with ``generator.room_counts`` replaced (None: unchanged)."""
+    if room_counts is None or room_counts == settings.generator.room_counts:
+        return settings
+    from jaxssl.scene.random_homes import ROOM_COUNTS
+
+    if room_counts not in ROOM_COUNTS:
+        raise ValueError(f"room_counts: expected one of {ROOM_COUNTS}, got {room_counts!r}")
+    return dataclasses.replace(settings, generator=dataclasses.replace(
+        settings.generator, room_counts=room_counts))
 
 
 def layout_scene(settings, seed: int, *, min_samples: int = 0, overrides=None):
@@ -66,10 +78,12 @@ def layout_scene(settings, seed: int, *, min_samples: int = 0, overrides=None):
     return dataclasses.replace(out, path=Path(settings.path) if settings.path else None)
 
 
-def layout_scenes(settings_path, seeds, *, min_samples: int = 0, overrides=None) -> list:
-    """``layout_scene`` for each seed of ``seeds`` (settings read from ``settings_path``)."""
+def layout_scenes(settings_path, seeds, *, min_samples: int = 0, overrides=None,
+                  room_counts=None) -> list:
+    """``layout_scene`` for each seed of ``seeds`` (settings read from ``settings_path``,
+    ``room_counts`` as :func:`layout_settings`)."""
     from jaxssl.scene.random_homes import load_random_homes
 
-    settings = load_random_homes(settings_path)
+    settings = layout_settings(load_random_homes(settings_path), room_counts)
     return [layout_scene(settings, int(s), min_samples=min_samples, overrides=overrides)
             for s in seeds]

@@ -5,7 +5,8 @@
 
 1. the evaluated homes are ``jaxssl.eval.layouts.layout_scene(settings, seed)``
    for ``seed in layouts.seed .. layouts.seed + n - 1`` (``samples_per_spot``
-   raised per home to ``layouts.min_samples``; ``scene_overrides`` merged in);
+   raised per home to ``layouts.min_samples``; ``scene_overrides`` merged in;
+   ``layouts.room_counts = "balanced"``: seed s has ``2 + s % 5`` rooms);
 2. ``autoencoder.policy = "pretrained"``: ``autoencoder.n_train`` samples drawn
    at random from ``autoencoder.layouts`` *other* homes (seeds
    ``layout_seed ..``, disjoint from the evaluated ones, checked by the spec)
@@ -175,7 +176,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     from tqdm.auto import tqdm
 
     from jaxssl.data.bank import build_banks
-    from jaxssl.eval.layouts import layout_scene
+    from jaxssl.eval.layouts import layout_scene, layout_settings
     from jaxssl.eval.runner import (
         RunResult,
         _enable_compile_cache,
@@ -198,7 +199,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     out = Path(out if out is not None else spec.out)
     out.mkdir(parents=True, exist_ok=True)
     _enable_compile_cache(cache_dir)
-    settings = load_random_homes(lay.settings)
+    settings = layout_settings(load_random_homes(lay.settings), lay.room_counts)
     over = spec.scene_overrides or None
 
     def scenes_of(seeds):

@@ -15,8 +15,11 @@ Format (every key but ``scene``/``layouts`` and ``arms`` optional; defaults show
     scene = "../scenes/thesis_lab.toml"   # relative to the spec file
     # or, instead of scene: random homes (jaxssl.scene.random_home(settings, seed)) with
     # seeds seed..seed+n-1; samples_per_spot is raised per home so each has >= min_samples
-    # (default n_stream + 5, else the settings' samples_per_spot); see jaxssl.eval.layouts
-    layouts = { settings = "../scenes/random_homes.toml", n = 100, seed = 0, min_samples = 125 }
+    # (default n_stream + 5, else the settings' samples_per_spot); see jaxssl.eval.layouts.
+    # room_counts: "balanced" (home seed has n_rooms[0] + seed % K rooms: every count equally
+    # often) or "uniform" (drawn per home); default: the settings' generator.room_counts
+    layouts = { settings = "../scenes/random_homes.toml", n = 100, seed = 0, min_samples = 125,
+                room_counts = "balanced" }
     orderings = 100                       # random orderings of the streamed samples
     seed = 0                              # orderings, episode key, n_stream subset
     out = "runs/<name>"                   # relative to the working directory
@@ -83,7 +86,7 @@ _TOP = {"name", "description", "scene", "layouts", "scene_overrides", "orderings
 _ARM = {"name", "features", "mics", "learner", "params", "groups", "gccfb_bands"}
 _AE = {"policy", "n_train", "config", "steps", "batch_size", "lr", "seed", "val_fraction",
        "patience", "eval_every", "freq_cutoff_hz", "max_time_s", "layouts", "layout_seed"}
-_LAYOUTS = {"settings", "n", "seed", "min_samples"}
+_LAYOUTS = {"settings", "n", "seed", "min_samples", "room_counts"}
 _STATS = {"level", "n_boot", "block", "seed"}
 _DET = {"p_detect", "p_false"}
 _BANK = {"jobs"}
@@ -157,12 +160,14 @@ class AESpec:
 @dataclasses.dataclass(frozen=True)
 class LayoutsSpec:
     """Random layouts: settings file, ``n`` homes with seeds ``seed..seed+n-1``, and the
-    minimum samples per home (``samples_per_spot`` is raised per home to reach it)."""
+    minimum samples per home (``samples_per_spot`` is raised per home to reach it);
+    ``room_counts`` overrides the settings' ``generator.room_counts`` (None: keep it)."""
 
     settings: Path
     n: int
     seed: int = 0
     min_samples: int = 0
+    room_counts: str | None = None
 
     @property
     def seeds(self) -> list[int]:
@@ -209,7 +214,8 @@ class ExperimentSpec:
             "spec_file": str(self.path) if self.path else None,
             "scene": str(self.scene) if self.scene else None,
             "layouts": ({"settings": str(self.layouts.settings), "n": self.layouts.n,
-                         "seed": self.layouts.seed, "min_samples": self.layouts.min_samples}
+                         "seed": self.layouts.seed, "min_samples": self.layouts.min_samples,
+                         "room_counts": self.layouts.room_counts}
                         if self.layouts else None),
             "scene_overrides": self.scene_overrides, "orderings": self.orderings,
             "seed": self.seed, "out": str(self.out), "n_stream": self.n_stream,
@@ -344,9 +350,14 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
             raise ctx.err("layouts.settings", f"random-home settings file not found: {settings}")
         min_s = ctx.int(lt.get("min_samples", n_stream + 5 if n_stream else 0),
                         "layouts.min_samples", lo=0)
+        from jaxssl.scene.random_homes import ROOM_COUNTS
+
+        rc = lt.get("room_counts")
         layouts = LayoutsSpec(settings=settings, n=ctx.int(lt["n"], "layouts.n", lo=1),
                               seed=ctx.int(lt.get("seed", 0), "layouts.seed", lo=0),
-                              min_samples=min_s)
+                              min_samples=min_s,
+                              room_counts=None if rc is None else
+                              ctx.str(rc, "layouts.room_counts", ROOM_COUNTS))
     det = d.get("detector", {})
     ctx.keys(det, _DET, "detector.")
     p_detect = ctx.num(det.get("p_detect", 1.0), "detector.p_detect", 0, 1)

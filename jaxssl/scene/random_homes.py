@@ -5,6 +5,13 @@ hallway, random sizes, materials and furniture, the robot in the hallway.
 layout from ``numpy.random.default_rng(seed)``, writes it as a polygon-plan spec and
 validates it with the normal scene loader; an invalid draw (a room with no space for its
 spots, furniture cutting a spot off, too many walls) is redrawn from the same stream.
+
+Room counts (``generator.room_counts``): ``"uniform"`` draws each home's count uniformly
+from ``n_rooms`` (so N homes cover the counts only on average: 22 homes gave 2, 1, 5, 6, 8
+homes with 2..6 rooms); ``"balanced"`` gives home ``seed`` exactly
+``n_rooms[0] + seed % (n_rooms[1] - n_rooms[0] + 1)`` rooms, so any run of consecutive
+seeds covers every count evenly (5 k homes -> k per count for 2-6), the rest of the
+layout still drawn from ``default_rng(seed)``.
 """
 
 from __future__ import annotations
@@ -21,7 +28,10 @@ from jaxssl.scene.scene import scene_from_spec as _scene_from_spec
 from jaxssl.scene.spec import AcousticsSpec, ArraySpec, NoiseSpec, SceneError, SpeechSpec
 
 __all__ = ["RandomHomeSettings", "GeneratorSpec", "load_random_homes", "random_home",
-           "random_home_spec"]
+           "random_home_spec", "home_room_count", "ROOM_COUNTS"]
+
+#: Values of ``generator.room_counts``.
+ROOM_COUNTS = ("uniform", "balanced")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +40,8 @@ class GeneratorSpec:
 
     Attributes:
       n_rooms: ``(min, max)`` rooms besides the hallway (inclusive).
+      room_counts: ``"uniform"`` (drawn per home) or ``"balanced"`` (home ``seed`` has
+        ``n_rooms[0] + seed % (n_rooms[1] - n_rooms[0] + 1)`` rooms).
       hallway_width: hallway width.
       room_width: room extent along the hallway.
       room_depth: room extent away from the hallway.
@@ -48,6 +60,7 @@ class GeneratorSpec:
     """
 
     n_rooms: tuple[int, int] = (2, 6)
+    room_counts: str = "uniform"
     hallway_width: tuple[float, float] = (1.2, 2.0)
     room_width: tuple[float, float] = (2.5, 5.0)
     room_depth: tuple[float, float] = (2.5, 5.0)
@@ -113,6 +126,11 @@ def load_random_homes(path) -> RandomHomeSettings:
             if hi < lo or hi > 12:
                 raise ctx.error(key, f"expected [lo, hi] with 1 <= lo <= hi <= 12, got {v!r}")
             gen[k] = (lo, hi)
+        elif k == "room_counts":
+            if v not in ROOM_COUNTS:
+                raise ctx.error(key, f"expected one of {', '.join(map(repr, ROOM_COUNTS))}, "
+                                f"got {v!r}")
+            gen[k] = v
         elif k in ("floor_materials", "ceiling_materials"):
             if not isinstance(v, list) or not v:
                 raise ctx.error(key, "expected a non-empty list of material names")
@@ -169,15 +187,39 @@ def _r(x: float, step: float) -> float:
     return float(round(round(x / step) * step, 6))
 
 
-def random_home_spec(settings: RandomHomeSettings, rng: np.random.Generator) -> dict:
-    """One random layout as a scene spec dict (not yet validated)."""
+def home_room_count(generator: GeneratorSpec, seed: int) -> int | None:
+    """Rooms (besides the hallway) of home ``seed``: fixed by ``"balanced"``, else None
+    (``"uniform"``: drawn inside :func:`random_home_spec`)."""
+    if generator.room_counts == "balanced":
+        lo, hi = generator.n_rooms
+        return lo + int(seed) % (hi - lo + 1)
+    if generator.room_counts != "uniform":
+        raise ValueError(f"generator.room_counts: expected one of {ROOM_COUNTS}, got "
+                         f"{generator.room_counts!r}")
+    return None
+
+
+def random_home_spec(settings: RandomHomeSettings, rng: np.random.Generator,
+                     n_rooms: int | None = None) -> dict:
+    """One random layout as a scene spec dict (not yet validated).
+
+    ``n_rooms``: rooms besides the hallway (within ``generator.n_rooms``); None draws it
+    uniformly from ``rng``.
+    """
     g = settings.generator
     q = g.grid
 
     def u(rng_range):
         return float(rng.uniform(*rng_range))
 
-    n = int(rng.integers(g.n_rooms[0], g.n_rooms[1] + 1))
+    if n_rooms is None:
+        n = int(rng.integers(g.n_rooms[0], g.n_rooms[1] + 1))
+    elif isinstance(n_rooms, bool) or not isinstance(n_rooms, (int, np.integer)) or \
+            not g.n_rooms[0] <= n_rooms <= g.n_rooms[1]:
+        raise ValueError(f"n_rooms: expected an int in generator.n_rooms {list(g.n_rooms)}, "
+                         f"got {n_rooms!r}")
+    else:
+        n = int(n_rooms)
     k_min = max(1, math.ceil(n / 3)) if n > 1 else 1
     n_top = int(np.clip(rng.binomial(n, 0.5), k_min, max(k_min, n - k_min))) if n > 1 else 1
     sides = [("top", n_top), ("bottom", n - n_top)]
@@ -284,7 +326,8 @@ def random_home(settings: RandomHomeSettings, seed: int) -> Scene:
 
     Args:
       settings: from :func:`load_random_homes`.
-      seed: non-negative int; layouts ``0..n-1`` of a settings file are reproducible.
+      seed: non-negative int; layouts ``0..n-1`` of a settings file are reproducible
+        (the room count follows ``settings.generator.room_counts``).
 
     Returns:
       a validated ``Scene`` named ``"<settings.name>_<seed>"`` (``path`` = settings file,
@@ -295,10 +338,11 @@ def random_home(settings: RandomHomeSettings, seed: int) -> Scene:
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: expected a non-negative int, got {seed!r}")
+    n_rooms = home_room_count(settings.generator, seed)
     rng = np.random.default_rng(int(seed))
     last = None
     for _ in range(settings.generator.max_tries):
-        spec = random_home_spec(settings, rng)
+        spec = random_home_spec(settings, rng, n_rooms)
         spec["name"] = f"{settings.name}_{int(seed)}"
         spec["seed"] = int(seed)
         try:

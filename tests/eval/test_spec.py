@@ -97,6 +97,10 @@ def test_random_homes_spec():
     t = spec_from_dict(d, path="x.toml", base_dir=ROOT)
     assert t.layouts.min_samples == 35 and t.layouts.seeds == list(range(10))
     assert t.autoencoder.policy == "pretrained"
+    assert t.layouts.room_counts is None  # default: the settings file's generator.room_counts
+    d["layouts"]["room_counts"] = "balanced"
+    t = spec_from_dict(d, path="x.toml", base_dir=ROOT)
+    assert t.layouts.room_counts == "balanced" == t.resolved()["layouts"]["room_counts"]
 
 
 @pytest.mark.parametrize("patch, key", [
@@ -109,6 +113,8 @@ def test_random_homes_spec():
      "layouts.n: expected an integer >= 1"),
     ({"layouts": {"settings": "scenes/random_homes.toml", "n": 3, "seeds": 1}},
      "layouts.seeds: unknown key"),
+    ({"layouts": {"settings": "scenes/random_homes.toml", "n": 3, "room_counts": "even"}},
+     "layouts.room_counts: expected one of uniform, balanced, got 'even'"),
     ({"autoencoder": {"policy": "held_out"}}, "autoencoder.policy: 'held_out' takes training "
                                               "samples from the evaluated scene"),
     ({"autoencoder": {"layout_seed": 5}}, "autoencoder.layout_seed: the auto-encoder's layouts "

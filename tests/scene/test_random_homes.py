@@ -8,7 +8,8 @@ import pytest
 from scipy import ndimage
 
 from jaxssl.cache import hash_key
-from jaxssl.scene import load_random_homes, random_home, scene_from_spec
+from jaxssl.scene import load_random_homes, random_home, random_home_spec, scene_from_spec
+from jaxssl.scene.random_homes import home_room_count
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
@@ -88,6 +89,10 @@ def test_settings_validation(tmp_path):
     p.write_text(text.replace("door_width = [0.8, 1.2]", "door_width = [0.8, 3.0]"))
     with pytest.raises(ValueError, match="generator.door_width"):
         load_random_homes(p)
+    p.write_text(text.replace('room_counts = "uniform"', 'room_counts = "even"'))
+    with pytest.raises(ValueError, match=r"generator.room_counts': expected one of 'uniform', "
+                                         r"'balanced', got 'even'"):
+        load_random_homes(p)
 
 
 def test_settings_change_layouts(settings):
@@ -96,3 +101,25 @@ def test_settings_change_layouts(settings):
     assert len(random_home(small, 5).plan.rooms) == 3
     with pytest.raises(ValueError, match="seed"):
         random_home(settings, -1)
+
+
+def test_balanced_room_counts(settings, homes):
+    """'balanced': home seed has 2 + seed % 5 rooms, so 50 seeds give exactly 10 per count;
+    reproducible; 'uniform' (the file's default) leaves the counts to chance."""
+    assert settings.generator.room_counts == "uniform"
+    bal = dataclasses.replace(settings, generator=dataclasses.replace(
+        settings.generator, room_counts="balanced"))
+    counts = [len(random_home(bal, seed).plan.rooms) - 1 for seed in range(50)]
+    assert counts == [2 + s % 5 for s in range(50)]
+    np.testing.assert_array_equal(np.bincount(counts, minlength=7)[2:], [10] * 5)
+    uniform = np.bincount([len(h.plan.rooms) - 1 for h in homes[:50]], minlength=7)[2:]
+    assert uniform.tolist() != [10] * 5  # chance: the reason for 'balanced'
+    for seed in (0, 7, 13):
+        a, b = random_home(bal, seed), random_home(bal, seed)
+        assert a.spec == b.spec and hash_key(a.plan) == hash_key(b.plan)
+    assert random_home(bal, 3).spec != random_home(bal, 8).spec  # same count, other home
+    assert home_room_count(bal.generator, 1_000_001) == 3
+    assert home_room_count(settings.generator, 4) is None
+    with pytest.raises(ValueError, match=r"n_rooms: expected an int in generator.n_rooms "
+                                         r"\[2, 6\], got 7"):
+        random_home_spec(settings, np.random.default_rng(0), 7)
