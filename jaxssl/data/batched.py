@@ -123,7 +123,7 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
         cfg = jb.make_config(fs=fs, order=order, n_walls=n_walls,
                              n_bands=lays[0].wall_alpha.shape[1], n_taps=max_taps, caps=caps,
                              tail=use_tail, highpass=hpf, diffraction=diffraction,
-                             decay="fitzroy", src_caps=src_caps, n_arrivals=n_arr,
+                             decay=jb.tail_decay(settings), src_caps=src_caps, n_arrivals=n_arr,
                              n_early=n_early)
         rirs, t_max, overflow = _render_fn(cfg)(arr, mics, src, keys)
         if not bool(jnp.any(overflow)):

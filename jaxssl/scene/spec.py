@@ -224,6 +224,10 @@ class AcousticsSpec:
       air_absorption: enable air absorption.
       max_walls: upper bound on the number of walls of the acoustic polygon.
       rir_max_len_s: RIRs are truncated to this length in seconds.
+      jax_decay: late-tail decay model of the ``"jax"`` backend: ``"directional"``
+        (default; direction-averaged, non-exponential, ``jax_synth.directional_density``),
+        ``"fitzroy"`` or ``"eyring"`` (single exponentials, ``jax_synth.decay_rates``).
+        Part of the JAX RIR / bank cache keys; ignored by pyroomacoustics.
     """
 
     backend: str = "pyroomacoustics"
@@ -233,6 +237,17 @@ class AcousticsSpec:
     air_absorption: bool = True
     max_walls: int = 40
     rir_max_len_s: float = 0.5
+    jax_decay: str = "directional"
+
+    def __post_init__(self):
+        if self.jax_decay not in JAX_DECAYS:
+            raise ValueError(f"acoustics.jax_decay: expected one of {list(JAX_DECAYS)}, "
+                             f"got {self.jax_decay!r}")
+
+
+#: Decay models of the JAX backend's tail (``AcousticsSpec.jax_decay``; the first is the
+#: default).
+JAX_DECAYS = ("directional", "fitzroy", "eyring")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -23,9 +23,11 @@ def _layout(corners, alpha=0.2, n_walls=None):
     return arr._replace(walls=arr.walls._replace(mask=jnp.asarray(lay.walls.mask)))
 
 
-def _cfg(n_walls, order=2, tail=False, n_taps=1024, diffraction=False, highpass=False):
+def _cfg(n_walls, order=2, tail=False, n_taps=1024, diffraction=False, highpass=False,
+         decay="fitzroy"):
     return jb.make_config(fs=FS, order=order, n_walls=n_walls, n_bands=1, n_taps=n_taps,
-                          caps=64, tail=tail, highpass=highpass, diffraction=diffraction)
+                          caps=64, tail=tail, highpass=highpass, diffraction=diffraction,
+                          decay=decay)
 
 
 def test_bad_inputs_raise_value_errors():

@@ -90,7 +90,7 @@ def test_coupled_tail_level_and_double_slope_for_source_behind_door():
     (occluded) follows G_01(t), of a source in room 0 G_00(t), within 1.5 dB each."""
     rooms = jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 1, 0.9)])
     settings = {"ism_order": 1, "ray_tracing": True, "air_absorption": False,
-                "rir_max_len_s": 0.5}
+                "rir_max_len_s": 0.5, "jax_decay": "fitzroy"}
     mic = np.array([[1.0, 3.0, 1.4], [1.05, 3.0, 1.4]])
     srcs = np.array([[6.5, 3.2, 1.5], [2.5, 1.5, 1.5]])
     out = jb.render(TWO_ROOMS, 2.7, [0.1] * 12, 0.3, 0.2, mic, srcs, fs=FS, settings=settings,
@@ -114,7 +114,7 @@ def test_coupled_tail_level_and_double_slope_for_source_behind_door():
     single = jb.render(TWO_ROOMS, 2.7, [0.1] * 12, 0.3, 0.2, mic, srcs[:1], fs=FS,
                        settings=settings, highpass=False)
     vol, _, delta = jb._room_stats(lay, jb.make_config(fs=FS, order=1, n_walls=12, n_bands=1,
-                                                       n_taps=64, tail=True))
+                                                       n_taps=64, tail=True, decay="fitzroy"))
     g_one = np.exp(-float(delta[0]) * t) / float(vol)
     e_single = float(np.sum(single[0, :, a:b] ** 2, axis=-1).mean())
     assert abs(10 * np.log10(e_single / (4 * np.pi * C / FS * g_one.sum()))) < 1.5
@@ -128,3 +128,50 @@ def test_make_rooms_rejects_bad_input():
         jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 0, 1.0)])
     with pytest.raises(ValueError, match="areas"):
         jax_rooms.make_rooms(OUTLINES, [16.0], WALL_ROOM, [])
+
+
+def test_directional_coupled_one_room_equals_single_volume_directional():
+    """A plan of one room: the coupled 'directional' tail (mean directional rate, times
+    the room's directional shape) is the single-volume direction average exactly
+    (RIRs to 1e-4 of the peak, float32)."""
+    box = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
+    rooms = jax_rooms.make_rooms([box], [30.0], [0, 0, 0, 0], [])
+    settings = {"ism_order": 1, "ray_tracing": True, "air_absorption": True,
+                "rir_max_len_s": 0.3, "jax_decay": "directional"}
+    mic = np.array([[1.0, 3.0, 1.4], [1.05, 3.0, 1.4]])
+    src = np.array([[4.5, 1.2, 1.5]])
+    args = (box, 2.7, ["plasterboard"] * 4, "carpet_tufted_9.5mm", "ceiling_fissured_tile",
+            mic, src)
+    single = jb.render(*args, fs=FS, settings=settings)
+    coupled = jb.render(*args, fs=FS, settings=settings, rooms=rooms)
+    late = slice(int(0.05 * FS), None)
+    assert np.sum(single[..., late] ** 2) > 1e-3 * np.sum(single**2)  # a real tail
+    np.testing.assert_allclose(coupled, single, atol=1e-4 * np.abs(single).max())
+    fitz = jb.render(*args, fs=FS, settings={**settings, "jax_decay": "fitzroy"}, rooms=rooms)
+    assert np.abs(fitz - single).max() > 1e-2 * np.abs(single).max()  # the setting matters
+
+
+def test_directional_shape_times_coupled_response_equals_numpy(x64):
+    """Two rooms (absorbing ceiling, 7 bands): ``coupled_response(..., shape)`` equals
+    ``G_RS(t) <exp(-(r_u - <r>) t)>_u`` computed directly in NumPy (1e-9 relative)."""
+    rooms = jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 1, 0.9)])
+    lay = jb.as_arrays(jb.prepare_layout(TWO_ROOMS, 2.7, ["plasterboard"] * 12,
+                                         "carpet_tufted_9.5mm", "ceiling_fissured_tile",
+                                         fs=16000, rooms=rooms))
+    lr = (lay.rooms, lay.walls, lay.height, lay.wall_alpha, lay.floor_alpha, lay.ceil_alpha,
+          lay.air)
+    rp = jax_rooms.room_params(*lr, model="directional")
+    rates, phi = jax_rooms.coupled_modes(*rp, C)
+    t = jnp.linspace(0.0, 0.5, 101)
+    shape = jax_rooms.directional_shape(t, 0, *lr, c=C)
+    got = np.asarray(jax_rooms.coupled_response(rates, phi, 1, 0, t, shape))
+    g = np.asarray(jax_rooms.coupled_response(rates, phi, 1, 0, t))
+    vol, _, areas, alphas = (np.asarray(x) for x in jax_rooms.room_groups(*lr[:-1]))
+    from jaxssl.scene.acoustics.jax_synth import _fibonacci_dirs
+
+    u = _fibonacci_dirs(512)
+    r_u = 343.0 * (u * areas[0] / (2 * vol[0])) @ -np.log1p(-alphas[0]) + 343.0 * np.asarray(
+        lay.air)  # [D, B]
+    f = np.mean(np.exp(-(r_u - r_u.mean(0))[None] * np.asarray(t)[:, None, None]), axis=1)
+    np.testing.assert_allclose(got, g * f, rtol=1e-9)
+    assert np.max(f[-1]) > 10.0  # a real non-exponential correction at 0.5 s

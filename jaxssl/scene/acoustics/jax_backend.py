@@ -22,8 +22,10 @@ samples, pyroomacoustics' 10 Hz high-pass, length policy of
 * late part (``settings.ray_tracing``): a diffuse noise tail per octave
   band (synthesised by overlap-add of short random-phase frames,
   :func:`jax_synth.ola_noise`; the early part is band-filtered in its own
-  short window ``n_early``), Fitzroy-type decay of the whole volume (three axis groups: plan x,
-  plan y, floor + ceiling), diffuse-field (sinc) coherence between mics,
+  short window ``n_early``), decaying as the direction average of the whole volume
+  (default ``decay='directional'``: per direction the rate of its hits on the three axis
+  groups plan x, plan y, floor + ceiling, :func:`jax_synth.directional_density`; or a single
+  Fitzroy / Eyring exponential), diffuse-field (sinc) coherence between mics,
   level from the diffuse energy density, joined to the early part by the
   expected fraction of paths with more than ``K`` reflections
   (:func:`jax_synth.tail_envelope`), and gated so that no late sound arrives
@@ -32,7 +34,8 @@ samples, pyroomacoustics' 10 Hz high-pass, length policy of
   level); with ``rooms`` (:mod:`.jax_rooms`) the energy density follows the
   coupled-room balance of the plan's rooms through their doors, from the
   source's room to the array's room (lower level and a double-slope decay
-  behind a door);
+  behind a door; with ``'directional'`` the rooms' mean directional rates, times the
+  array room's directional shape, :func:`jax_rooms.directional_shape`);
 * optional door diffraction (``diffraction=True``): pairs without a direct
   path get the around-the-jamb path with Maekawa's attenuation
   (:mod:`.jax_paths`), so their first arrival comes from the door with the
@@ -60,6 +63,7 @@ import numpy as np
 
 from jaxssl._checks import check_array, check_finite, check_positive
 from jaxssl.scene.acoustics import jax_ism, jax_paths, jax_rooms, jax_synth
+from jaxssl.scene.spec import JAX_DECAYS
 
 __all__ = [
     "Layout",
@@ -77,11 +81,20 @@ __all__ = [
     "t30",
     "C_SOUND",
     "VERSION",
+    "DECAYS",
+    "DEFAULT_DECAY",
+    "tail_decay",
 ]
 
 #: Version of this backend's output (part of RIR / bank cache keys): bump when RIRs change.
 #: 2: beam tracing + overlap-add tail; coupled-room tail with ``rooms``.
-VERSION = "jax-2"
+#: 3: default tail decay ``'directional'`` (also with ``rooms``); alpha clipped to 0.999
+#: in the directional rates.
+VERSION = "jax-3"
+
+#: Tail decay models (``AcousticsSpec.jax_decay``) and the default.
+DECAYS = JAX_DECAYS
+DEFAULT_DECAY = JAX_DECAYS[0]
 
 #: Speed of sound (m/s), pyroomacoustics' default.
 C_SOUND = 343.0
@@ -130,7 +143,7 @@ class RenderConfig(NamedTuple):
     highpass: bool
     c: float = C_SOUND
     diffraction: bool = False
-    decay: str = "fitzroy"
+    decay: str = DEFAULT_DECAY
     exact_sinc: bool = False
     src_caps: tuple | None = None
     n_early: int | None = None
@@ -139,7 +152,7 @@ class RenderConfig(NamedTuple):
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
-                hybrid=None, c=C_SOUND, diffraction=False, decay="fitzroy",
+                hybrid=None, c=C_SOUND, diffraction=False, decay=DEFAULT_DECAY,
                 exact_sinc=False, src_caps=None, n_early=None, n_arrivals=None,
                 tail_frame=None) -> RenderConfig:
     """A :class:`RenderConfig`.
@@ -149,11 +162,13 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     candidates). ``hybrid`` defaults to ``tail``: pyroomacoustics scales the
     image sources by ``sqrt(1 - scattering)`` in its hybrid simulator.
     ``diffraction``: add the around-corner path of occluded pairs
-    (:mod:`.jax_paths`). ``decay``: tail decay model, ``'fitzroy'`` or
-    ``'eyring'`` (:func:`jax_synth.decay_rates`), or ``'directional'`` (single volume:
-    the direction-averaged, non-exponential :func:`jax_synth.directional_density`, which
+    (:mod:`.jax_paths`). ``decay``: tail decay model, ``'directional'`` (default: the
+    direction-averaged, non-exponential :func:`jax_synth.directional_density`, which
     follows image sources in rooms with an absorbing ceiling where Fitzroy's single
-    exponential is 4-8 dB too loud at 25-200 ms; with ``rooms`` it means Fitzroy per room). ``exact_sinc``: evaluate the
+    exponential is 4-8 dB too loud at 25-200 ms; with ``rooms``: the coupled rooms with
+    the mean directional rates times the array room's directional shape,
+    :func:`jax_rooms.directional_shape`), or ``'fitzroy'`` / ``'eyring'`` (single
+    exponentials, :func:`jax_synth.decay_rates`; per room with ``rooms``). ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
     ``src_caps``: slots per horizontal order of the per-source candidate set
@@ -167,9 +182,8 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     (:func:`jax_synth.ola_noise`; default 512 at 16 kHz, scaled with ``fs``; 0: per-band
     noise filtered at full length, the slow reference).
     """
-    if decay not in ("fitzroy", "eyring", "directional"):
-        raise ValueError(
-            f"decay: expected 'fitzroy', 'eyring' or 'directional', got {decay!r}")
+    if decay not in DECAYS:
+        raise ValueError(f"decay: expected one of {list(DECAYS)}, got {decay!r}")
     _, length = jax_ism.sequence_table(int(n_walls), int(order))
     n_per = [b - a for a, b in jax_ism.order_ranges(length)]
     if isinstance(caps, int):
@@ -539,6 +553,15 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                                        layout.air, c=cfg.c, model=cfg.decay)
             rates, phi = jax_rooms.coupled_modes(*rp, cfg.c)
             rcv_room = jax_rooms.room_of(jnp.mean(mic_xyz[:, :2], axis=0), layout.rooms)
+            shape = None
+            if cfg.decay == "directional":  # the array's room (else the largest) shapes it
+                r_shape = jnp.where(rcv_room >= 0, rcv_room,
+                                    jnp.argmax(jnp.where(layout.rooms.mask,
+                                                         layout.rooms.area, 0.0)))
+                shape = jax_rooms.directional_shape(
+                    t_axis, r_shape, layout.rooms, layout.walls, layout.height,
+                    layout.wall_alpha, layout.floor_alpha, layout.ceil_alpha, layout.air,
+                    c=cfg.c)
 
         def envelope(s):
             density = None
@@ -546,7 +569,7 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 src_room = jax_rooms.room_of(s[:2], layout.rooms)
                 rr = jnp.where(rcv_room >= 0, rcv_room, jnp.maximum(src_room, 0))
                 sr = jnp.where(src_room >= 0, src_room, rr)
-                density = jax_rooms.coupled_response(rates, phi, sr, rr, t_axis)
+                density = jax_rooms.coupled_response(rates, phi, sr, rr, t_axis, shape)
             elif cfg.decay == "directional":
                 density = jax_synth.directional_density(t_axis, volume, surface, *groups[0],
                                                  layout.air, cfg.c)
@@ -633,6 +656,14 @@ def _setting_opt(settings, name, default):
     return default if v is None else v
 
 
+def tail_decay(settings) -> str:
+    """The tail decay model of ``settings`` (``jax_decay``; :data:`DEFAULT_DECAY` if absent)."""
+    decay = str(_setting_opt(settings, "jax_decay", DEFAULT_DECAY))
+    if decay not in DECAYS:
+        raise ValueError(f"settings.jax_decay: expected one of {list(DECAYS)}, got {decay!r}")
+    return decay
+
+
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
            diffraction=None, decay=None, prune=True, rooms=None):
@@ -658,8 +689,9 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       diffraction: add the Maekawa-attenuated around-corner path (door jambs)
         for pairs without a direct path (default ``settings.jax_diffraction``
         if present, else off: pyroomacoustics has no diffraction).
-      decay: tail decay model, ``'fitzroy'``, ``'eyring'`` or ``'directional'`` (see
-        :func:`make_config`; default ``settings.jax_decay`` if present, else ``'fitzroy'``).
+      decay: tail decay model, ``'directional'``, ``'fitzroy'`` or ``'eyring'`` (see
+        :func:`make_config`; default ``settings.jax_decay`` if present, else
+        :data:`DEFAULT_DECAY`).
       prune: run the receiver-independent beam test per source first
         (exact: it only drops candidates no receiver can see; much faster).
       rooms: optional :class:`jax_rooms.Rooms` of the plan (e.g.
@@ -707,7 +739,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     if diffraction is None:
         diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
     if decay is None:
-        decay = str(_setting_opt(settings, "jax_decay", "fitzroy"))
+        decay = tail_decay(settings)
     if prune:
         src_caps, caps0 = default_caps(n_walls, order)
         caps = caps0 if caps is None else caps

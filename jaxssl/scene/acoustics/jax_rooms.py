@@ -36,7 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Rooms", "make_rooms", "rooms_of_scene", "room_of", "room_params",
+__all__ = ["Rooms", "make_rooms", "rooms_of_scene", "room_of", "room_groups", "room_params",
+           "directional_shape",
            "coupled_modes", "coupled_response"]
 
 
@@ -133,21 +134,10 @@ def room_of(xy, rooms: Rooms):
     return jnp.where(jnp.any(inside), jnp.argmax(inside), -1)
 
 
-def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha, air, *,
-                c: float = 343.0, model: str = "fitzroy"):
-    """Volumes ``[R]``, absorption areas ``[R, B]`` (m^2) and opening areas ``[R, R]`` (m^2).
-
-    Each room's absorption area is ``A_i = 4 V_i delta_i / c`` with ``delta_i`` the
-    room's own decay rate (:func:`jax_synth.decay_rates` over its walls, floor and
-    ceiling: ``'fitzroy'`` (default, as the single-volume tail) or ``'eyring'``; air
-    absorption included).
-
-    Args:
-      rooms: :class:`Rooms`; walls: the layout's ``jax_ism.Walls``; height: metres.
-      wall_alpha: ``[W, B]``; floor_alpha, ceil_alpha, air: ``[B]``.
-    """
-    from jaxssl.scene.acoustics.jax_synth import decay_rates
-
+def room_groups(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha):
+    """Per-room volumes ``[R]``, surfaces ``[R]``, axis-group areas ``[R, 3]`` (plan x,
+    plan y, floor + ceiling; m^2) and their mean absorption ``[R, 3, B]`` (clipped to
+    0.999), as :func:`jax_synth.decay_rates` takes them."""
     length = jnp.linalg.norm(walls.b - walls.a, axis=-1) * walls.mask  # [W]
     n_r = rooms.area.shape[0]
     onehot = (rooms.wall_room[:, None] == jnp.arange(n_r)[None]) & walls.mask[:, None]  # [W, R]
@@ -164,11 +154,69 @@ def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha
     areas = jnp.stack(groups_a, axis=1)  # [R, 3]
     alphas = jnp.clip(jnp.stack(groups_abs, axis=1) / jnp.maximum(areas, 1e-9)[..., None],
                       0.0, 0.999)  # [R, 3, B]
-    rate = jax.vmap(lambda v, s_, a_, al: decay_rates(v, s_, a_, al, air, c, model))(
-        volume, surface, areas, alphas)  # [R, B]
+    return volume, surface, areas, alphas
+
+
+def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha, air, *,
+                c: float = 343.0, model: str = "fitzroy"):
+    """Volumes ``[R]``, absorption areas ``[R, B]`` (m^2) and opening areas ``[R, R]`` (m^2).
+
+    Each room's absorption area is ``A_i = 4 V_i delta_i / c`` with ``delta_i`` the
+    room's own decay rate over its walls, floor and ceiling, air absorption included:
+    ``'fitzroy'`` (default) or ``'eyring'`` (:func:`jax_synth.decay_rates`), or
+    ``'directional'``: the mean over directions of :func:`jax_synth.directional_rates`
+    (the non-exponential shape is then :func:`directional_shape`).
+
+    Args:
+      rooms: :class:`Rooms`; walls: the layout's ``jax_ism.Walls``; height: metres.
+      wall_alpha: ``[W, B]``; floor_alpha, ceil_alpha, air: ``[B]``.
+    """
+    from jaxssl.scene.acoustics.jax_synth import decay_rates, directional_rates
+
+    volume, surface, areas, alphas = room_groups(rooms, walls, height, wall_alpha,
+                                                 floor_alpha, ceil_alpha)
+    if model == "directional":
+        rate = jax.vmap(lambda v, a_, al: jnp.mean(directional_rates(v, a_, al, air, c),
+                                                   axis=0))(volume, areas, alphas)
+    else:
+        rate = jax.vmap(lambda v, s_, a_, al: decay_rates(v, s_, a_, al, air, c, model))(
+            volume, surface, areas, alphas)  # [R, B]
     a_eq = 4.0 * volume[:, None] * rate / c
     a_eq = jnp.where(rooms.mask[:, None], a_eq, 1.0)
     return volume, a_eq, rooms.door_width * height
+
+
+def directional_shape(t, room, rooms: Rooms, walls, height, wall_alpha, floor_alpha,
+                      ceil_alpha, air, *, c: float = 343.0):
+    """Non-exponential factor of room ``room``'s directional decay, in log form.
+
+    The factor is ``f(t) = <exp(-(r_u - <r>) t)>_u = exp(shift t) g(t)`` with ``r_u`` the
+    room's :func:`jax_synth.directional_rates`, ``<r>`` their mean (the room's rate in
+    ``room_params(model='directional')``), ``shift = <r> - min_u r_u`` and
+    ``g(t) = <exp(-(r_u - min_u r_u) t)>_u`` in ``(0, 1]`` (kept as ``log g``: ``f``
+    itself overflows float32 at 8 kHz under a carpet floor).
+
+    The ``'directional'`` coupled tail is ``G_RS(t) f_R(t)`` (``G`` with the mean rates,
+    ``f`` of the receiving room ``R``, :func:`coupled_response`): for a plan of one room it
+    is :func:`jax_synth.directional_density` exactly; between rooms it is an approximation
+    (the direction spread of the array's room shapes the decay of all incoming energy).
+
+    Returns:
+      ``(log_g [T, B], shift [B])``.
+    """
+    from jaxssl.scene.acoustics.jax_synth import directional_rates
+
+    volume, _, areas, alphas = room_groups(rooms, walls, height, wall_alpha, floor_alpha,
+                                           ceil_alpha)
+    rate = directional_rates(volume[room], areas[room], alphas[room], air, c)  # [D, B]
+    r_min = jnp.min(rate, axis=0)
+    tp = jnp.clip(t, 0.0, None)
+    n_dir = rate.shape[0]
+    acc = jnp.zeros((t.shape[0], rate.shape[-1]), rate.dtype)
+    for d0 in range(0, n_dir, 64):  # chunks: [T, 64, B] at a time; every term <= 1
+        acc = acc + jnp.sum(jnp.exp(-(rate[None, d0 : d0 + 64] - r_min) * tp[:, None, None]),
+                            axis=1)
+    return jnp.log(acc / n_dir), jnp.mean(rate, axis=0) - r_min
 
 
 def coupled_modes(volume, a_eq, s_open, c: float):
@@ -185,9 +233,17 @@ def coupled_modes(volume, a_eq, s_open, c: float):
     return 0.25 * c * lam, q / d[None, :, None]
 
 
-def coupled_response(rates, phi, src_room, rcv_room, t):
+def coupled_response(rates, phi, src_room, rcv_room, t, shape=None):
     """Energy density ``[T, B]`` in ``rcv_room`` at times ``t [T]`` (s) after unit energy in
-    ``src_room`` at ``t = 0`` (J/m^3 per J)."""
+    ``src_room`` at ``t = 0`` (J/m^3 per J).
+
+    ``shape``: optional ``(log_g [T, B], shift [B])`` of :func:`directional_shape`: the
+    response is then multiplied by ``exp(shift t + log_g)``, computed per mode in the
+    exponent (no overflow)."""
     w = phi[:, rcv_room, :] * phi[:, src_room, :]  # [B, R]
     tp = jnp.clip(t, 0.0, None)
-    return jnp.einsum("bk,tbk->tb", w, jnp.exp(-rates[None] * tp[:, None, None]))
+    if shape is None:
+        return jnp.einsum("bk,tbk->tb", w, jnp.exp(-rates[None] * tp[:, None, None]))
+    log_g, shift = shape
+    expo = -(rates - shift[:, None])[None] * tp[:, None, None] + log_g[..., None]
+    return jnp.einsum("bk,tbk->tb", w, jnp.exp(jnp.minimum(expo, 80.0)))

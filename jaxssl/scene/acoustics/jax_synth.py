@@ -38,6 +38,8 @@ __all__ = [
     "coherence_mixing",
     "coherent_noise",
     "decay_rates",
+    "directional_rates",
+    "direction_average",
     "directional_density",
     "tail_envelope",
     "ola_envelope",
@@ -351,6 +353,40 @@ def decay_rates(volume, surface, areas, alphas, air, c: float, model: str = "fit
     return rate + c * air
 
 
+def _fibonacci_dirs(n_dir: int) -> np.ndarray:
+    """``|u|`` of ``n_dir`` Fibonacci directions on the unit sphere, ``[D, 3]``."""
+    k = np.arange(n_dir) + 0.5
+    uz = 1.0 - 2.0 * k / n_dir
+    phi = np.pi * (1.0 + 5.0**0.5) * k
+    rxy = np.sqrt(1.0 - uz**2)
+    return np.abs(np.stack([rxy * np.cos(phi), rxy * np.sin(phi), uz], axis=-1))
+
+
+def directional_rates(volume, areas, alphas, air, c: float, n_dir: int = 512):
+    """Energy decay rates ``[D, B]`` (1/s) of sound travelling along each of ``n_dir``
+    directions ``u``: ``c sum_g |u_g| S_g / (2 V) (-ln(1 - alpha_g)) + c m`` (``alpha_g``
+    clipped to 0.999; see
+    :func:`directional_density`; arguments as :func:`decay_rates`)."""
+    u = _fibonacci_dirs(n_dir)
+    hits = jnp.asarray(u, alphas.dtype) * (areas / (2.0 * volume))[None]  # [D, 3] per metre
+    # a fully absorbing group (alpha 1, e.g. carpet extrapolated to 8 kHz) would give an
+    # infinite rate: clip as the coupled rooms do
+    return c * hits @ -jnp.log1p(-jnp.clip(alphas, 0.0, 0.999)) + c * air[None]
+
+
+def direction_average(t, rate, offset=None):
+    """``<exp(-(rate_u - offset) t)>_u`` ``[T, B]`` over the directions of ``rate [D, B]``
+    (``offset [B]``, default 0), ``t [T]`` clipped at 0."""
+    tp = jnp.clip(t, 0.0, None)
+    if offset is not None:
+        rate = rate - offset[None]
+    n_dir = rate.shape[0]
+    acc = jnp.zeros((t.shape[0], rate.shape[-1]), rate.dtype)
+    for d0 in range(0, n_dir, 64):  # chunks: [T, 64, B] at a time
+        acc = acc + jnp.sum(jnp.exp(-rate[None, d0 : d0 + 64] * tp[:, None, None]), axis=1)
+    return acc / n_dir
+
+
 def directional_density(t, volume, surface, areas, alphas, air, c: float, n_dir: int = 512):
     """Direction-averaged energy density ``[T, B]`` (1/m^3) per unit injected energy.
 
@@ -359,7 +395,8 @@ def directional_density(t, volume, surface, areas, alphas, air, c: float, n_dir:
     ``c |u_x| / L_x``), each time keeping ``1 - alpha_g``; with the energy spread evenly
     over directions,
     ``E(t) = <exp(-c t sum_g |u_g| S_g / (2 V) (-ln(1 - alpha_g)))>_u exp(-c m t) / V``
-    (quadrature over ``n_dir`` Fibonacci directions). The mean rate over ``u`` is
+    (quadrature over ``n_dir`` Fibonacci directions, :func:`directional_rates`). The mean
+    rate over ``u`` is
     Eyring's with area-weighted ``-ln(1 - alpha)``; the spread of rates keeps the grazing
     energy between reflective walls alive (the slow late decay Fitzroy's formula aims at)
     while the energy towards an absorbing ceiling dies early. A single exponential with
@@ -376,18 +413,8 @@ def directional_density(t, volume, surface, areas, alphas, air, c: float, n_dir:
     rectangular room); D. Fitzroy, JASA 31, 1959.
     """
     del surface
-    k = np.arange(n_dir) + 0.5
-    uz = 1.0 - 2.0 * k / n_dir
-    phi = np.pi * (1.0 + 5.0**0.5) * k
-    rxy = np.sqrt(1.0 - uz**2)
-    u = np.abs(np.stack([rxy * np.cos(phi), rxy * np.sin(phi), uz], axis=-1))  # [D, 3]
-    hits = jnp.asarray(u, alphas.dtype) * (areas / (2.0 * volume))[None]  # [D, 3] per metre
-    rate = c * hits @ -jnp.log1p(-alphas) + c * air[None]  # [D, B]
-    tp = jnp.clip(t, 0.0, None)
-    dens = jnp.zeros((t.shape[0], alphas.shape[-1]), alphas.dtype)
-    for d0 in range(0, n_dir, 64):  # chunks: [T, 64, B] at a time
-        dens = dens + jnp.sum(jnp.exp(-rate[None, d0 : d0 + 64] * tp[:, None, None]), axis=1)
-    return dens / (n_dir * volume) * (t > 0)[:, None]
+    rate = directional_rates(volume, areas, alphas, air, c, n_dir)  # [D, B]
+    return direction_average(t, rate) / volume * (t > 0)[:, None]
 
 
 def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c: float,

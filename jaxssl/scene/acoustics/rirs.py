@@ -188,10 +188,26 @@ def _mat_canon(m):
     return {"absorption": pm.energy_absorption, "scattering": pm.scattering}
 
 
-def _settings_canon(settings):
+def _settings_canon(settings, backend="pyroomacoustics"):
+    """The simulator settings the RIRs depend on: pyroomacoustics' :data:`DEFAULTS` fields,
+    plus for the JAX backend its tail decay model (``jax_decay``) and ``jax_diffraction``
+    (pyroomacoustics keys stay as they were)."""
     from jaxssl.scene.acoustics.pyroom import DEFAULTS, get_setting
 
-    return {k: get_setting(settings, k) for k in DEFAULTS}
+    out = {k: get_setting(settings, k) for k in DEFAULTS}
+    if backend == "jax":
+        from jaxssl.scene.spec import JAX_DECAYS
+
+        v = settings.get("jax_decay") if isinstance(settings, dict) else \
+            getattr(settings, "jax_decay", None)
+        decay = JAX_DECAYS[0] if v is None else str(v)
+        if decay not in JAX_DECAYS:
+            raise ValueError(f"settings.jax_decay: expected one of {list(JAX_DECAYS)}, "
+                             f"got {decay!r}")
+        d = settings.get("jax_diffraction") if isinstance(settings, dict) else \
+            getattr(settings, "jax_diffraction", None)
+        out.update(jax_decay=decay, jax_diffraction=bool(d))
+    return out
 
 
 def _render_one(args):
@@ -334,8 +350,8 @@ def rir_plan(scene, *, backend=None, cache_dir=None) -> dict:
         version = VERSION + ("-coupled" if _polygon_plan(scene) else "")
     base = cache.hash_key(
         "rir-v1", corners, [_mat_canon(m) for m in walls], _mat_canon(floor),
-        _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings), backend, version,
-        "guard",
+        _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings, backend), backend,
+        version, "guard",
     )
     seeds = [int(sample_rng(k, TAG_RT).integers(2**31 - 1)) for k in keys]
     paths = [cache.entry_path("rirs", cache.hash_key(base, p, sd), ".npz", cache_dir)
