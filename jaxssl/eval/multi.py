@@ -38,13 +38,11 @@ sec. 3.8 (two-stage bootstrap).
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import os
 import platform
 import sys
 import time
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -179,26 +177,21 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     from jaxssl.eval.layouts import layout_scene, layout_settings
     from jaxssl.eval.runner import (
         RunResult,
-        _enable_compile_cache,
         _jsonable,
         _needed_bank_features,
         _write_csv,
         arm_features,
+        episode_setup,
         make_learner,
+        prepare_run,
     )
-    from jaxssl.explore import Detector, run_episodes
+    from jaxssl.explore import run_episodes
     from jaxssl.scene.random_homes import load_random_homes
 
     t_start = time.perf_counter()
     timings = {}
-    if orderings is not None:
-        if isinstance(orderings, bool) or not isinstance(orderings, int) or orderings < 1:
-            raise ValueError(f"--orderings: expected a positive integer, got {orderings!r}")
-        spec = dataclasses.replace(spec, orderings=orderings)
+    spec, out = prepare_run(spec, orderings=orderings, out=out, cache_dir=cache_dir)
     lay = spec.layouts
-    out = Path(out if out is not None else spec.out)
-    out.mkdir(parents=True, exist_ok=True)
-    _enable_compile_cache(cache_dir)
     settings = layout_settings(load_random_homes(lay.settings), lay.room_counts)
     over = spec.scene_overrides or None
 
@@ -276,8 +269,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     groups = {}
     for i, h in enumerate(homes):
         groups.setdefault(h["n_rooms"], []).append(i)
-    det = Detector(spec.p_detect, spec.p_false)
-    key = jax.random.key(spec.seed)
+    det, key = episode_setup(spec)
 
     t_eps = time.perf_counter()
     metrics = {arm.name: {} for arm in spec.arms}  # arm -> R -> {metric: [Lg, O, t_all]}

@@ -48,6 +48,7 @@ from jaxssl.eval.layouts import _deep_merge
 from jaxssl.eval.spec import ArmSpec, ExperimentSpec
 
 __all__ = ["run_experiment", "load_experiment_scene", "arm_features", "make_learner",
+           "prepare_run", "episode_setup",
            "make_orders", "headline", "format_table", "THESIS_HEADLINE", "RunResult"]
 
 # Thesis section 4 / chapter 5: HARAM+AE, 16 mics.
@@ -259,6 +260,27 @@ def _enable_compile_cache(cache_dir):
         pass
 
 
+def prepare_run(spec: ExperimentSpec, *, orderings=None, out=None, cache_dir=None):
+    """Shared start of a run: ``--orderings`` override (checked), output folder (created),
+    persistent XLA compile cache. Returns ``(spec, out)``."""
+    if orderings is not None:
+        if isinstance(orderings, bool) or not isinstance(orderings, int) or orderings < 1:
+            raise ValueError(f"--orderings: expected a positive integer, got {orderings!r}")
+        spec = dataclasses.replace(spec, orderings=orderings)
+    out = Path(out if out is not None else spec.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _enable_compile_cache(cache_dir)
+    return spec, out
+
+
+def episode_setup(spec: ExperimentSpec):
+    """The detector and the episode key every arm shares (paired comparison):
+    ``(jaxssl.explore.Detector(p_detect, p_false), jax.random.key(spec.seed))``."""
+    from jaxssl.explore import Detector
+
+    return Detector(spec.p_detect, spec.p_false), jax.random.key(spec.seed)
+
+
 def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=None,
                    jobs: int | None = None, cache_dir=None, figures: bool = True,
                    progress: bool = True, print_table: bool = True) -> RunResult:
@@ -280,7 +302,7 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     from tqdm.auto import tqdm
 
     from jaxssl.data import build_bank
-    from jaxssl.explore import Detector, run_episodes
+    from jaxssl.explore import run_episodes
 
     if spec.layouts is not None:
         from jaxssl.eval.multi import run_layouts
@@ -289,15 +311,9 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
                            figures=figures, progress=progress, print_table=print_table)
     t_start = time.perf_counter()
     timings = {}
-    if orderings is not None:
-        if isinstance(orderings, bool) or not isinstance(orderings, int) or orderings < 1:
-            raise ValueError(f"--orderings: expected a positive integer, got {orderings!r}")
-        spec = dataclasses.replace(spec, orderings=orderings)
+    spec, out = prepare_run(spec, orderings=orderings, out=out, cache_dir=cache_dir)
     if spec.keyframes["ordering"] >= spec.orderings:
         spec = dataclasses.replace(spec, keyframes={**spec.keyframes, "ordering": 0})
-    out = Path(out if out is not None else spec.out)
-    out.mkdir(parents=True, exist_ok=True)
-    _enable_compile_cache(cache_dir)
 
     t = time.perf_counter()
     _say(f"[jaxssl] scene {spec.scene}", progress)
@@ -341,8 +357,7 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     timings["autoencoder_s"] = time.perf_counter() - t
 
     orders = make_orders(stream_idx, spec.orderings, spec.seed)
-    det = Detector(spec.p_detect, spec.p_false)
-    key = jax.random.key(spec.seed)
+    det, key = episode_setup(spec)
     st = spec.stats
     step_rows, block_rows, raw_blocks, visit_rows, traces = [], [], [], [], {}
     last_block = {}
