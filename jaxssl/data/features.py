@@ -1,14 +1,23 @@
-"""Faster kernels for the bank's features, numerically equal to the reference functions.
+"""Faster kernels for the bank's features, equal to the reference functions to round-off.
 
-:func:`log_spectrum_frames` computes :func:`jaxssl.signal.log_spectrum` (thesis preset)
-but only the kept frames and bins (255 of the 259 frames, 255 of the 513 bins) and in
-``[frames, freq]`` order, so no complex transpose is needed; the bank transposes the
-uint8 result. :func:`gccfb_pairs` computes :func:`jaxssl.doa.gccfb` with the mel
-weighting of all pairs and lags as one matrix product (instead of one small product per
-pair). :func:`feature_fns` builds the jitted per-chunk functions of the batched bank
-path (:mod:`jaxssl.data.batched`); GCC is the reference kernel
-(:func:`jaxssl.doa.gcc_features`). The test
-``tests/data_bank/test_batched.py`` checks them against the reference functions.
+Used by the batched bank path (:mod:`jaxssl.data.batched`, :func:`feature_fns`); the
+test ``tests/data_bank/test_batched.py`` checks each against its reference. What makes
+them faster on the CPU (measured in ``evals/bench_bank.py``; XLA's gathers and its
+reductions over a non-minor axis are slow there, GEMMs and fused elementwise loops fast):
+
+* :func:`log_spectrum_frames` — :func:`jaxssl.signal.log_spectrum` (thesis preset) of the
+  kept 255 frames x 255 bins only: the pruned DFT of the 256-sample frames
+  (only the kept bins, instead of 1024-point FFTs of which 258 bins are dropped) as a
+  strided convolution ``[T] * [256, 2 x 255]`` (a GEMM, no frame copies), squared
+  magnitudes (no square root; the min-max scaling cancels the factor 2 of the log),
+  ``[frames, freq]`` order;
+* :func:`gcc_all_pairs` — :func:`jaxssl.doa.gcc_features` of all pairs: per-mic PHAT
+  spectra, the pair products in real arithmetic from static slices (no gather), the
+  ``2L + 1`` lags as one ``[pairs, 2F] @ [2F, 2L + 1]`` product;
+* :func:`gccfb_pairs` — :func:`jaxssl.doa.gccfb`: per-mic unit spectra
+  (``X_i X_j^* / |X_i X_j^*| = u_i u_j^*``), the frame average unrolled over the
+  frames, and the mel weighting x lag phase as block-sparse products (each block of
+  128 bins touches only the few bands it lies in).
 """
 
 from __future__ import annotations
@@ -17,7 +26,17 @@ import functools
 
 import numpy as np
 
-__all__ = ["log_spectrum_frames", "gccfb_pairs", "feature_fns"]
+__all__ = ["log_spectrum_frames", "gcc_all_pairs", "gccfb_pairs", "feature_fns"]
+
+
+@functools.lru_cache(maxsize=8)
+def _spectrum_dft(nperseg: int, nfft: int, n_freq: int, window):
+    """``[nperseg, 2 n_freq]`` float64: windowed cos | -sin of the first ``n_freq`` bins."""
+    from jaxssl.signal.spectral import get_window
+
+    win = np.asarray(get_window(window, nperseg)[0], np.float64)
+    ang = 2 * np.pi * (np.outer(np.arange(nperseg), np.arange(n_freq)) % nfft) / nfft
+    return np.concatenate([np.cos(ang), -np.sin(ang)], axis=1) * win[:, None]
 
 
 def log_spectrum_frames(x, *, fs: float):
@@ -25,59 +44,136 @@ def log_spectrum_frames(x, *, fs: float):
 
     Returns:
       ``[..., n_frames, n_freq]`` = ``[..., 255, 255]`` in [0, 1] (``log_spectrum``'s
-      ``[..., n_freq, n_frames]`` with the last two axes swapped).
+      ``[..., n_freq, n_frames]`` with the last two axes swapped; equal to round-off).
     """
+    import jax
     import jax.numpy as jnp
 
-    from jaxssl.signal.spectral import SPECTRUM_PRESETS, _frames, get_window
+    from jaxssl.signal.spectral import SPECTRUM_PRESETS, scaled_log
 
     p = SPECTRUM_PRESETS["thesis"]
     x = x[..., : min(p.n_samples(fs), p.samples_used)]
     const = jnp.max(x, axis=-1) == jnp.min(x, axis=-1)
-    if x.shape[-1] < p.samples_used:
-        x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, p.samples_used - x.shape[-1])])
+    # the scaled log is gain invariant: unit peak keeps the squared magnitudes in range
+    peak = jnp.max(jnp.abs(x), axis=-1, keepdims=True)
+    x = x / jnp.where(peak > 0, peak, 1.0)
+    half = p.nperseg // 2
+    n_used = (p.n_frames - 1) * p.hop + p.nperseg  # stft()'s boundary='zeros' padding
+    x = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(half, n_used - half - x.shape[-1])])
     dt = x.dtype
-    win = np.asarray(get_window(p.window, p.nperseg)[0], np.float64)
-    frames = _frames(x, p.nperseg, p.hop, "zeros", True)[..., : p.n_frames, :]
-    z = jnp.fft.rfft(frames * jnp.asarray(win, dt), n=p.nfft, axis=-1)[..., : p.n_freq]
-    mag = jnp.abs(z) / jnp.asarray(win.sum(), dt)
-    peak = jnp.max(mag, axis=(-2, -1), keepdims=True)
-    floor = jnp.maximum(peak * p.rel_floor, jnp.finfo(dt).tiny)
-    logm = jnp.log10(jnp.maximum(mag, floor))
-    lo = jnp.min(logm, axis=(-2, -1), keepdims=True)
-    hi = jnp.max(logm, axis=(-2, -1), keepdims=True)
-    rng = hi - lo
-    ok = (rng > 0) & ~const[..., None, None]
-    scaled = jnp.clip((logm - lo) / jnp.where(ok, rng, 1.0), 0.0, 1.0)
-    return jnp.where(ok, scaled, 0.0).astype(dt)
+    lead = x.shape[:-1]
+    w = jnp.asarray(_spectrum_dft(p.nperseg, p.nfft, p.n_freq, p.window), dt)
+    # frames x DFT as a strided 1-D convolution (no [frames, nperseg] copy)
+    y = jax.lax.conv_general_dilated(x.reshape((-1, n_used, 1)), w[:, None, :], (p.hop,),
+                                     "VALID", dimension_numbers=("NWC", "WIO", "NWC"))
+    y = y.reshape(lead + (p.n_frames, 2 * p.n_freq))
+    power = y[..., : p.n_freq] ** 2 + y[..., p.n_freq :] ** 2  # |z|^2 (x window sum^2)
+    return scaled_log(power, const, rel_floor=p.rel_floor, power=True)
 
 
-def gccfb_pairs(x, pairs, *, fs, n_mels, fmin, fmax, max_lag, nperseg, hop):
-    """:func:`jaxssl.doa.gccfb` of ``x [M, T]`` (same arguments and result, jittable).
+@functools.lru_cache(maxsize=8)
+def _lag_dft(n: int, max_lag: int):
+    """``[2 (n//2 + 1), 2L + 1]`` float64: Hermitian-weighted cos | -sin of the lags."""
+    k = np.arange(n // 2 + 1)
+    lags = np.arange(-max_lag, max_lag + 1)
+    ang = 2 * np.pi * (np.outer(k, lags) % n) / n  # exact phase: integer k·l mod n
+    w = np.where((k == 0) | (2 * k == n), 1.0, 2.0)[:, None] / n
+    return np.concatenate([w * np.cos(ang), -w * np.sin(ang)], axis=0)
 
-    ``g[p, b, d] = Σ_f w̄_b(f) (Re p̄[p, f] cos(2π f d) + Im p̄[p, f] sin(2π f d))`` with
-    ``p̄`` the frame-averaged PHAT cross-spectrum: the weighting is one
-    ``[B, F] @ [F, P·D]`` product.
-    """
+
+def _pair_rows(a, b, fn):
+    """``concat_i fn(a_i, b_i, a_{j>i}, b_{j>i})`` over ``i`` (axis -2: mics), i.e. all
+    pairs ``i < j`` in :func:`jaxssl.arrays.mic_pairs` order, by static slices."""
     import jax.numpy as jnp
 
-    from jaxssl.doa.gcc import _gccfb_weights
-    from jaxssl.signal import stft
+    m = a.shape[-2]
+    return jnp.concatenate([fn(a[..., i : i + 1, :], b[..., i : i + 1, :], a[..., i + 1 :, :],
+                               b[..., i + 1 :, :]) for i in range(m - 1)], axis=-2)
+
+
+def gcc_all_pairs(x, *, max_lag: int):
+    """:func:`jaxssl.doa.gcc_features` of ``x [..., M, T]`` for all pairs
+    (``jaxssl.arrays.mic_pairs(M)``): ``[..., M (M-1) / 2, 2 max_lag + 1]`` in [0, 1]."""
+    import jax.numpy as jnp
+
+    from jaxssl.doa.gcc import _minmax, phat
+
+    n = 2 * x.shape[-1] - 1
+    p = phat(jnp.fft.rfft(x, n=n, axis=-1))  # [..., M, F]
+    e = jnp.asarray(_lag_dft(n, max_lag), x.dtype)  # [2F, D]
+
+    def lags(ai, bi, aj, bj):  # Y = P_i conj(P_j): Re = ai aj + bi bj, Im = bi aj - ai bj
+        y = jnp.concatenate([ai * aj + bi * bj, bi * aj - ai * bj], axis=-1)
+        return y @ e
+
+    return _minmax(_pair_rows(p.real, p.imag, lags))
+
+
+@functools.lru_cache(maxsize=8)
+def _gccfb_blocks(fs, nperseg, n_mels, fmin, fmax, max_lag, block=128):
+    """Block-sparse mel x phase kernels: ``[(s, e, b0, b1, K [2 (e - s), (b1 - b0) D])]``
+    with ``K = [w_b(f) cos(2π f d); w_b(f) sin(2π f d)]`` for bins ``s..e``, bands
+    ``b0..b1`` (the only ones with weight there)."""
+    from jaxssl.signal import mel_filterbank
+
+    w = mel_filterbank(n_mels, nperseg, fs, fmin, fmax, normalize="sum")  # [B, F] float64
+    n_f = nperseg // 2 + 1
+    ph = 2 * np.pi * (np.arange(n_f) / nperseg)[:, None] * np.arange(-max_lag, max_lag + 1)
+    out = []
+    for s in range(0, n_f, block):
+        e = min(n_f, s + block)
+        bands = np.flatnonzero(np.any(w[:, s:e] != 0, axis=1))
+        if len(bands):
+            b0, b1 = int(bands[0]), int(bands[-1]) + 1
+            wt = w[b0:b1, s:e].T[:, :, None]  # [f, b, 1]
+            k = np.concatenate([(wt * np.cos(ph[s:e, None, :])).reshape(e - s, -1),
+                                (wt * np.sin(ph[s:e, None, :])).reshape(e - s, -1)])
+            out.append((s, e, b0, b1, k))
+    return tuple(out)
+
+
+def gccfb_pairs(x, *, fs, n_mels, fmin, fmax, max_lag, nperseg, hop):
+    """:func:`jaxssl.doa.gccfb` of ``x [..., M, T]`` for all pairs (``mic_pairs(M)``).
+
+    ``g[p, b, d] = Σ_f w̄_b(f) (Re p̄[p, f] cos(2π f d) + Im p̄[p, f] sin(2π f d))`` with
+    ``p̄ = mean_t u_i u_j^*``, ``u = X / |X|`` (0 where ``X = 0``) the Hann STFT's unit
+    spectra. Returns ``[..., P, n_mels, 2 max_lag + 1]`` in [0, 1].
+    """
+    import jax.numpy as jnp
+    import scipy.signal
+
+    from jaxssl.signal.spectral import _frames
 
     dt = x.dtype
-    z = stft(x, nperseg=nperseg, noverlap=nperseg - hop, nfft=nperseg, window="hann")  # [M,F,T]
-    cpsd = z[pairs[:, 0]] * jnp.conj(z[pairs[:, 1]])  # [P, F, T]
-    mag = jnp.abs(cpsd)
+    lead = x.shape[:-2]
+    win = jnp.asarray(scipy.signal.get_window("hann", nperseg), dt)  # stft()'s window
+    z = jnp.fft.rfft(_frames(x, nperseg, hop, "zeros", True) * win, axis=-1)  # [..., M, T, F]
+    mag = jnp.abs(z)
     zero = mag == 0
-    pbar = jnp.mean(jnp.where(zero, 0, cpsd / jnp.where(zero, 1, mag)), axis=-1)  # [P, F]
-    w = _gccfb_weights(fs, nperseg, n_mels, fmin, fmax, dt)  # [B, F]
-    f = np.arange(nperseg // 2 + 1) / nperseg
-    ph = 2 * np.pi * f[:, None] * np.arange(-max_lag, max_lag + 1)[None, :]  # [F, D]
-    cos, sin = jnp.asarray(np.cos(ph), dt), jnp.asarray(np.sin(ph), dt)
-    q = pbar.real[:, :, None] * cos[None] + pbar.imag[:, :, None] * sin[None]  # [P, F, D]
-    n_p, n_f, n_d = q.shape
-    g = (w @ jnp.transpose(q, (1, 0, 2)).reshape(n_f, n_p * n_d)).reshape(-1, n_p, n_d)
-    return jnp.clip(0.5 * (jnp.transpose(g, (1, 0, 2)) + 1.0), 0.0, 1.0)
+    u = jnp.where(zero, 0, z / jnp.where(zero, 1, mag))  # scipy's 1/sum(win) cancels here
+    a, b = u.real, u.imag
+    n_t = a.shape[-2]
+
+    def frame_mean(ai, bi, aj, bj):  # mean_t of u_i conj(u_j), unrolled over the frames
+        re = sum(ai[..., t, :] * aj[..., t, :] + bi[..., t, :] * bj[..., t, :]
+                 for t in range(n_t))
+        im = sum(bi[..., t, :] * aj[..., t, :] - ai[..., t, :] * bj[..., t, :]
+                 for t in range(n_t))
+        return jnp.stack([re, im], axis=-2) / n_t  # [..., n_j, 2, F]
+
+    m = a.shape[-3]
+    pb = jnp.concatenate([frame_mean(a[..., i : i + 1, :, :], b[..., i : i + 1, :, :],
+                                     a[..., i + 1 :, :, :], b[..., i + 1 :, :, :])
+                          for i in range(m - 1)], axis=-3)  # [..., P, 2, F]
+    n_p = pb.shape[-3]
+    pb = pb.reshape((-1, 2, pb.shape[-1]))
+    n_d = 2 * max_lag + 1
+    g = 0
+    for s, e, b0, b1, k in _gccfb_blocks(fs, nperseg, n_mels, fmin, fmax, max_lag):
+        y = pb[:, :, s:e].reshape(len(pb), -1) @ jnp.asarray(k, dt)  # [N, (b1 - b0) D]
+        g = g + jnp.pad(y, ((0, 0), (b0 * n_d, (n_mels - b1) * n_d)))
+    g = g.reshape(lead + (n_p, n_mels, n_d))
+    return jnp.clip(0.5 * (g + 1.0), 0.0, 1.0)
 
 
 @functools.lru_cache(maxsize=16)
@@ -87,17 +183,13 @@ def feature_fns(features, fs, n_mics, max_lag, gccfb_items):
     import jax
     import jax.numpy as jnp
 
-    from jaxssl import arrays, doa
-
-    pairs = arrays.mic_pairs(n_mics)
     g = dict(gccfb_items)
     fns = {}
     if "spectrum" in features:
         fns["spectrum"] = jax.jit(lambda x: jnp.swapaxes(
             jnp.round(log_spectrum_frames(x, fs=fs) * 255.0).astype(jnp.uint8), -1, -2))
     if "gcc" in features and n_mics > 1:
-        fns["gcc"] = jax.jit(jax.vmap(lambda x: doa.gcc_features(x, pairs, max_lag=max_lag)))
+        fns["gcc"] = jax.jit(lambda x: gcc_all_pairs(x, max_lag=max_lag))
     if "gccfb" in features and n_mics > 1:
-        pj = jnp.asarray(pairs, jnp.int32)
-        fns["gccfb"] = jax.jit(jax.vmap(lambda x: gccfb_pairs(x, pj, fs=fs, **g)))
+        fns["gccfb"] = jax.jit(lambda x: gccfb_pairs(x, fs=fs, **g))
     return fns

@@ -319,12 +319,30 @@ def log_spectrum(x, *, fs: float, preset="thesis"):
 @functools.partial(jax.jit, static_argnames=("p",))
 def _log_spectrum_core(x, const, *, p):
     # x: [..., p.samples_used], so every input length shares one compiled program.
-    dt = x.dtype
     z = stft(x, nperseg=p.nperseg, noverlap=p.noverlap, nfft=p.nfft, window=p.window)
-    mag = jnp.abs(z[..., : p.n_freq, : p.n_frames])
+    return scaled_log(jnp.abs(z[..., : p.n_freq, : p.n_frames]), const, rel_floor=p.rel_floor)
+
+
+def scaled_log(mag, const, *, rel_floor: float, power: bool = False):
+    """The log spectrum's floor, log and min-max scaling of a crop (last two axes).
+
+    ``s = (log m - min) / (max - min)`` over the crop with ``m = max(mag, floor)``,
+    ``floor = max(rel_floor * max mag, tiny)``; 0 where the range is 0 or ``const``.
+
+    Args:
+      mag: ``[..., a, b]`` magnitudes (``power=False``, log10 as the thesis) or squared
+        magnitudes (``power=True``: floor ``rel_floor**2 * max``, natural log; the same
+        result up to round-off, since the min-max scaling cancels the factor and base).
+      const: bool ``[...]`` crops of a constant input (mapped to 0).
+      rel_floor: dynamic-range floor relative to the peak magnitude.
+
+    Returns:
+      ``[..., a, b]`` in [0, 1], ``mag``'s dtype.
+    """
+    dt = mag.dtype
     peak = jnp.max(mag, axis=(-2, -1), keepdims=True)
-    floor = jnp.maximum(peak * p.rel_floor, jnp.finfo(dt).tiny)
-    logm = jnp.log10(jnp.maximum(mag, floor))
+    floor = jnp.maximum(peak * (rel_floor**2 if power else rel_floor), jnp.finfo(dt).tiny)
+    logm = (jnp.log if power else jnp.log10)(jnp.maximum(mag, floor))
     lo = jnp.min(logm, axis=(-2, -1), keepdims=True)
     hi = jnp.max(logm, axis=(-2, -1), keepdims=True)
     rng = hi - lo

@@ -126,12 +126,52 @@ def test_gccfb_pairs_equals_gccfb():
     from jaxssl.data.features import gccfb_pairs
 
     rng = np.random.default_rng(1)
-    x = rng.standard_normal((4, 4000)).astype(np.float32)
-    x[1] = np.roll(x[0], 3) + 0.3 * x[1]  # a real delay between mics 0 and 1
-    x[3] = 0.0  # a silent mic: its pairs' PHAT is 0 by rule
+    x = rng.standard_normal((2, 4, 4000)).astype(np.float32)
+    x[:, 1] = np.roll(x[:, 0], 3, axis=-1) + 0.3 * x[:, 1]  # a real delay between mics 0, 1
+    x[0, 3] = 0.0  # a silent mic: its pairs' PHAT is 0 by rule
     pairs = arrays.mic_pairs(4)
     kw = dict(fs=16000, n_mels=20, fmin=100.0, fmax=8000.0, max_lag=8, nperseg=1024, hop=512)
-    ref = np.asarray(doa.gccfb(x, pairs, **kw))
-    out = np.asarray(gccfb_pairs(jnp.asarray(x), jnp.asarray(pairs, jnp.int32), **kw))
-    assert out.shape == ref.shape == (6, 20, 17)
+    ref = np.stack([np.asarray(doa.gccfb(xi, pairs, **kw)) for xi in x])
+    out = np.asarray(gccfb_pairs(jnp.asarray(x), **kw))
+    assert out.shape == ref.shape == (2, 6, 20, 17)
     np.testing.assert_allclose(out, ref, atol=2e-6)
+    assert np.all(out[0, [2, 4, 5]] == 0.5)  # pairs with the silent mic: no correlation
+
+
+def test_gcc_all_pairs_equals_gcc_features():
+    import jax.numpy as jnp
+
+    from jaxssl import arrays, doa
+    from jaxssl.data.features import gcc_all_pairs
+
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal((2, 5, 3000)).astype(np.float32)
+    x[:, 2] = np.roll(x[:, 0], -4, axis=-1) + 0.2 * x[:, 2]
+    x[1, 4] = 0.0  # silence: flat GCC maps to zeros
+    pairs = arrays.mic_pairs(5)
+    ref = np.stack([np.asarray(doa.gcc_features(xi, pairs, max_lag=7)) for xi in x])
+    out = np.asarray(gcc_all_pairs(jnp.asarray(x), max_lag=7))
+    assert out.shape == ref.shape == (2, 10, 15)
+    np.testing.assert_allclose(out, ref, atol=1e-5)
+    assert np.argmax(out[0, 1]) == np.argmax(ref[0, 1])  # pair (0, 2): the delay's lag
+
+
+def test_feature_fns_equal_reference_chunk_functions():
+    """The batched path's jitted chunk functions vs the per-sample path's (stored dtypes)."""
+    from jaxssl import arrays
+    from jaxssl.data.bank import _feature_fns, feature_params
+    from jaxssl.data.features import feature_fns
+
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((2, 6, 8000)).astype(np.float32)
+    x[1] *= np.exp(-np.arange(8000) / 1500.0).astype(np.float32)
+    p = feature_params(arrays.uca(6, 0.09), 16000)
+    args = (("spectrum", "gcc", "gccfb"), 16000, 6, p["max_lag"],
+            tuple(sorted(p["gccfb"].items())))
+    new, ref = feature_fns(*args), _feature_fns(*args)
+    for k in ("gcc", "gccfb"):
+        np.testing.assert_allclose(np.asarray(new[k](x)), np.asarray(ref[k](x)), atol=1e-5)
+    a, b = np.asarray(new["spectrum"](x)), np.asarray(ref["spectrum"](x)).astype(np.uint8)
+    assert a.dtype == np.uint8 and a.shape == b.shape == (2, 6, 255, 255)
+    d = np.abs(a.astype(int) - b.astype(int))
+    assert d.max() <= 1 and np.mean(d > 0) < 1e-3  # a rounding step at most, rarely
