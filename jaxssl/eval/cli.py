@@ -22,6 +22,9 @@ def _common(p):
     p.add_argument("--layouts", type=int, default=None,
                    help="number of random homes (specs with 'layouts'; default: the spec's n)")
     p.add_argument("--no-figures", action="store_true", help="skip drawing the figures")
+    p.add_argument("--prepare", action="store_true",
+                   help="specs with 'layouts': only build (cache) the banks, auto-encoder and "
+                        "embeddings, no episodes (resumable; run again without it after)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -49,7 +52,7 @@ def _run(args, spec_path) -> int:
                              f"{a.layout_seed + a.layouts - 1})")
     run_experiment(spec, orderings=args.orderings, out=args.out, jobs=args.jobs,
                    cache_dir=args.cache_dir, figures=not args.no_figures,
-                   progress=not args.quiet)
+                   progress=not args.quiet, prepare_only=args.prepare)
     return 0
 
 

@@ -169,8 +169,14 @@ def _head_cells(rows, steps):
 
 
 def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, figures=True,
-                progress=True, print_table=True):
-    """Run a multi-layout spec (see the module docstring); returns a ``RunResult``."""
+                progress=True, print_table=True, prepare_only=False):
+    """Run a multi-layout spec (see the module docstring); returns a ``RunResult``.
+
+    ``prepare_only``: stop after steps 1-3 (banks, auto-encoder, embeddings, all cached per
+    home; an interrupted call keeps every finished home) and write only
+    ``prepare.json`` (homes and timings): a later run of the same spec, or with fewer
+    ``--layouts``, then only loads them and runs the episodes.
+    """
     from tqdm.auto import tqdm
 
     from jaxssl.data.bank import build_banks
@@ -244,8 +250,9 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
                 emb, hit = encode_cached(params, bank.features["spectrum"], cache_dir=cache_dir)
                 n_emb_cached += int(hit)
                 t_enc += time.perf_counter() - t1
-            for k, arm in keys.items():
-                X[k].append(arm_features(arm, bank, emb))
+            if not prepare_only:
+                for k, arm in keys.items():
+                    X[k].append(arm_features(arm, bank, emb))
             homes.append({"seed": int(s), "name": sc.name, "n_rooms": int(sc.n_rooms),
                           "n_spots": int(len(sc.spots)),
                           "samples_per_spot": int(sc.samples_per_spot),
@@ -260,6 +267,17 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     timings["banks_s"] = t_bank
     timings["encode_s"] = t_enc
     timings["features_s"] = time.perf_counter() - t - t_bank - t_enc
+    if prepare_only:
+        timings["total_s"] = time.perf_counter() - t_start
+        info = {"name": spec.name, "kind": "layouts-prepare", "n_layouts": len(homes),
+                "layouts": [{k: v for k, v in h.items() if k not in ("rooms", "travel")}
+                            for h in homes],
+                "autoencoder": ae_info, "embeddings": {"cached_layouts": n_emb_cached},
+                "timings": timings, "loadavg": list(os.getloadavg())}
+        cache.save_json(out / "prepare.json", _jsonable(info))
+        _say(f"[jaxssl] prepared {len(homes)} homes in {timings['total_s']:.1f} s "
+             f"(banks {t_bank:.1f} s, encoding {t_enc:.1f} s)", progress)
+        return RunResult(out=out, summary=info, traces={}, timings=timings)
 
     # ---- streams, grouped by room count
     for h in homes:

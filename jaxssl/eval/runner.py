@@ -283,7 +283,8 @@ def episode_setup(spec: ExperimentSpec):
 
 def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=None,
                    jobs: int | None = None, cache_dir=None, figures: bool = True,
-                   progress: bool = True, print_table: bool = True) -> RunResult:
+                   progress: bool = True, print_table: bool = True,
+                   prepare_only: bool = False) -> RunResult:
     """Run every arm of ``spec`` and write the results (see the module docstring).
 
     Args:
@@ -295,6 +296,8 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
       figures: also draw every figure into ``out/figures``.
       progress: progress bars and stage messages on stderr.
       print_table: print the final table to stdout.
+      prepare_only: specs with ``layouts`` only: build the banks, auto-encoder and
+        embeddings and stop (``jaxssl.eval.multi.run_layouts``).
 
     Returns:
       :class:`RunResult`.
@@ -308,7 +311,11 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
         from jaxssl.eval.multi import run_layouts
 
         return run_layouts(spec, orderings=orderings, out=out, jobs=jobs, cache_dir=cache_dir,
-                           figures=figures, progress=progress, print_table=print_table)
+                           figures=figures, progress=progress, print_table=print_table,
+                           prepare_only=prepare_only)
+    if prepare_only:
+        raise ValueError("prepare_only: only for specs with random 'layouts' (a single "
+                         "scene's bank is built by the run itself)")
     t_start = time.perf_counter()
     timings = {}
     spec, out = prepare_run(spec, orderings=orderings, out=out, cache_dir=cache_dir)

@@ -58,10 +58,28 @@ def tiny_layouts_run(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setenv("JAXSSL_CACHE", str(cache_dir))
     try:
+        # --prepare builds and caches banks, auto-encoder and embeddings; the run reuses them
+        assert main(["run", str(TINY), "--out", str(out), "--quiet", "--prepare"]) == 0
         rc = main(["run", str(TINY), "--out", str(out), "--quiet"])
     finally:
         mp.undo()
     return rc, out
+
+
+def test_prepare_then_run_reuses_the_cache(tiny_layouts_run):
+    _, out = tiny_layouts_run
+    prep = json.loads((out / "prepare.json").read_text())
+    assert prep["kind"] == "layouts-prepare" and prep["n_layouts"] == 2
+    assert [h["seed"] for h in prep["layouts"]] == [10, 11]
+    assert not any(h["bank_cache_hit"] for h in prep["layouts"])  # built by --prepare
+    assert prep["embeddings"]["cached_layouts"] == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert all(h["bank_cache_hit"] for h in s["layouts"])
+    assert s["embeddings"]["cached_layouts"] == 2
+
+def test_prepare_needs_layouts(capsys):
+    assert main(["run", str(ROOT / "evals" / "downstream_pra.toml"), "--prepare"]) == 2
+    assert "prepare_only: only for specs with random 'layouts'" in capsys.readouterr().err
 
 
 def test_layouts_run_writes_csv_json_figure(tiny_layouts_run):
