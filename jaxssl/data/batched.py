@@ -35,8 +35,10 @@ import numpy as np
 __all__ = ["render_layouts", "mix_batch", "diffuse_noise_jax", "vad_starts", "host_draws",
            "build_batched", "MIX_CHUNK"]
 
-#: Samples per jitted mixing call (fixed: one compile; the last chunk is padded).
+#: Samples per jitted mixing call (one compile per chunk size; a shorter last chunk is
+#: padded to a multiple of :data:`MIX_CHUNK_MIN`, so at most 4 sizes).
 MIX_CHUNK = 16
+MIX_CHUNK_MIN = 4
 
 
 # ----------------------------------------------------------------------------- RIRs
@@ -160,7 +162,7 @@ def diffuse_noise_jax(white, mixing, n_samples: int):
 
     Args:
       white: ``[..., M, n_samples + nfft]`` the white draws (``rng.standard_normal``);
-        leading axes are samples (one matrix product per bin for all of them).
+        leading axes are samples.
       mixing: ``[nfft//2 + 1, M, M]`` :func:`jaxssl.scene.noise.diffuse_mixing`.
       n_samples: output length (static).
 
@@ -189,12 +191,12 @@ def diffuse_noise_jax(white, mixing, n_samples: int):
     halves = x.reshape(c, m, -1, hop)  # [C, M, n_seg + 1, hop]
     frames = jnp.concatenate([halves[:, :, :-1], halves[:, :, 1:]], axis=-1) * win
     z = jnp.fft.rfft(frames, axis=-1)  # [C, M, T, F] (scipy's 1/sum(win) cancels below)
-    f = z.shape[-1]
-    # per bin one real [M, M] @ [M, C * 2T] product (real and imaginary parts side by side)
-    zz = jnp.transpose(jnp.concatenate([z.real, z.imag], axis=2), (3, 1, 0, 2))
-    yy = jnp.matmul(jnp.asarray(mixing, dt), zz.reshape(f, m, -1)).reshape(f, m, c, 2 * n_seg)
-    yy = jnp.transpose(yy, (2, 1, 3, 0))  # [C, M, 2T, F]
-    z = jax.lax.complex(yy[:, :, :n_seg], yy[:, :, n_seg:])
+    # per bin y_m = sum_n A[f, m, n] z_n, unrolled over n: one fused loop in the [C, M, T, F]
+    # layout (a batched [M, M] product per bin needs transposes that cost more on the CPU)
+    a = jnp.transpose(jnp.asarray(mixing, dt), (1, 2, 0))[None, :, :, None, :]  # [1,M,N,1,F]
+    zr, zi = z.real, z.imag
+    z = jax.lax.complex(sum(a[:, :, n] * zr[:, n : n + 1] for n in range(m)),
+                        sum(a[:, :, n] * zi[:, n : n + 1] for n in range(m)))
     y = jnp.fft.irfft(z, n=nfft, axis=-1) * win  # [C, M, T, nfft]
     # overlap-add of 50 %-overlapping frames: first halves + previous frames' second halves
     first, second = y[..., :hop], y[..., hop:]
@@ -365,26 +367,40 @@ def _pad_rows(x, n):
     return x if len(x) == n else np.concatenate([x, np.repeat(x[-1:], n - len(x), 0)])
 
 
-def _mix_layout(scene, rplan, rirs, mixing, chunk):
-    """VAD cuts of every sample of one layout: ``(cuts [n_kept, M, seg_n], kept, dropped,
-    clips)`` (the per-sample path's :func:`jaxssl.data.bank.mix_sample` + VAD, batched)."""
+def _mix_layouts(layouts, mixing, chunk):
+    """VAD cuts of every sample of several layouts with one scene recipe (fs, speech,
+    noise, mic array, RIR length): per layout ``(cuts [n_kept, M, seg_n], kept, dropped,
+    clips)``, the per-sample path's :func:`jaxssl.data.bank.mix_sample` + VAD, batched in
+    chunks of ``chunk`` samples that run across the layouts (no padding per layout).
+
+    Args:
+      layouts: ``[(scene, rir plan, rirs [n_l, M, taps])]``.
+      mixing: :func:`jaxssl.scene.noise.diffuse_mixing` of the array.
+    """
     import jax.numpy as jnp
 
     from jaxssl.scene.acoustics.rirs import TAG_SPEECH, sample_rng
     from jaxssl.scene.sources import draw_speech
 
+    scene = layouts[0][0]
     fs = int(scene.fs)
     seg_n = int(round(float(scene.speech.segment_s) * fs))
-    keys = np.asarray(rplan["keys"])
-    n, m, taps = rirs.shape
-    speech = [draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, fs, scene_path=scene.path)
-              for k in keys]
+    # flat sample list: (layout, index in layout)
+    owner = [(li, i) for li, (_, rp, _) in enumerate(layouts) for i in range(len(rp["keys"]))]
+    keys = np.concatenate([np.asarray(rp["keys"]) for _, rp, _ in layouts])
+    rirs = [h for _, _, h in layouts]
+    m, taps = rirs[0].shape[1:]
+    speech = [draw_speech(sample_rng(k, TAG_SPEECH), sc.speech, fs, scene_path=sc.path)
+              for (sc, _, _), k in zip([layouts[li] for li, _ in owner], keys, strict=True)]
     lengths = np.array([len(x) for x, _ in speech])
     # samples with one source length share a fixed shape; chunks of `chunk` samples
     batches = [idx[s : s + chunk] for ln in np.unique(lengths)
                for idx in [np.flatnonzero(lengths == ln)] for s in range(0, len(idx), chunk)]
     cuts, starts, cut_fn = {}, {}, _cut_fn(seg_n)
     bufs = {}
+
+    def size(idx):  # a short last chunk is padded to a multiple of MIX_CHUNK_MIN only
+        return min(chunk, -(-len(idx) // MIX_CHUNK_MIN) * MIX_CHUNK_MIN)
 
     def draws(idx):
         n_rev = int(lengths[idx[0]]) + taps - 1
@@ -394,24 +410,43 @@ def _mix_layout(scene, rplan, rirs, mixing, chunk):
         bufs[n_rev].append(buf)
         w, s_ = host_draws(keys[idx], scene, m, n_rev, out=buf)
         src = np.stack([speech[i][0] for i in idx])
-        return _pad_rows(src, chunk), _pad_rows(w, chunk), _pad_rows(s_, chunk)
+        h = np.stack([rirs[owner[i][0]][owner[i][1]] for i in idx])
+        n = size(idx)
+        return _pad_rows(src, n), _pad_rows(h, n), _pad_rows(w, n), _pad_rows(s_, n)
 
     nxt = draws(batches[0]) if batches else None
     for b, idx in enumerate(batches):
-        src, w, s_ = nxt
-        rec, _, _ = mix_batch(src, _pad_rows(rirs[idx], chunk), w, s_, mixing, scene)
+        src, h, w, s_ = nxt
+        rec, _, _ = mix_batch(src, h, w, s_, mixing, scene)
         if b + 1 < len(batches):  # host draws of the next chunk while the device mixes
             nxt = draws(batches[b + 1])
         res = vad_starts(np.asarray(rec[: len(idx), 0]), scene)
-        st = np.array([0 if r[0] is None else r[0] for r in res] + [0] * (chunk - len(idx)))
+        st = np.array([0 if r[0] is None else r[0] for r in res] + [0] * (size(idx) - len(idx)))
         cut = np.asarray(cut_fn(rec, jnp.asarray(st, jnp.int32)))
         for j, i in enumerate(idx):
             starts[int(i)] = res[j]
             cuts[int(i)] = cut[j]
-    kept = [i for i in range(n) if starts[i][0] is not None]
-    dropped = [[i, starts[i][1]] for i in range(n) if starts[i][0] is None]
-    out = np.stack([cuts[i] for i in kept]) if kept else np.zeros((0, m, seg_n), np.float32)
-    return out, kept, dropped, [speech[i][1]["clip"] for i in kept]
+    out, base = [], 0
+    for _, rp, _ in layouts:
+        ids = range(base, base + len(rp["keys"]))
+        kept = [i - base for i in ids if starts[i][0] is not None]
+        dropped = [[i - base, starts[i][1]] for i in ids if starts[i][0] is None]
+        c = (np.stack([cuts[base + i] for i in kept]) if kept
+             else np.zeros((0, m, seg_n), np.float32))
+        out.append((c, kept, dropped, [speech[base + i][1]["clip"] for i in kept]))
+        base += len(rp["keys"])
+    return out
+
+
+def _mix_layout(scene, rplan, rirs, mixing, chunk):
+    """:func:`_mix_layouts` of one layout."""
+    return _mix_layouts([(scene, rplan, rirs)], mixing, chunk)[0]
+
+
+def _mix_signature(scene, rplan, rirs):
+    """Layouts with equal signatures are mixed in shared chunks (same recipe and shapes)."""
+    return (int(scene.fs), repr(scene.speech), repr(scene.noise), str(scene.path),
+            np.asarray(rplan["mic_xyz"]).tobytes(), rirs.shape[1:])
 
 
 def _alloc(n, m, n_rev):
@@ -419,6 +454,58 @@ def _alloc(n, m, n_rev):
 
     nfft = int(noise_mod.NOISE_DEFAULTS["nfft"])
     return (np.zeros((n, m, n_rev + nfft), np.float32), np.zeros((n, m, n_rev), np.float32))
+
+
+def _mix_part(part, rirs, mixings):
+    """:func:`_mix_layouts` of a layout batch, layouts grouped by :func:`_mix_signature`."""
+    from jaxssl.scene import noise as noise_mod
+
+    groups = {}
+    for j, ((_, scene, (rplan, *_)), h) in enumerate(zip(part, rirs, strict=True)):
+        groups.setdefault(_mix_signature(scene, rplan, h), []).append(j)
+    out = [None] * len(part)
+    for js in groups.values():
+        scene, rplan = part[js[0]][1], part[js[0]][2][0]
+        mk = (np.asarray(rplan["mic_xyz"]).tobytes(), int(scene.fs))
+        if mk not in mixings:
+            mixings[mk] = noise_mod.diffuse_mixing(rplan["mic_xyz"], int(scene.fs),
+                                                   int(noise_mod.NOISE_DEFAULTS["nfft"]))
+        res = _mix_layouts([(part[j][1], part[j][2][0], rirs[j]) for j in js], mixings[mk],
+                           MIX_CHUNK)
+        for j, r in zip(js, res, strict=True):
+            out[j] = r
+    return out
+
+
+def _features_part(part, mixed, features, make_fns):
+    """Features of a layout batch's cuts: chunks run across layouts with the same feature
+    recipe (fs, mics, parameters); per layout a ``{name: array}`` as the bank's
+    ``_compute_features`` (geometry per layout)."""
+    import json
+
+    from jaxssl.data import bank as bank_mod
+
+    groups = {}
+    for j, (_, scene, (rplan, params, *_)) in enumerate(part):
+        k = (int(scene.fs), len(rplan["mic_xyz"]), json.dumps(params, sort_keys=True))
+        groups.setdefault(k, []).append(j)
+    no_geom = tuple(f for f in features if f != "geometry")
+    out = [None] * len(part)
+    for js in groups.values():
+        _, scene, (rplan, params, *_) = part[js[0]]
+        cuts = np.concatenate([mixed[j][0] for j in js])
+        feats = bank_mod._compute_features(cuts, no_geom, scene, rplan["mic_xyz"], params,
+                                           False, make_fns=make_fns) if no_geom else {}
+        base = 0
+        for j in js:
+            n = len(mixed[j][0])
+            out[j] = {k: v[base : base + n] for k, v in feats.items()}
+            if "geometry" in features:
+                g = np.asarray(part[j][1].geometry, np.float32)
+                out[j]["geometry"] = np.broadcast_to(g, (n, len(g))).copy()
+            out[j] = {f: out[j][f] for f in features if f in out[j]}
+            base += n
+    return out
 
 
 def build_batched(todo, features, layout_batch):
@@ -430,7 +517,6 @@ def build_batched(todo, features, layout_batch):
 
     from jaxssl.data import bank as bank_mod
     from jaxssl.data.features import feature_fns
-    from jaxssl.scene import noise as noise_mod
     from jaxssl.scene.acoustics.rirs import jax_rooms
 
     groups = {}
@@ -460,27 +546,30 @@ def build_batched(todo, features, layout_batch):
                 rirs = render_layouts(plans_p, n_sources=s_max, caps_state=caps_state,
                                       rooms=None if rooms[0] is None else rooms)
                 t_rir = (_now() - t0) / len(part)
-                for (i, scene, (rplan, params, key, path)), h in zip(part, rirs, strict=False):
-                    mic = rplan["mic_xyz"]
-                    mk = (mic.tobytes(), int(scene.fs))
-                    if mk not in mixings:
-                        mixings[mk] = noise_mod.diffuse_mixing(
-                            mic, int(scene.fs), int(noise_mod.NOISE_DEFAULTS["nfft"]))
-                    t1 = _now()
-                    cuts, kept, dropped, clips = _mix_layout(scene, rplan, h, mixings[mk],
-                                                             MIX_CHUNK)
-                    bank_mod._check_kept(scene, kept, dropped, len(h))
-                    t2 = _now()
-                    feats = bank_mod._compute_features(cuts, features, scene, mic, params,
-                                                       False, make_fns=feature_fns)
-                    t3 = _now()
+                rirs = rirs[: len(part)]
+                t1 = _now()
+                mixed = _mix_part(part, rirs, mixings)
+                for (_, scene, _), h, mx in zip(part, rirs, mixed, strict=True):
+                    bank_mod._check_kept(scene, mx[1], mx[2], len(h))
+                t2 = _now()
+                feats_all = _features_part(part, mixed, features, feature_fns)
+                t3 = _now()
+                n_mix = np.array([len(h) for h in rirs], float)
+                n_feat = np.array([len(mx[1]) for mx in mixed], float)
+                for j, ((i, scene, (rplan, params, key, path)), h) in enumerate(zip(part, rirs,
+                                                                                    strict=True)):
+                    cuts, kept, dropped, clips = mixed[j]
+                    feats = feats_all[j]
+                    # this layout's share of its batch (RIRs: per layout; mixing and
+                    # features: per sample, their chunks run across the layouts)
+                    sm, sf = n_mix[j] / n_mix.sum(), n_feat[j] / n_feat.sum()
                     extra = {
                         "backend": "jax", "pipeline": "batched",
-                        "timings": {"rirs": float(t_rir[0]), "mixing": float(t2[0] - t1[0]),
-                                    "features": float(t3[0] - t2[0])},
+                        "timings": {"rirs": float(t_rir[0]), "mixing": float(t2[0] - t1[0]) * sm,
+                                    "features": float(t3[0] - t2[0]) * sf},
                         "cpu_seconds": {"rirs": float(t_rir[1]),
-                                        "mixing": float(t2[1] - t1[1]),
-                                        "features": float(t3[1] - t2[1])},
+                                        "mixing": float(t2[1] - t1[1]) * sm,
+                                        "features": float(t3[1] - t2[1]) * sf},
                         "rir_render_seconds": float(t_rir[0]), "n_rirs_rendered": len(h),
                         "n_taps": int(h.shape[-1]), "layout_batch": len(part),
                         "n_walls": int(len(rplan["geom"][0])), "batch_first": b == 0,

@@ -52,6 +52,24 @@ def test_batched_equals_per_sample_path(pair):
         assert np.mean(d > 1) < 1e-3 and np.mean(d) < 0.01, (np.mean(d > 1), np.mean(d))
 
 
+def test_layouts_share_mixing_and_feature_chunks(pair, tmp_path):
+    """Two layouts in one batch (mixing and feature chunks run across them) give the
+    banks of one layout per batch (to float32 round-off; same samples, same draws)."""
+    scenes, _, new, _ = pair
+    both = build_banks(scenes, cache_dir=tmp_path, progress=False, layout_batch=2)
+    for a, b in zip(new, both, strict=True):
+        assert b.meta["layout_batch"] == 2 and a.meta["bank_key"] == b.meta["bank_key"]
+        assert a.meta["sample_index"] == b.meta["sample_index"]
+        assert a.meta["clips"] == b.meta["clips"]
+        np.testing.assert_allclose(b.feature("gcc"), a.feature("gcc"), atol=1e-3)
+        np.testing.assert_allclose(b.feature("gccfb"), a.feature("gccfb"), atol=2e-3)
+        np.testing.assert_array_equal(b.features["geometry"], a.features["geometry"])
+        d = np.abs(b.features["spectrum"].astype(int) - a.features["spectrum"].astype(int))
+        assert np.mean(d > 1) < 1e-3, np.mean(d > 1)
+    shares = [b.meta["cpu_seconds"]["mixing"] for b in both]
+    assert all(v > 0 for v in shares)
+
+
 def test_resume_and_paths(pair, tmp_path, monkeypatch):
     import shutil
 
