@@ -486,13 +486,37 @@ LAYOUT_BATCH = 4
 PLAN_CHUNK = 32
 
 
+#: Deflate the uint8 spectra in the bank's ``.npz``? They shrink only to ~72 % (~0.74 of
+#: ~1.0 MB per 16-mic sample) at ~35 ms of CPU per sample (zlib, more than computing
+#: every feature), so they are stored as is; every other member is deflated.
+COMPRESS_SPECTRA = False
+
+
 def _save_bank(path, bank: SampleBank):
     arrays = {f"feature_{k}": v for k, v in bank.features.items()}
     arrays.update(room=bank.room, spot=bank.spot, keys=bank.keys, positions=bank.positions,
                   travel=bank.travel, mic_xyz=bank.mic_xyz, fs=np.asarray(bank.fs),
                   room_names=np.asarray(bank.room_names, dtype=str),
                   meta=np.asarray(json.dumps(bank.meta, sort_keys=True)))
-    cache.save_npz(path, **arrays)
+    stored = () if COMPRESS_SPECTRA else ("feature_spectrum",)
+    cache.atomic_write_bytes(path, _npz_bytes(arrays, stored))
+
+
+def _npz_bytes(arrays, stored=()):
+    """An ``.npz`` (what ``np.load`` reads) of ``arrays``: members deflated except the
+    names in ``stored`` (kept uncompressed)."""
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for k, v in arrays.items():
+            kind = zipfile.ZIP_STORED if k in stored else zipfile.ZIP_DEFLATED
+            info = zipfile.ZipInfo(f"{k}.npy", (1980, 1, 1, 0, 0, 0))
+            info.compress_type = kind
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(v), allow_pickle=False)
+    return buf.getvalue()
 
 
 def load_bank(path) -> SampleBank:

@@ -562,7 +562,7 @@ def build_batched(todo, features, layout_batch):
                     feats = feats_all[j]
                     # this layout's share of its batch (RIRs: per layout; mixing and
                     # features: per sample, their chunks run across the layouts)
-                    sm, sf = n_mix[j] / n_mix.sum(), n_feat[j] / n_feat.sum()
+                    sm, sf = float(n_mix[j] / n_mix.sum()), float(n_feat[j] / n_feat.sum())
                     extra = {
                         "backend": "jax", "pipeline": "batched",
                         "timings": {"rirs": float(t_rir[0]), "mixing": float(t2[0] - t1[0]) * sm,

@@ -178,3 +178,22 @@ def test_bad_features_and_cli(built, tmp_path, capsys):
     assert f"{scene.n_samples} samples" in out and b.meta["path"] in out and "(cached)" in out
     assert main(["build-bank", str(toml), "--layouts", "3", "--cache-dir", str(root)]) == 2
     assert "random-home" in capsys.readouterr().err
+
+
+def test_bank_file_stores_spectra_uncompressed(built, monkeypatch, tmp_path):
+    """Spectra are stored (deflating them costs more CPU than the features), the rest is
+    deflated; with COMPRESS_SPECTRA every member is deflated; both load the same bank."""
+    import zipfile
+
+    _, b, _ = built
+    kinds = {i.filename: i.compress_type for i in zipfile.ZipFile(b.meta["path"]).infolist()}
+    assert kinds.pop("feature_spectrum.npy") == zipfile.ZIP_STORED
+    assert kinds and set(kinds.values()) == {zipfile.ZIP_DEFLATED}
+    monkeypatch.setattr(bank_mod, "COMPRESS_SPECTRA", True)
+    path = tmp_path / "deflated.npz"
+    bank_mod._save_bank(path, b)
+    assert {i.compress_type for i in zipfile.ZipFile(path).infolist()} == {zipfile.ZIP_DEFLATED}
+    for x in (load_bank(path), load_bank(b.meta["path"])):
+        for k in b.features:
+            np.testing.assert_array_equal(x.features[k], b.features[k])
+        assert x.meta["bank_key"] == b.meta["bank_key"]
