@@ -14,8 +14,9 @@ Fidelity: ``--fidelity-layouts`` homes, up to two spots each (the first in
 line of sight of the array, the first occluded), mic 0 of the array: T30 per
 octave band 500 Hz - 4 kHz (Schroeder, -5 ... -35 dB), DRR (+-2.5 ms around
 the geometric direct delay; line-of-sight pairs only, an occluded pair has
-no direct sound in either backend) and total energy of both backends, with the JAX
-tail as one volume and as coupled rooms (``jax_rooms``).
+no direct sound in either backend), total and late (direct + 20 ms onwards) energy of both
+backends, with the JAX tail variants of ``--variants`` (one volume or coupled rooms
+(``jax_rooms``), decay 'directional' (jax-3 default) or 'fitzroy' (jax-2)).
 """
 
 from __future__ import annotations
@@ -134,14 +135,21 @@ def bench_speed(settings, seed, n_layouts, n_pra):
     return ref, out
 
 
-def fidelity(settings, n_layouts, first_seed=100):
+#: Fidelity variants: name -> (coupled rooms?, tail decay). 'coupled-fitzroy' is what
+#: VERSION jax-2 rendered for polygon plans, 'coupled-directional' the jax-3 default.
+VARIANTS = {"coupled-directional": (True, "directional"), "coupled-fitzroy": (True, "fitzroy"),
+            "single-directional": (False, "directional"), "single-fitzroy": (False, "fitzroy")}
+
+
+def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional",
+                                                             "coupled-fitzroy")):
     """T30 / DRR / level of both backends on ``n_layouts`` homes (mic 0, up to 2 spots each);
-    the JAX tail as one volume ('single') and as coupled rooms ('coupled')."""
+    the JAX tail per :data:`VARIANTS` (one volume or coupled rooms, decay model)."""
     import shapely
 
     from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
 
-    rows = {"single": [], "coupled": []}
+    rows = {v: [] for v in variants}
     for seed in range(first_seed, first_seed + n_layouts):
         sc, geom, mic, src = home(settings, seed)
         corners, height, walls, floor, ceil = geom
@@ -153,19 +161,25 @@ def fidelity(settings, n_layouts, first_seed=100):
         pick = [i for i in (np.flatnonzero(los)[:1].tolist() + np.flatnonzero(~los)[:1].tolist())]
         ref = render_polygon(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
                              settings=acs)
-        for name, rooms in (("single", None), ("coupled", rooms_of_scene(sc))):
+        for name in variants:
+            coupled, decay = VARIANTS[name]
             est = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
-                            settings=acs, rooms=rooms)
+                            settings=acs, rooms=rooms_of_scene(sc) if coupled else None,
+                            decay=decay)
             for j, i in enumerate(pick):
                 d = float(np.linalg.norm(src[i] - m0[0]))
                 br, be = _bands(ref[j, 0], sc.fs), _bands(est[j, 0], sc.fs)
                 tr = np.array([t30_np(br[b], sc.fs) for b in BANDS])
                 te = np.array([t30_np(be[b], sc.fs) for b in BANDS])
                 lvl = 10 * np.log10(np.sum(est[j, 0] ** 2) / np.sum(ref[j, 0] ** 2))
+                n_late = int(round(d / 343.0 * sc.fs)) + 40 + int(0.02 * sc.fs)
+                late = 10 * np.log10(np.sum(est[j, 0, n_late:] ** 2)
+                                     / np.sum(ref[j, 0, n_late:] ** 2))
                 rows[name].append(dict(seed=seed, spot=i, los=bool(los[i]), t30_pra=tr,
                                        t30_jax=te, drr_pra=drr_db(ref[j, 0], d, sc.fs),
-                                       drr_jax=drr_db(est[j, 0], d, sc.fs), level_db=lvl))
-        print(f"  home {seed}: done ({len(rows['single'])} RIRs)", flush=True)
+                                       drr_jax=drr_db(est[j, 0], d, sc.fs), level_db=lvl,
+                                       late_db=late))
+        print(f"  home {seed}: done ({len(rows[variants[0]])} RIRs)", flush=True)
     for name, rr in rows.items():
         _report(name, rr, n_layouts, acs)
     return rows
@@ -201,6 +215,10 @@ def _report(name, rows, n_layouts, acs):
             lv = np.array([r["level_db"] for r in sel])
             print(f"  total energy jax/pra ({label}): median {np.median(lv):+.1f} dB, "
                   f"|.| p90 {np.quantile(np.abs(lv), 0.9):.1f} dB")
+            lt = np.array([r["late_db"] for r in sel])
+            print(f"  late energy (direct + 20 ms ..) jax/pra ({label}): median "
+                  f"{np.median(lt):+.1f} dB, |.| median {np.median(np.abs(lt)):.1f} dB, "
+                  f"p90 {np.quantile(np.abs(lt), 0.9):.1f} dB")
 
 
 def main(argv=None):
@@ -209,12 +227,21 @@ def main(argv=None):
     ap.add_argument("--layouts", type=int, default=8)
     ap.add_argument("--fidelity-layouts", type=int, default=20)
     ap.add_argument("--pra-sources", type=int, default=3)
+    ap.add_argument("--no-speed", action="store_true", help="fidelity part only")
+    ap.add_argument("--variants", default="coupled-directional,coupled-fitzroy",
+                    help=f"fidelity variants, from {list(VARIANTS)}")
     args = ap.parse_args(argv)
+    variants = tuple(args.variants.split(","))
+    for v in variants:
+        if v not in VARIANTS:
+            raise ValueError(f"--variants: expected names from {list(VARIANTS)}, got {v!r}")
     print(f"nproc {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
     settings = load_random_homes("scenes/random_homes.toml")
-    bench_speed(settings, args.seed, args.layouts, args.pra_sources)
+    if not args.no_speed:
+        bench_speed(settings, args.seed, args.layouts, args.pra_sources)
     if args.fidelity_layouts:
-        fidelity(settings, args.fidelity_layouts)
+        fidelity(settings, args.fidelity_layouts, variants=variants)
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 
 

@@ -131,47 +131,68 @@ def test_make_rooms_rejects_bad_input():
 
 
 def test_directional_coupled_one_room_equals_single_volume_directional():
-    """A plan of one room: the coupled 'directional' tail (mean directional rate, times
-    the room's directional shape) is the single-volume direction average exactly
-    (RIRs to 1e-4 of the peak, float32)."""
+    """A plan of one room: the direction-resolved coupled response is
+    ``jax_synth.directional_density`` (same directions) to float32 round-off, and the
+    rendered 'directional' tail with rooms matches the single-volume one within 0.5 dB
+    per 50 ms window (512 vs 128 directions, 1 ms grid)."""
+    from jaxssl.scene.acoustics import jax_synth
+
     box = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
     rooms = jax_rooms.make_rooms([box], [30.0], [0, 0, 0, 0], [])
+    mats = (["plasterboard"] * 4, "carpet_tufted_9.5mm", "ceiling_fissured_tile")
+    lay = jb.as_arrays(jb.prepare_layout(box, 2.7, *mats, fs=16000, rooms=rooms))
+    lr = (lay.rooms, lay.walls, lay.height, lay.wall_alpha, lay.floor_alpha, lay.ceil_alpha,
+          lay.air)
+    t = jnp.linspace(-0.001, 0.5, 60)
+    got = np.asarray(jax_rooms.directional_response(*jax_rooms.directional_modes(*lr), 0, t))
+    _, _, areas, alphas = jax_rooms.room_groups(*lr[:-1])
+    ref = np.asarray(jax_synth.directional_density(t, 81.0, None, areas[0], alphas[0],
+                                                   lay.air, C, n_dir=128))
+    np.testing.assert_allclose(got[1:, :, 0], ref[1:], rtol=2e-5)
+    assert got[-1, 3, 0] > 3 * 81.0**-1 * np.exp(-float(np.mean(np.asarray(
+        jax_synth.directional_rates(81.0, areas[0], alphas[0], lay.air, C, 128))[:, 3]) * 0.5))
     settings = {"ism_order": 1, "ray_tracing": True, "air_absorption": True,
                 "rir_max_len_s": 0.3, "jax_decay": "directional"}
     mic = np.array([[1.0, 3.0, 1.4], [1.05, 3.0, 1.4]])
     src = np.array([[4.5, 1.2, 1.5]])
-    args = (box, 2.7, ["plasterboard"] * 4, "carpet_tufted_9.5mm", "ceiling_fissured_tile",
-            mic, src)
-    single = jb.render(*args, fs=FS, settings=settings)
-    coupled = jb.render(*args, fs=FS, settings=settings, rooms=rooms)
-    late = slice(int(0.05 * FS), None)
-    assert np.sum(single[..., late] ** 2) > 1e-3 * np.sum(single**2)  # a real tail
-    np.testing.assert_allclose(coupled, single, atol=1e-4 * np.abs(single).max())
-    fitz = jb.render(*args, fs=FS, settings={**settings, "jax_decay": "fitzroy"}, rooms=rooms)
-    assert np.abs(fitz - single).max() > 1e-2 * np.abs(single).max()  # the setting matters
+    single = jb.render(box, 2.7, *mats, mic, src, fs=FS, settings=settings)
+    coupled = jb.render(box, 2.7, *mats, mic, src, fs=FS, settings=settings, rooms=rooms)
+    fitz = jb.render(box, 2.7, *mats, mic, src, fs=FS,
+                     settings={**settings, "jax_decay": "fitzroy"}, rooms=rooms)
+
+    def windows(h):
+        w = int(0.05 * FS)
+        return np.array([np.sum(h[..., a : a + w] ** 2) for a in range(int(0.03 * FS) + 40,
+                                                                        h.shape[-1] - w, w)])
+
+    db = 10 * np.log10(windows(coupled) / windows(single))
+    assert np.max(np.abs(db)) < 0.5, db
+    assert np.mean(10 * np.log10(windows(fitz) / windows(single))) > 1.0  # Fitzroy: louder
 
 
-def test_directional_shape_times_coupled_response_equals_numpy(x64):
-    """Two rooms (absorbing ceiling, 7 bands): ``coupled_response(..., shape)`` equals
-    ``G_RS(t) <exp(-(r_u - <r>) t)>_u`` computed directly in NumPy (1e-9 relative)."""
+def test_directional_modes_equal_scipy_expm_per_direction(x64):
+    """Two rooms through a door, 7 bands, 8 directions: the direction-averaged response
+    equals the mean over directions of SciPy ``expm`` of each direction's coupled ODE with
+    ``A_i(u) = 4 V_i r_i(u) / c`` (1e-9 relative)."""
+    from jaxssl.scene.acoustics import jax_synth
+
     rooms = jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 1, 0.9)])
     lay = jb.as_arrays(jb.prepare_layout(TWO_ROOMS, 2.7, ["plasterboard"] * 12,
                                          "carpet_tufted_9.5mm", "ceiling_fissured_tile",
                                          fs=16000, rooms=rooms))
     lr = (lay.rooms, lay.walls, lay.height, lay.wall_alpha, lay.floor_alpha, lay.ceil_alpha,
           lay.air)
-    rp = jax_rooms.room_params(*lr, model="directional")
-    rates, phi = jax_rooms.coupled_modes(*rp, C)
-    t = jnp.linspace(0.0, 0.5, 101)
-    shape = jax_rooms.directional_shape(t, 0, *lr, c=C)
-    got = np.asarray(jax_rooms.coupled_response(rates, phi, 1, 0, t, shape))
-    g = np.asarray(jax_rooms.coupled_response(rates, phi, 1, 0, t))
+    t = np.array([0.01, 0.05, 0.1, 0.3])
+    got = np.asarray(jax_rooms.directional_response(
+        *jax_rooms.directional_modes(*lr, c=C, n_dir=8), 0, jnp.asarray(t)))  # [T, B, S]
     vol, _, areas, alphas = (np.asarray(x) for x in jax_rooms.room_groups(*lr[:-1]))
-    from jaxssl.scene.acoustics.jax_synth import _fibonacci_dirs
-
-    u = _fibonacci_dirs(512)
-    r_u = 343.0 * (u * areas[0] / (2 * vol[0])) @ -np.log1p(-alphas[0]) + 343.0 * np.asarray(
-        lay.air)  # [D, B]
-    f = np.mean(np.exp(-(r_u - r_u.mean(0))[None] * np.asarray(t)[:, None, None]), axis=1)
-    np.testing.assert_allclose(got, g * f, rtol=1e-9)
-    assert np.max(f[-1]) > 10.0  # a real non-exponential correction at 0.5 s
+    s_open = np.asarray(rooms.door_width) * 2.7
+    for b in (0, 3, 6):
+        ref = np.zeros((len(t), 2))
+        for d in range(8):
+            r = np.array([float(jax_synth.directional_rates(vol[i], areas[i], alphas[i],
+                                                             lay.air, C, 8)[d, b])
+                          for i in range(2)])
+            for src in (0, 1):
+                ref[:, src] += _ode_reference(vol, 4 * vol * r / C, s_open, src, t)[:, 0] / 8
+        np.testing.assert_allclose(got[:, b, :], ref, rtol=1e-9)

@@ -34,8 +34,8 @@ samples, pyroomacoustics' 10 Hz high-pass, length policy of
   level); with ``rooms`` (:mod:`.jax_rooms`) the energy density follows the
   coupled-room balance of the plan's rooms through their doors, from the
   source's room to the array's room (lower level and a double-slope decay
-  behind a door; with ``'directional'`` the rooms' mean directional rates, times the
-  array room's directional shape, :func:`jax_rooms.directional_shape`);
+  behind a door; with ``'directional'`` one coupled system per direction of travel,
+  averaged, :func:`jax_rooms.directional_modes`);
 * optional door diffraction (``diffraction=True``): pairs without a direct
   path get the around-the-jamb path with Maekawa's attenuation
   (:mod:`.jax_paths`), so their first arrival comes from the door with the
@@ -165,10 +165,10 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     (:mod:`.jax_paths`). ``decay``: tail decay model, ``'directional'`` (default: the
     direction-averaged, non-exponential :func:`jax_synth.directional_density`, which
     follows image sources in rooms with an absorbing ceiling where Fitzroy's single
-    exponential is 4-8 dB too loud at 25-200 ms; with ``rooms``: the coupled rooms with
-    the mean directional rates times the array room's directional shape,
-    :func:`jax_rooms.directional_shape`), or ``'fitzroy'`` / ``'eyring'`` (single
-    exponentials, :func:`jax_synth.decay_rates`; per room with ``rooms``). ``exact_sinc``: evaluate the
+    exponential is 4-8 dB too loud at 25-200 ms; with ``rooms``: direction-resolved
+    coupled rooms, :func:`jax_rooms.directional_modes`), or ``'fitzroy'`` / ``'eyring'``
+    (single exponentials, :func:`jax_synth.decay_rates`; per room with ``rooms``).
+    ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
     ``src_caps``: slots per horizontal order of the per-source candidate set
@@ -553,15 +553,18 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                                        layout.air, c=cfg.c, model=cfg.decay)
             rates, phi = jax_rooms.coupled_modes(*rp, cfg.c)
             rcv_room = jax_rooms.room_of(jnp.mean(mic_xyz[:, :2], axis=0), layout.rooms)
-            shape = None
-            if cfg.decay == "directional":  # the array's room (else the largest) shapes it
-                r_shape = jnp.where(rcv_room >= 0, rcv_room,
-                                    jnp.argmax(jnp.where(layout.rooms.mask,
-                                                         layout.rooms.area, 0.0)))
-                shape = jax_rooms.directional_shape(
-                    t_axis, r_shape, layout.rooms, layout.walls, layout.height,
-                    layout.wall_alpha, layout.floor_alpha, layout.ceil_alpha, layout.air,
-                    c=cfg.c)
+            dir_dens = None
+            if cfg.decay == "directional":  # direction-resolved rooms, on a 1 ms grid
+                r_fix = jnp.where(rcv_room >= 0, rcv_room,
+                                  jnp.argmax(jnp.where(layout.rooms.mask,
+                                                       layout.rooms.area, 0.0)))
+                rd, phid = jax_rooms.directional_modes(
+                    layout.rooms, layout.walls, layout.height, layout.wall_alpha,
+                    layout.floor_alpha, layout.ceil_alpha, layout.air, c=cfg.c)
+                step = max(cfg.fs // 1000, 1)
+                coarse = np.unique(np.r_[np.arange(0, cfg.n_taps, step), cfg.n_taps - 1])
+                t_c = t_axis[coarse]
+                dir_dens = jax_rooms.directional_response(rd, phid, r_fix, t_c)  # [Tc, B, R]
 
         def envelope(s):
             density = None
@@ -569,7 +572,11 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 src_room = jax_rooms.room_of(s[:2], layout.rooms)
                 rr = jnp.where(rcv_room >= 0, rcv_room, jnp.maximum(src_room, 0))
                 sr = jnp.where(src_room >= 0, src_room, rr)
-                density = jax_rooms.coupled_response(rates, phi, sr, rr, t_axis, shape)
+                if dir_dens is None:
+                    density = jax_rooms.coupled_response(rates, phi, sr, rr, t_axis)
+                else:  # linear in time between the 1 ms grid points
+                    density = jax.vmap(lambda col: jnp.interp(t_axis, t_c, col), 1, 1)(
+                        dir_dens[:, :, sr])
             elif cfg.decay == "directional":
                 density = jax_synth.directional_density(t_axis, volume, surface, *groups[0],
                                                  layout.air, cfg.c)

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["Rooms", "make_rooms", "rooms_of_scene", "room_of", "room_groups", "room_params",
-           "directional_shape",
+           "directional_modes", "directional_response",
            "coupled_modes", "coupled_response"]
 
 
@@ -165,7 +165,7 @@ def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha
     room's own decay rate over its walls, floor and ceiling, air absorption included:
     ``'fitzroy'`` (default) or ``'eyring'`` (:func:`jax_synth.decay_rates`), or
     ``'directional'``: the mean over directions of :func:`jax_synth.directional_rates`
-    (the non-exponential shape is then :func:`directional_shape`).
+    (the direction-resolved model itself is :func:`directional_modes`).
 
     Args:
       rooms: :class:`Rooms`; walls: the layout's ``jax_ism.Walls``; height: metres.
@@ -186,37 +186,43 @@ def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha
     return volume, a_eq, rooms.door_width * height
 
 
-def directional_shape(t, room, rooms: Rooms, walls, height, wall_alpha, floor_alpha,
-                      ceil_alpha, air, *, c: float = 343.0):
-    """Non-exponential factor of room ``room``'s directional decay, in log form.
+def directional_modes(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha, air,
+                      *, c: float = 343.0, n_dir: int = 128):
+    """Direction-resolved coupled rooms: decay rates ``[D, B, R]`` and mode shapes
+    ``[D, B, R, R]`` (as :func:`coupled_modes`) of ``n_dir`` systems, one per direction.
 
-    The factor is ``f(t) = <exp(-(r_u - <r>) t)>_u = exp(shift t) g(t)`` with ``r_u`` the
-    room's :func:`jax_synth.directional_rates`, ``<r>`` their mean (the room's rate in
-    ``room_params(model='directional')``), ``shift = <r> - min_u r_u`` and
-    ``g(t) = <exp(-(r_u - min_u r_u) t)>_u`` in ``(0, 1]`` (kept as ``log g``: ``f``
-    itself overflows float32 at 8 kHz under a carpet floor).
-
-    The ``'directional'`` coupled tail is ``G_RS(t) f_R(t)`` (``G`` with the mean rates,
-    ``f`` of the receiving room ``R``, :func:`coupled_response`): for a plan of one room it
-    is :func:`jax_synth.directional_density` exactly; between rooms it is an approximation
-    (the direction spread of the array's room shapes the decay of all incoming energy).
-
-    Returns:
-      ``(log_g [T, B], shift [B])``.
+    Sound travelling along ``u`` is absorbed in room ``i`` at the rate ``r_i(u)`` of
+    :func:`jax_synth.directional_rates` (its hits on the room's plan-x / plan-y /
+    floor + ceiling surfaces), i.e. ``A_i(u) = 4 V_i r_i(u) / c``, and keeps its direction
+    through the doors (the openings ``S_ij`` are the same for all directions). Averaging
+    the responses over ``u`` (:func:`directional_response`) gives, for a plan of one room,
+    :func:`jax_synth.directional_density` exactly; every direction's system is passive, so
+    no term grows.
     """
     from jaxssl.scene.acoustics.jax_synth import directional_rates
 
     volume, _, areas, alphas = room_groups(rooms, walls, height, wall_alpha, floor_alpha,
                                            ceil_alpha)
-    rate = directional_rates(volume[room], areas[room], alphas[room], air, c)  # [D, B]
-    r_min = jnp.min(rate, axis=0)
+    rate = jax.vmap(lambda v, a_, al: directional_rates(v, a_, al, air, c, n_dir))(
+        volume, areas, alphas)  # [R, D, B]
+    a_eq = 4.0 * volume[:, None, None] * rate / c
+    a_eq = jnp.where(rooms.mask[:, None, None], a_eq, 1.0)
+    s_open = rooms.door_width * height
+    return jax.vmap(lambda a: coupled_modes(volume, a, s_open, c), in_axes=1)(a_eq)
+
+
+def directional_response(rates, phi, rcv_room, t):
+    """Energy density ``[T, B, R]`` in ``rcv_room`` at times ``t [T]`` (s) after unit energy
+    in each room ``S`` (last axis) at ``t = 0``, averaged over the directions of
+    :func:`directional_modes` (J/m^3 per J)."""
+    w = phi[:, :, rcv_room, None, :] * phi  # [D, B, S, K]
     tp = jnp.clip(t, 0.0, None)
-    n_dir = rate.shape[0]
-    acc = jnp.zeros((t.shape[0], rate.shape[-1]), rate.dtype)
-    for d0 in range(0, n_dir, 64):  # chunks: [T, 64, B] at a time; every term <= 1
-        acc = acc + jnp.sum(jnp.exp(-(rate[None, d0 : d0 + 64] - r_min) * tp[:, None, None]),
-                            axis=1)
-    return jnp.log(acc / n_dir), jnp.mean(rate, axis=0) - r_min
+    out = jnp.zeros((t.shape[0], rates.shape[1], phi.shape[2]), rates.dtype)
+    n_dir = rates.shape[0]
+    for d0 in range(0, n_dir, 16):  # chunks: [T, 16, B, K] at a time
+        e = jnp.exp(-rates[None, d0 : d0 + 16] * tp[:, None, None, None])
+        out = out + jnp.einsum("tdbk,dbsk->tbs", e, w[d0 : d0 + 16])
+    return out / n_dir
 
 
 def coupled_modes(volume, a_eq, s_open, c: float):
@@ -233,17 +239,9 @@ def coupled_modes(volume, a_eq, s_open, c: float):
     return 0.25 * c * lam, q / d[None, :, None]
 
 
-def coupled_response(rates, phi, src_room, rcv_room, t, shape=None):
+def coupled_response(rates, phi, src_room, rcv_room, t):
     """Energy density ``[T, B]`` in ``rcv_room`` at times ``t [T]`` (s) after unit energy in
-    ``src_room`` at ``t = 0`` (J/m^3 per J).
-
-    ``shape``: optional ``(log_g [T, B], shift [B])`` of :func:`directional_shape`: the
-    response is then multiplied by ``exp(shift t + log_g)``, computed per mode in the
-    exponent (no overflow)."""
+    ``src_room`` at ``t = 0`` (J/m^3 per J)."""
     w = phi[:, rcv_room, :] * phi[:, src_room, :]  # [B, R]
     tp = jnp.clip(t, 0.0, None)
-    if shape is None:
-        return jnp.einsum("bk,tbk->tb", w, jnp.exp(-rates[None] * tp[:, None, None]))
-    log_g, shift = shape
-    expo = -(rates - shift[:, None])[None] * tp[:, None, None] + log_g[..., None]
-    return jnp.einsum("bk,tbk->tb", w, jnp.exp(jnp.minimum(expo, 80.0)))
+    return jnp.einsum("bk,tbk->tb", w, jnp.exp(-rates[None] * tp[:, None, None]))

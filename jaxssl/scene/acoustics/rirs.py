@@ -188,10 +188,12 @@ def _mat_canon(m):
     return {"absorption": pm.energy_absorption, "scattering": pm.scattering}
 
 
-def _settings_canon(settings, backend="pyroomacoustics"):
+def _settings_canon(settings, backend="pyroomacoustics", scene=None):
     """The simulator settings the RIRs depend on: pyroomacoustics' :data:`DEFAULTS` fields,
     plus for the JAX backend its tail decay model (``jax_decay``) and ``jax_diffraction``
-    (pyroomacoustics keys stay as they were)."""
+    (pyroomacoustics keys stay as they were); polygon plans (coupled-room tail) also carry
+    the coupled tail's revision (2: direction-resolved rooms for 'directional', 21:58 UTC
+    2026-12-15; 1: the first jax-3 commit 368d9df)."""
     from jaxssl.scene.acoustics.pyroom import DEFAULTS, get_setting
 
     out = {k: get_setting(settings, k) for k in DEFAULTS}
@@ -207,6 +209,8 @@ def _settings_canon(settings, backend="pyroomacoustics"):
         d = settings.get("jax_diffraction") if isinstance(settings, dict) else \
             getattr(settings, "jax_diffraction", None)
         out.update(jax_decay=decay, jax_diffraction=bool(d))
+        if scene is not None and _polygon_plan(scene):
+            out["coupled_tail"] = 2
     return out
 
 
@@ -350,8 +354,8 @@ def rir_plan(scene, *, backend=None, cache_dir=None) -> dict:
         version = VERSION + ("-coupled" if _polygon_plan(scene) else "")
     base = cache.hash_key(
         "rir-v1", corners, [_mat_canon(m) for m in walls], _mat_canon(floor),
-        _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings, backend), backend,
-        version, "guard",
+        _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings, backend, scene),
+        backend, version, "guard",
     )
     seeds = [int(sample_rng(k, TAG_RT).integers(2**31 - 1)) for k in keys]
     paths = [cache.entry_path("rirs", cache.hash_key(base, p, sd), ".npz", cache_dir)
