@@ -10,15 +10,20 @@
    ``render_polygon`` and through pyroomacoustics directly: outputs must agree bit for bit.
 3. One source per room simulation (the default) vs all sources in one room object.
 4. ``--homes N``: :func:`jaxssl.data.build_banks` (JAX backend, batched) on N random homes
-   (``scenes/random_homes.toml``, seeds ``--seed`` ..) in a fresh cache (or ``--cache-dir``;
-   ``--from-cache`` only reads the timings stored in already built banks): per layout
-   RIRs / mixing / features (wall and CPU seconds), the steady state without the first
-   batch of each wall count (which holds the compiles), the WebRTC VAD's share, and the
-   1,000-home extrapolation. ``--min-samples M`` raises samples per spot as the
-   random-homes experiment does (``jaxssl.eval.layouts.layout_scene``).
+   (``scenes/random_homes.toml``, seeds ``--seed`` ..) in a fresh cache per feature list
+   (``--variants``, default the issue's two: all four features, and GCC + geometry), by
+   default in the issue's configuration: ``--per-home 13`` samples per home (13 spots x 1
+   sample, 16 mics, 16 kHz); ``--procs P`` worker processes. Prints per stage (RIRs /
+   mixing / features) CPU and wall ms per sample over all layouts and in the steady state
+   (without the first batch of each wall count, which holds the compiles), homes/min, the
+   1,000-home time and the disk per home; the host draws / jitted mixing / VAD split of one
+   chunk; ``--check``: the batched bank equals the per-sample ``build_bank`` bank on the
+   first home (key, kept samples, max feature differences). ``--cache-dir DIR
+   --from-cache`` only reads the timings stored in already built banks; ``--min-samples
+   M`` builds the random-homes experiment's homes (``jaxssl.eval.layouts.layout_scene``).
 
 Usage: ``python evals/bench_bank.py [--samples N] [--jobs 1,2] [--orders 2,3,4,5]``;
-``python evals/bench_bank.py --homes 8 [--features spectrum,gcc,geometry] [--min-samples 125]``.
+``python evals/bench_bank.py --homes 200 --procs 2 --check [--variants 'gcc,geometry']``.
 Results go to evals/BENCHMARKS.md, "Sample bank (bench_bank.py)".
 """
 
@@ -129,7 +134,12 @@ def sources_at_once(n: int) -> dict:
     return out
 
 
-def _home_scenes(seeds, min_samples):
+def _home_scenes(seeds, min_samples, per_home=0):
+    """Random homes, JAX backend; ``per_home`` > 0: exactly that many samples per home (one
+    per spot, spot-major, spots reused when a home has fewer; the issue's configuration
+    is 13), else the settings' samples per spot (or ``min_samples`` as the experiment)."""
+    import math
+
     from jaxssl.scene.random_homes import load_random_homes, random_home
 
     settings = load_random_homes(ROOT / "scenes" / "random_homes.toml")
@@ -139,8 +149,14 @@ def _home_scenes(seeds, min_samples):
 
         return [layout_scene(settings, s, min_samples=min_samples, overrides=over)
                 for s in seeds]
-    return [dataclasses.replace(sc, acoustics=dataclasses.replace(sc.acoustics, backend="jax"))
-            for sc in (random_home(settings, s) for s in seeds)]
+    out = []
+    for sc in (random_home(settings, s) for s in seeds):
+        sc = dataclasses.replace(sc, acoustics=dataclasses.replace(sc.acoustics, backend="jax"))
+        if per_home:
+            sc = dataclasses.replace(sc, samples_per_spot=math.ceil(per_home / len(sc.spots)),
+                                     n_samples=per_home)
+        out.append(sc)
+    return out
 
 
 def _stored_meta(path):
@@ -161,7 +177,7 @@ def vad_share(scene, n=16):
     from jaxssl.scene.sources import draw_speech
 
     plan = rir_plan(scene)
-    keys = plan["keys"][:n]
+    keys = np.resize(plan["keys"], (n, 2))
     taps = int(round(scene.acoustics.rir_max_len_s * scene.fs))
     rng = np.random.default_rng(0)
     rirs = (rng.standard_normal((n, len(plan["mic_xyz"]), taps)) *
@@ -170,85 +186,149 @@ def vad_share(scene, n=16):
     src = np.stack([draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, scene.fs,
                                 scene_path=scene.path)[0] for k in keys])
     mixing = noise_mod.diffuse_mixing(plan["mic_xyz"], scene.fs, 1024)
-    t = time.perf_counter()
+    c = time.process_time()
     w, s_ = batched.host_draws(keys, scene, len(plan["mic_xyz"]), src.shape[1] + taps - 1)
-    t_draw = time.perf_counter() - t
+    t_draw = time.process_time() - c
     rec = jax.block_until_ready(batched.mix_batch(src, rirs, w, s_, mixing, scene)[0])  # compile
-    t = time.perf_counter()
+    c = time.process_time()
     rec = jax.block_until_ready(batched.mix_batch(src, rirs, w, s_, mixing, scene)[0])
-    t_mix = time.perf_counter() - t
+    t_mix = time.process_time() - c
     ch0 = np.asarray(rec[:, 0])
-    t = time.perf_counter()
+    c = time.process_time()
     batched.vad_starts(ch0, scene)
-    t_vad = time.perf_counter() - t
+    t_vad = time.process_time() - c
     return {"draws": t_draw / n, "mix": t_mix / n, "vad": t_vad / n}
+
+
+def check_paths(scene, features):
+    """One home: the batched ``build_banks`` bank vs the per-sample ``build_bank`` bank (each
+    in a fresh cache): same key and kept samples, feature differences (float32 round-off)."""
+    import numpy as np
+
+    from jaxssl.data import build_bank, build_banks
+
+    with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2:
+        a = build_bank(scene, features, cache_dir=d1, progress=False)
+        b = build_banks([scene], features, cache_dir=d2, progress=False)[0]
+        out = {"same_key": a.meta["bank_key"] == b.meta["bank_key"],
+               "same_kept": a.meta["sample_index"] == b.meta["sample_index"],
+               "n": a.n_samples}
+        if not out["same_kept"]:
+            return out
+        for k in a.features:
+            x, y = a.feature(k), b.feature(k)
+            out[k] = float(np.abs(x - y).max())
+            if k == "spectrum":
+                d = np.abs(a.features[k].astype(int) - b.features[k].astype(int))
+                out["spectrum_frac_gt1"] = float(np.mean(d > 1))
+    return out
+
+
+def _summary(seeds, paths, wall, cpu, n_jobs):
+    """Per-stage CPU / wall per sample from the banks' meta, homes/min, 1,000-home time."""
+    import numpy as np
+
+    metas = [_stored_meta(p) for p in paths]
+    rows = []
+    for sd, m in zip(seeds, metas, strict=True):
+        n = len(m["sample_index"]) + m["n_dropped"]
+        rows.append((sd, m.get("n_walls"), n, m["timings"], m["cpu_seconds"],
+                     m.get("batch_first", False)))
+    stages = ("rirs", "mixing", "features")
+
+    def per(sel, which):
+        n_s = sum(r[2] for r in sel)
+        return {k: sum(r[which][k] for r in sel) / n_s for k in stages}, n_s
+
+    all_w, n_all = per(rows, 3)
+    all_c, _ = per(rows, 4)
+    steady = [r for r in rows if not r[5]]
+    label = "" if steady else " (none: every layout was in a first batch; all shown)"
+    steady = steady or rows
+    st_w, n_st = per(steady, 3)
+    st_c, _ = per(steady, 4)
+    mib = np.array([os.path.getsize(p) for p in paths]) / 2**20
+    n_h = len(paths)
+    mean_n = n_all / n_h
+
+    def fmt(d):
+        return " / ".join(f"{k} {v * 1e3:.1f}" for k, v in d.items()) + \
+            f" (sum {sum(d.values()) * 1e3:.1f}) ms"
+
+    print(f"{n_h} homes, {n_all} samples ({mean_n:.1f} per home); {n_jobs} worker process(es); "
+          f"{wall:.1f} s wall, {cpu:.1f} CPU s (all processes) -> {cpu / n_all * 1e3:.1f} ms "
+          f"CPU per sample, {n_h / wall * 60:.1f} homes/min")
+    print(f"per sample, all layouts (compiles included): CPU {fmt(all_c)}; wall {fmt(all_w)}")
+    print(f"per sample, steady state ({len(steady)} layouts, {n_st} samples, without the first "
+          f"batch of each wall count and process){label}: CPU {fmt(st_c)}; wall {fmt(st_w)}")
+    ncpu = os.cpu_count() or 1
+    print(f"1,000 homes: {wall / n_h * 1000 / 60:.1f} min at this run's rate (load as above); "
+          f"steady-state CPU {sum(st_c.values()) * mean_n * 1000:.0f} s -> "
+          f"{sum(st_c.values()) * mean_n * 1000 / 60 / ncpu:.1f} min on {ncpu} idle cores "
+          f"(+ the compiles); all-in CPU {cpu / n_h * 1000 / 60 / ncpu:.1f} min on {ncpu} idle "
+          "cores")
+    print(f"disk: {mib.mean():.2f} MiB per home ({mib.mean() / mean_n * 1024:.0f} KiB per "
+          f"sample), {mib.sum():.0f} MiB in all")
+    return rows
 
 
 def homes(a):
     """Section 4 (see the module docstring)."""
-    import numpy as np
-
-    from jaxssl.data import build_banks
+    import resource
 
     seeds = list(range(a.seed, a.seed + a.homes))
     t = time.perf_counter()
-    scenes = _home_scenes(seeds, a.min_samples)
+    scenes = _home_scenes(seeds, a.min_samples, a.per_home)
     t_scenes = time.perf_counter() - t
-    load0 = os.getloadavg()[0]
-    with tempfile.TemporaryDirectory() as tmp:
-        cache_dir = a.cache_dir or tmp
-        t, c = time.perf_counter(), time.process_time()
-        if a.from_cache:  # only the layouts already built (timings stored in their meta)
-            from jaxssl.data.bank import _check_features, _plan_bank
+    variants = [v for v in (a.variants or a.features or
+                            "spectrum,gcc,gccfb,geometry;gcc,geometry").split(";") if v]
+    print(f"# bench_bank --homes {a.homes}: nproc={os.cpu_count()}, "
+          f"{f'{a.per_home} samples per home' if a.per_home else 'scene samples'}, "
+          f"{scenes[0].array.n_mics} mics, fs {scenes[0].fs}; layout batch {a.layout_batch}; "
+          f"scenes {t_scenes:.1f} s; uptime: {os.popen('uptime').read().strip()}")
+    for feats in variants:
+        load0 = os.getloadavg()[0]
+        with tempfile.TemporaryDirectory() as tmp:
+            cache_dir = a.cache_dir or tmp
+            ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t, c = time.perf_counter(), time.process_time()
+            if a.from_cache:  # only the layouts already built (timings stored in their meta)
+                from jaxssl.data.bank import _check_features, _plan_bank
 
-            feats = _check_features(a.features)
-            plans = [_plan_bank(sc, feats, "jax", cache_dir)[3] for sc in scenes]
-            seeds = [sd for sd, p in zip(seeds, plans, strict=True) if p.exists()]
-            paths = [str(p) for p in plans if p.exists()]
-            if not paths:
-                raise SystemExit(f"--from-cache: none of the layouts is in {cache_dir}")
-        else:
-            paths = build_banks(scenes, a.features, cache_dir=cache_dir, progress=False,
-                                layout_batch=a.layout_batch, keep=False)
-        wall, cpu = time.perf_counter() - t, time.process_time() - c
-        metas = [_stored_meta(p) for p in paths]
-        mib = sum(os.path.getsize(p) for p in paths) / 2**20
-        share = vad_share(scenes[0])
-    load1 = os.getloadavg()[0]
-    print(f"## build_banks, {len(seeds)} random homes (seeds {seeds[0]}..{seeds[-1]}), "
-          f"features {a.features}, layout batch {a.layout_batch}; load average "
-          f"{load0:.1f} -> {load1:.1f}")
-    print(f"scenes: {t_scenes:.1f} s; build_banks: {wall:.1f} s wall, {cpu:.1f} CPU s "
-          f"(this process); banks {mib:.0f} MiB"
-          + ("" if not a.from_cache else " (timings read from the cached banks)"))
-    print("| seed | walls | samples | RIRs s | mixing s | features s | CPU s RIRs / mixing / "
-          "features | first batch of its wall count |")
-    print("|---|---|---|---|---|---|---|---|")
-    rows = []
-    for sd, m in zip(seeds, metas, strict=True):
-        tm, cp = m["timings"], m["cpu_seconds"]
-        n = len(m["sample_index"]) + m["n_dropped"]
-        rows.append((n, tm, cp, m.get("batch_first", False)))
-        print(f"| {sd} | {m.get('n_walls', '')} | {n} | {tm['rirs']:.1f} | {tm['mixing']:.1f} | "
-              f"{tm['features']:.1f} | {cp['rirs']:.1f} / {cp['mixing']:.1f} / "
-              f"{cp['features']:.1f} | {m.get('batch_first', '')} |")
-    steady = [r for r in rows if not r[3]] or rows
-    n_s = sum(r[0] for r in steady)
-    per = {k: sum(r[1][k] for r in steady) / n_s for k in ("rirs", "mixing", "features")}
-    per_cpu = {k: sum(r[2][k] for r in steady) / n_s for k in ("rirs", "mixing", "features")}
-    mean_n = float(np.mean([r[0] for r in rows]))
-    print()
-    print(f"steady state ({len(steady)} layouts, {n_s} samples), seconds per sample: wall "
-          + " / ".join(f"{k} {v * 1e3:.1f} ms" for k, v in per.items())
-          + "; CPU " + " / ".join(f"{k} {v * 1e3:.1f} ms" for k, v in per_cpu.items()))
-    tot = sum(per.values()) * mean_n
-    print(f"per layout ({mean_n:.0f} samples): {tot:.1f} s wall -> 1,000 homes "
-          f"{tot * 1000 / 60:.0f} min (+ ~5 compiles); CPU {sum(per_cpu.values()) * mean_n:.1f} s "
-          f"-> {sum(per_cpu.values()) * mean_n * 1000 / 60 / (os.cpu_count() or 1):.0f} min "
-          f"on {os.cpu_count()} idle cores")
-    print(f"mixing split (one chunk of 16, seconds per sample): host NumPy draws "
-          f"{share['draws'] * 1e3:.1f} ms, jitted mixing {share['mix'] * 1e3:.1f} ms, "
-          f"WebRTC VAD (mic 0) {share['vad'] * 1e3:.2f} ms")
+                fl = _check_features(feats)
+                plans = [_plan_bank(sc, fl, "jax", cache_dir)[3] for sc in scenes]
+                sel = [(sd, str(p)) for sd, p in zip(seeds, plans, strict=True) if p.exists()]
+                if not sel:
+                    raise SystemExit(f"--from-cache: none of the layouts is in {cache_dir}")
+                run_seeds, paths = [x[0] for x in sel], [x[1] for x in sel]
+            else:
+                from jaxssl.data import build_banks
+
+                run_seeds = seeds
+                paths = build_banks(scenes, feats, cache_dir=cache_dir, progress=False,
+                                    layout_batch=a.layout_batch, keep=False, jobs=a.procs)
+            wall = time.perf_counter() - t
+            ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = time.process_time() - c + (ch1.ru_utime + ch1.ru_stime) - \
+                (ch0.ru_utime + ch0.ru_stime)
+            print(f"\n## features {feats}; load average {load0:.1f} -> "
+                  f"{os.getloadavg()[0]:.1f}" + (" (timings read from the cached banks)"
+                                                if a.from_cache else ""))
+            rows = _summary(run_seeds, paths, wall, cpu, a.procs or 1)
+            if a.table:
+                print("| seed | walls | samples | CPU s RIRs / mixing / features | wall s | "
+                      "first batch |")
+                print("|---|---|---|---|---|---|")
+                for sd, w, n, tm, cp, first in rows:
+                    print(f"| {sd} | {w} | {n} | {cp['rirs']:.2f} / {cp['mixing']:.2f} / "
+                          f"{cp['features']:.2f} | {sum(tm.values()):.1f} | {first} |")
+    share = vad_share(scenes[0])
+    print(f"\nmixing split (one chunk of 16, CPU ms per sample): host NumPy draws "
+          f"{share['draws'] * 1e3:.1f}, jitted mixing {share['mix'] * 1e3:.1f}, "
+          f"WebRTC VAD (mic 0) {share['vad'] * 1e3:.2f}")
+    if a.check:
+        r = check_paths(scenes[0], variants[0])
+        print(f"batched == per-sample on home {seeds[0]} ({variants[0]}): {r}")
 
 
 def _sub(args, limit):
@@ -272,8 +352,18 @@ def main():
     ap.add_argument("--skip-bank", action="store_true")
     ap.add_argument("--homes", type=int, default=0, help="section 4 only: N random homes")
     ap.add_argument("--seed", type=int, default=0, help="first random-home seed")
-    ap.add_argument("--features", default="spectrum,gcc,gccfb,geometry")
+    ap.add_argument("--features", default=None)
     ap.add_argument("--min-samples", type=int, default=0)
+    ap.add_argument("--per-home", type=int, default=13,
+                    help="samples per home (the issue's 13 spots x 1 sample; 0: the scene's)")
+    ap.add_argument("--variants", default=None,
+                    help="';'-separated feature lists, each built in a fresh cache (default: "
+                         "--features, else 'spectrum,gcc,gccfb,geometry;gcc,geometry')")
+    ap.add_argument("--procs", type=int, default=None,
+                    help="with --homes: build_banks' worker processes (its jobs; default 1)")
+    ap.add_argument("--check", action="store_true",
+                    help="with --homes: batched == per-sample on the first home")
+    ap.add_argument("--table", action="store_true", help="with --homes: one row per home")
     ap.add_argument("--layout-batch", type=int, default=4)
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--from-cache", action="store_true",

@@ -431,8 +431,10 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
 
     Args:
       scenes: iterable of :class:`jaxssl.scene.Scene` (e.g. ``random_home(settings, i)``).
-      features, cache_dir, backend, jobs: as in :func:`build_bank` (``jobs``: RIR worker
-        processes of the pyroomacoustics backend).
+      features, cache_dir, backend: as in :func:`build_bank`.
+      jobs: RIR worker processes of the pyroomacoustics backend; with the JAX backend,
+        ``jobs > 1`` builds the layouts in that many worker processes (default 1: XLA
+        runs one program at a time, so one process uses about one core).
       progress: one tqdm bar over the layouts.
       layout_batch: layouts per vmapped RIR call (JAX backend; default
         :data:`LAYOUT_BATCH`).
@@ -454,6 +456,12 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
     layout_batch = LAYOUT_BATCH if layout_batch is None else int(layout_batch)
     if layout_batch < 1:
         raise ValueError(f"layout_batch: must be >= 1, got {layout_batch}")
+    if jobs is not None and int(jobs) < 1:
+        raise ValueError(f"jobs: must be >= 1, got {jobs}")
+    if jobs is not None and int(jobs) > 1 and len(scenes) > 1 and all(
+            (backend or s.acoustics.backend) == "jax" for s in scenes):
+        return _build_banks_procs(scenes, features, backend, cache_dir, progress, int(jobs),
+                                  layout_batch, keep)
     banks = [None] * len(scenes)
     step = PLAN_CHUNK * layout_batch  # plan (positions, keys, travel) this many, then build
     with tqdm(total=len(scenes), desc="layouts", unit="layout", disable=not progress) as bar:
@@ -478,6 +486,38 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
                     banks[i] = bank if keep else bank.meta["path"]
                     bar.update()
     return banks
+
+
+def _banks_worker(scenes, features, backend, cache_dir, layout_batch):
+    return build_banks(scenes, features, backend=backend, cache_dir=cache_dir, progress=False,
+                       jobs=1, layout_batch=layout_batch, keep=False)
+
+
+def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, layout_batch,
+                       keep):
+    """:func:`build_banks` (JAX backend) split over ``jobs`` worker processes: XLA runs one
+    program at a time per process, mostly on one core, so layouts are built side by side
+    in separate processes (spawned; each compiles its own programs). Blocks of
+    contiguous layouts (at least ``8 layout_batch``, ~4 per worker) go to the workers."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    from tqdm.auto import tqdm
+
+    n = len(scenes)
+    block = max(8 * layout_batch, -(-n // (4 * jobs)))
+    out = [None] * n
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(min(jobs, -(-n // block)), mp_context=ctx) as ex, \
+            tqdm(total=n, desc="layouts", unit="layout", disable=not progress) as bar:
+        futs = {ex.submit(_banks_worker, scenes[s : s + block], features, backend, cache_dir,
+                          layout_batch): s for s in range(0, n, block)}
+        for f in cf.as_completed(futs):
+            paths = f.result()
+            s = futs[f]
+            out[s : s + len(paths)] = paths
+            bar.update(len(paths))
+    return [_cached(p) for p in out] if keep else out
 
 
 #: Layouts per vmapped RIR call in :func:`build_banks` (JAX backend).

@@ -24,7 +24,8 @@ def register(subparsers):
     p.add_argument("--features", default="spectrum,gcc,gccfb,geometry",
                    help="comma-separated subset of spectrum,gcc,gccfb,geometry (default: all)")
     p.add_argument("--jobs", type=int, default=None,
-                   help="RIR worker processes (default: all cores)")
+                   help="worker processes: RIR workers (pyroomacoustics), or layout workers "
+                        "for many layouts with the JAX backend (default: all cores)")
     p.add_argument("--layouts", type=int, default=None,
                    help="number of random layouts (random-home settings files only)")
     p.add_argument("--backend", choices=("pyroomacoustics", "jax"), default=None,
@@ -69,7 +70,8 @@ def main(args) -> int:
         import time
 
         t = time.perf_counter()
-        paths = build_banks(scenes, features, jobs=args.jobs, cache_dir=args.cache_dir,
+        jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+        paths = build_banks(scenes, features, jobs=jobs, cache_dir=args.cache_dir,
                             backend=args.backend, progress=not args.quiet, keep=False)
         total = sum(os.path.getsize(p) for p in paths)
         print(f"{n} banks, {_mb(total)} in all, {time.perf_counter() - t:.1f} s; "

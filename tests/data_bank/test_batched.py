@@ -100,6 +100,13 @@ def test_resume_and_paths(pair, tmp_path, monkeypatch):
         build_banks([], cache_dir=tmp_path)
     with pytest.raises(ValueError, match="layout_batch"):
         build_banks(scenes, cache_dir=tmp_path, layout_batch=0)
+    with pytest.raises(ValueError, match="jobs"):
+        build_banks(scenes, cache_dir=tmp_path, jobs=0)
+    # jobs=2 (JAX backend): a spawned worker process plans the layouts (cache hits here:
+    # the plumbing, not the compiles) and the paths come back in the scenes' order
+    procs = build_banks(scenes, cache_dir=tmp_path, progress=False, jobs=2)
+    assert [b.meta["path"] for b in procs] == paths and seen == [1]
+    np.testing.assert_array_equal(procs[1].features["gcc"], out[1].features["gcc"])
 
 
 def test_diffuse_noise_jax_equals_numpy_reference():
