@@ -63,6 +63,7 @@ __all__ = ["HaramState", "haram"]
 
 _BLOCK = 16  # node rows per block of the prefix loop
 _TABLE_MAX = 4096  # largest sample set for the runners' pairwise overlap table
+_BOUNDED = True  # with the table: exact overlaps only where bounds leave outputs open
 _THESIS_KEYS = ("gamma", "alpha_phi", "alpha_r", "rho_phi", "rho_r", "lambda_phi", "lambda_r")
 
 
@@ -90,6 +91,11 @@ class HaramState(NamedTuple):
         (committed, never modified), that input's sample index when the runner
         knows it (``run_ordering`` / episodes), else ``-1``. Lets the runners
         look such nodes' overlaps up in a per-bank table (quantized mode).
+      rep: ``[capacity]`` int32: the sample index of the input that committed
+        the node (it stays inside the node's box: ``w <= fc(X_rep)``), when the
+        runner knows it, else ``-1``; bounds the node's overlap via the table.
+      crep: ``[cluster_capacity]`` int32: a sample inside each cluster's box
+        (the rep of the node that opened it), else ``-1``.
     """
 
     w: jax.Array
@@ -105,6 +111,8 @@ class HaramState(NamedTuple):
     n_clusters: jax.Array
     cluster_overflow: jax.Array
     src: jax.Array
+    rep: jax.Array
+    crep: jax.Array
 
     @property
     def capacity(self) -> int:
@@ -127,8 +135,8 @@ class HaramState(NamedTuple):
         return self._replace(
             w=self.w[:size], w_sum=self.w_sum[:size], wr=self.wr[:size],
             room=self.room[:size], count=self.count[:size], cluster=self.cluster[:size],
-            src=self.src[:size],
-            cw=self.cw[:cs], cw_sum=self.cw_sum[:cs],
+            src=self.src[:size], rep=self.rep[:size],
+            cw=self.cw[:cs], cw_sum=self.cw_sum[:cs], crep=self.crep[:cs],
         )
 
     def widen(self, sub: HaramState) -> HaramState:
@@ -139,8 +147,9 @@ class HaramState(NamedTuple):
             wr=self.wr.at[:size].set(sub.wr), room=self.room.at[:size].set(sub.room),
             count=self.count.at[:size].set(sub.count),
             cluster=self.cluster.at[:size].set(sub.cluster),
-            src=self.src.at[:size].set(sub.src),
+            src=self.src.at[:size].set(sub.src), rep=self.rep.at[:size].set(sub.rep),
             cw=self.cw.at[:cs].set(sub.cw), cw_sum=self.cw_sum.at[:cs].set(sub.cw_sum),
+            crep=self.crep.at[:cs].set(sub.crep),
         )
 
 
@@ -298,7 +307,17 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         return fc, fc.sum()
 
     def rsum(a):
-        return a.sum(-1, dtype=jnp.int32) if quantized else a.sum(-1)
+        """``|a|`` along the last axis (int32 when quantized: :func:`two_stage`)."""
+        return two_stage(a) if quantized else a.sum(-1)
+
+    def two_stage(m):
+        """Exact int32 sum of uint8 ``m [..., cols]`` in two stages: first over ``g``
+        column blocks element-wise (vectorises well; uint16 holds 8 uint8 values),
+        then along the row: ~20x faster on XLA:CPU than one uint8 -> int32 sum."""
+        cols = m.shape[-1]
+        g = max(d for d in range(1, 9) if cols % d == 0)
+        part = m.reshape(m.shape[:-1] + (g, cols // g)).astype(jnp.uint16).sum(-2, dtype=jnp.uint16)
+        return part.sum(-1, dtype=jnp.int32)
 
     def overlap(w, fc, dt):
         """``|fc ∧ w_k|`` for every row of ``w [..., rows, cols]``, as float ``[..., rows]``.
@@ -308,13 +327,11 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         along the rows: ~2-3x faster on CPU than one long reduction.
         """
         m = jnp.minimum(w, fc)
+        if quantized:
+            return two_stage(m).astype(dt)
         cols = m.shape[-1]
         g = max(d for d in range(1, 9) if cols % d == 0)
-        m = m.reshape(m.shape[:-1] + (g, cols // g))
-        if quantized:
-            part = m.astype(jnp.uint16).sum(-2, dtype=jnp.uint16)
-            return part.sum(-1, dtype=jnp.int32).astype(dt)
-        return m.sum(-2).sum(-1)
+        return m.reshape(m.shape[:-1] + (g, cols // g)).sum(-2).sum(-1)
 
     def overlap_prefix(w, fc, bound, dt, need=None):
         """:func:`overlap` of the first ``bound`` rows only (others 0), in row blocks.
@@ -374,15 +391,76 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
 
         return f
 
+    def overlap_rows(w, fc, need, dt):
+        """:func:`overlap` of the rows flagged in ``need [rows]`` only (others 0).
+
+        One row per loop iteration, gathered by index; under ``vmap`` a custom
+        batching rule gathers one needed row per example per iteration and runs
+        to the batch's largest count. ``w`` is threaded through (see
+        :func:`overlap_prefix`).
+
+        Returns:
+          ``(overlaps [rows] (float dt), w)``.
+        """
+        return _rows_fn(jnp.dtype(dt))(w, fc, need)
+
+    def _rows_loop(w, fc, need, dt):  # batched: w [B, rows, C], fc [B, C], need [B, rows]
+        size, rows = need.shape
+        flat = need.reshape(-1)
+        total = flat.sum(dtype=jnp.int32)
+        lanes = size  # (example, row) pairs per iteration, from any examples
+
+        def run(w):
+            wf = w.reshape(size * rows, w.shape[-1])
+
+            def body(_, carry):
+                acc, left, wf = carry
+                # the next `lanes` needed (example, row) pairs (top_k of a 0/1 mask)
+                val, ii = jax.lax.top_k(left, lanes)
+                ii = ii.astype(jnp.int32)
+                r = wf.at[ii].get(mode="promise_in_bounds")  # [lanes, C]
+                f = fc.at[ii // rows].get(mode="promise_in_bounds")
+                v = jnp.where(val > 0, overlap(r, f, dt), 0)
+                return (acc.at[ii].add(v, mode="promise_in_bounds"),
+                        left.at[ii].set(0, mode="promise_in_bounds"), wf)
+
+            n_it = (total + lanes - 1) // lanes
+            acc, _, wf = jax.lax.fori_loop(
+                0, n_it, body, (jnp.zeros(flat.shape, dt), flat.astype(jnp.float32), wf))
+            return acc.reshape(need.shape), wf.reshape(w.shape)
+
+        return jax.lax.cond(total > 0, run, lambda w: (jnp.zeros(need.shape, dt), w), w)
+
+    @functools.cache
+    def _rows_fn(dt):
+        @jax.custom_batching.custom_vmap
+        def f(w, fc, need):
+            acc, w = _rows_loop(w[None], fc[None], need[None], dt)
+            return acc[0], w[0]
+
+        @f.def_vmap
+        def rule(axis_size, in_batched, w, fc, need):
+            w_b, fc_b, need_b = in_batched
+            if not w_b:
+                w = jnp.broadcast_to(w, (axis_size,) + w.shape)
+            if not fc_b:
+                fc = jnp.broadcast_to(fc, (axis_size,) + fc.shape)
+            if not need_b:
+                need = jnp.broadcast_to(need, (axis_size,) + need.shape)
+            return _rows_loop(w, fc, need, dt), (True, True)
+
+        return f
+
     def prepare(X):
         """Per-bank table for the runners: ``P[s, u] = |fc(X_s) ∧ fc(X_u)|``, the
         overlap of any input with a node that is still a copy of input ``u``
-        (exact integers in quantized mode), ``[n, n]``; None when not used."""
+        (exact integers in quantized mode), ``[n, n]``, and the complement codes
+        ``[n, 2·dim]`` of the inputs; None when not used."""
         if not (quantized and lam == 1.0) or X.shape[0] > _TABLE_MAX:
             return None
         dt = fdtype()
         codes = jax.vmap(lambda x: code(x, dt)[0])(X)
-        return jax.lax.map(lambda c: overlap(codes, c, dt), codes)
+        return jax.lax.map(lambda c: overlap(codes, c, dt), codes), codes
 
     def shrink(old, inp):
         """Eq. 3.4 (fast learning: the element-wise minimum, exactly)."""
@@ -412,14 +490,24 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             cw_sum=jnp.zeros((cluster_capacity,), sdt),
             n_clusters=z, cluster_overflow=z,
             src=jnp.full((capacity,), -1, jnp.int32),
+            rep=jnp.full((capacity,), -1, jnp.int32),
+            crep=jnp.full((cluster_capacity,), -1, jnp.int32),
         )
 
-    def update(state, x, room, num=None, cnum=None, i=None):
+    def code_of(x, dt, fc):
+        """``code(x)``, or with the already computed code ``fc`` of ``x``."""
+        if fc is None:
+            return code(x, dt)
+        if quantized:
+            return fc, jnp.asarray(255 * (fc.shape[-1] // 2), dt)
+        return fc, fc.sum()
+
+    def update(state, x, room, num=None, cnum=None, i=None, fc=None):
         dt = state.wr.dtype
         cap = state.w.shape[0]
         n_rooms = state.wr.shape[1] // 2
         room = jnp.asarray(room, jnp.int32)
-        fc, fcs = code(x, dt)
+        fc, fcs = code_of(x, dt, fc)
         if num is None:
             num, w = overlap_prefix(state.w, fc, state.n, dt)
             state = state._replace(w=w)
@@ -467,6 +555,7 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             count=state.count.at[j].add(write.astype(jnp.int32)),
             src=state.src.at[j].set(jnp.where(
                 write, jnp.where(commit, -1 if i is None else i, -1), state.src[j])),
+            rep=state.rep.at[j].set(jnp.where(commit, -1 if i is None else i, state.rep[j])),
             n=state.n + commit.astype(jnp.int32),
             overflow=state.overflow + over.astype(jnp.int32),
         )
@@ -498,6 +587,7 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             cw=_set_row(state.cw, c, crow),
             cw_sum=state.cw_sum.at[c].set(jnp.where(touch, rsum(crow), state.cw_sum[c])),
             cluster=state.cluster.at[j].set(jnp.where(commit, c, state.cluster[j])),
+            crep=state.crep.at[c].set(jnp.where(c_new, state.rep[j], state.crep[c])),
             n_clusters=state.n_clusters + c_new.astype(jnp.int32),
             cluster_overflow=state.cluster_overflow + c_over.astype(jnp.int32),
         )
@@ -517,10 +607,10 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         chosen = jnp.zeros((ccap,), bool).at[top].set(cvalid[top])
         return valid & chosen[jnp.maximum(state.cluster, 0)]
 
-    def scores(state, x, num=None, cnum=None):
+    def scores(state, x, num=None, cnum=None, fc=None):
         dt = state.wr.dtype
         n_rooms = state.wr.shape[1] // 2
-        fc, _ = code(x, dt)
+        fc, _ = code_of(x, dt, fc)
         if num is None:
             num, _ = overlap_prefix(state.w, fc, state.n, dt)
         active = active_nodes(state, fc, dt, cnum)
@@ -553,13 +643,16 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         With the sample index ``i`` and :func:`prepare`'s ``table``, nodes that
         are still copies of an input take their overlap from the table and row
         blocks made only of such nodes are skipped."""
+        if table is not None and rule == "mlaram" and lam == 1.0 and _BOUNDED:
+            return bounded_step(state, x, jnp.asarray(room, jnp.int32), i, table)
         dt = state.wr.dtype
-        fc = code(x, dt)[0]
         if table is None:
+            fc = code(x, dt)[0]
             num, w = overlap_prefix(state.w, fc, state.n, dt)
         else:
             single = state.src >= 0
-            looked = table[i][jnp.maximum(state.src, 0)]
+            fc = table[1][i]
+            looked = table[0][i][jnp.maximum(state.src, 0)]
             num, w = overlap_prefix(state.w, fc, state.n, dt, need=~single)
             num = jnp.where(single, looked, num)
         state = state._replace(w=w)
@@ -567,9 +660,114 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         if hierarchical:
             cnum, cw = overlap_prefix(state.cw, fc, state.n_clusters, dt)
             state = state._replace(cw=cw)
-        s = scores(state, x, num, cnum)
+        s = scores(state, x, num, cnum, fc)
         return update(state, x, room, num, cnum if lam == 1.0 else None,
-                      None if table is None else i), s
+                      None if table is None else i, fc), s
+
+    def bounded_step(state, x, room, i, table):
+        """:func:`step` (MLARAM rule, with the table) computing exact overlaps only
+        for the nodes (and clusters) that can change its outputs.
+
+        Every node's box contains the input that committed it (``w <= fc(X_rep)``),
+        so with ``P = table[i][rep]`` and the box width ``wid = |fc| - |w|``:
+        ``P - wid <= |fc ∧ w| <= min(|w|, P)`` (exact for a node that is still a
+        copy of one input, ``wid = 0``); clusters likewise. The outputs depend on
+        the overlaps only through: the vigilance test and choice of same-room nodes
+        (match tracking), the largest and smallest activation of the active nodes
+        and the activations of the threshold-selected ones (scores), the top
+        clusters (active set) and, on a commit, the clusters' match test and
+        choice. Exact overlaps are computed for every node or cluster whose bounds
+        do not settle these (the same float expressions on the bounds: they are
+        monotone in the overlap); the others take their upper bound, which changes
+        none of the outputs. Results equal :func:`step` bit for bit.
+        """
+        dt = state.wr.dtype
+        cap = state.w.shape[0]
+        fc, fcs = code_of(x, dt, table[1][i])
+        pi = table[0][i]
+        valid = jnp.arange(cap) < state.n
+        ws = state.w_sum.astype(dt)
+        known = state.rep >= 0
+        pk = pi[jnp.maximum(state.rep, 0)]
+        hi = jnp.where(known, jnp.minimum(ws, pk), ws)
+        lo = jnp.where(known, jnp.maximum(pk - (fcs - ws), 0), 0)
+
+        cnum = None
+        if hierarchical:
+            ccap = state.cw.shape[0]
+            cvalid = jnp.arange(ccap) < state.n_clusters
+            cws = state.cw_sum.astype(dt)
+            cknown = state.crep >= 0
+            cpk = pi[jnp.maximum(state.crep, 0)]
+            chi = jnp.where(cknown, jnp.minimum(cws, cpk), cws)
+            clo = jnp.where(cknown, jnp.maximum(cpk - (fcs - cws), 0), 0)
+
+            def cchoice(v):
+                return jnp.where(cvalid, v / (cluster_alpha + cws), -jnp.inf)
+
+            k = min(top_clusters, ccap)
+            kth = jax.lax.top_k(cchoice(clo), k)[0][-1]
+            cneed = cvalid & (cchoice(chi) >= kth)
+            cex, cw = overlap_rows(state.cw, fc, cneed, dt)
+            state = state._replace(cw=cw)
+            cdone = cneed
+            cnum = jnp.where(cdone, cex, chi)
+        active = active_nodes(state, fc, dt, cnum)
+
+        same = valid & (state.room == room)
+
+        def act(v):
+            return jnp.where(same, v / (choice_alpha_u + ws), 0)
+
+        def a_of(v):
+            return v / (predict_alpha_u + ws)
+
+        need = same & (hi / fcs > vigilance)  # may pass the vigilance test
+        need |= same & (act(hi) >= jnp.max(act(lo)))  # may be the best same-room node
+        need |= active & (a_of(hi) >= jnp.max(jnp.where(active, a_of(lo), -jnp.inf)))
+        ex, w = overlap_rows(state.w, fc, need, dt)
+        num, lo = jnp.where(need, ex, hi), jnp.where(need, ex, lo)
+        # a_max is now exact; a_min lies in [amin_lo, amin_hi], the band in [b_lo, b_hi]
+        a_max = jnp.max(jnp.where(active, a_of(num), -jnp.inf))
+        a_max_safe = jnp.where(active.any() & (a_max > 0), a_max, 1)
+
+        def band(num, lo):
+            amin_lo = jnp.min(jnp.where(active, a_of(lo), jnp.inf))
+            amin_hi = jnp.min(jnp.where(active, a_of(num), jnp.inf))
+            return threshold * (a_max - amin_hi), threshold * (a_max - amin_lo), amin_hi
+
+        def gap(v):
+            return (a_max_safe - a_of(v)) / a_max_safe
+
+        # nodes that the bounds do not rule out of the selection
+        need2 = active & ~need & ~(gap(num) > band(num, lo)[1])
+        ex2, w = overlap_rows(w, fc, need2, dt)
+        num, lo = jnp.where(need2, ex2, num), jnp.where(need2, ex2, lo)
+        done = need | need2
+        # a computed node whose selection depends on where a_min lies: make a_min exact
+        b_lo, b_hi, amin_hi = band(num, lo)
+        g = gap(num)
+        open_ = (active & done & ((g > b_lo) != (g > b_hi))).any()
+        need3 = open_ & active & ~done & (a_of(lo) <= amin_hi)
+        ex3, w = overlap_rows(w, fc, need3, dt)
+        num = jnp.where(need3, ex3, num)
+        state = state._replace(w=w)
+
+        if hierarchical:
+            # on a commit the new node (p = x) is matched against the clusters
+            passing = same & (num / fcs > vigilance) & (jnp.max(act(num)) != 0)
+            commit = ~passing.any() & (state.n < cap)
+            full = state.n_clusters >= ccap
+            surely = cvalid & (clo / fcs >= cluster_vigilance)
+            best = jnp.max(jnp.where(surely, cchoice(clo), -jnp.inf))
+            c2 = cvalid & (chi / fcs >= cluster_vigilance) & (cchoice(chi) >= best)
+            c2 |= full & cvalid & (cchoice(chi) >= jnp.max(cchoice(clo)))
+            c2 = commit & c2 & ~cdone
+            cex2, cw = overlap_rows(state.cw, fc, c2, dt)
+            state = state._replace(cw=cw)
+            cnum = jnp.where(c2, cex2, cnum)
+        s = scores(state, x, num, cnum, fc)
+        return update(state, x, room, num, cnum, i, fc), s
 
     learner = Learner(init=init, update=lambda s, x, r: update(s, x, r),
                       scores=lambda s, x: scores(s, x))

@@ -284,3 +284,40 @@ def test_runner_paths_agree(monkeypatch):
     for st in (st2, st3):
         np.testing.assert_array_equal(np.asarray(st1.w)[:, :40], np.asarray(st.w)[:, :40])
         np.testing.assert_array_equal(np.asarray(st1.count)[:, :40], np.asarray(st.count)[:, :40])
+
+
+@pytest.mark.parametrize("kw", [
+    # wide selection band (threshold) and a small capacity (overflow)
+    dict(vigilance=0.9, threshold=0.3, capacity=12, hierarchical=False),
+    # a full cluster layer, two clusters activated
+    dict(vigilance=0.93, threshold=0.05, capacity=40, hierarchical=True, cluster_capacity=4,
+         cluster_vigilance=0.75, top_clusters=2),
+    dict(vigilance=0.9, threshold=0.02, capacity=40, hierarchical=True, cluster_vigilance=0.6,
+         top_clusters=1),
+])
+def test_bounded_step_equals_full_pass(monkeypatch, kw):
+    """The runners' bounded step (exact overlaps only for nodes and clusters whose
+    table bounds leave an output open) == the full overlap pass, bit for bit."""
+    import importlib
+
+    from jaxssl.learn import run_orderings
+
+    H = importlib.import_module("jaxssl.learn.haram")
+    X, rooms = clustered(47, 40, 24, noise=0.08, per_room=3, quant=True)
+    orders = orders_for(8, 8, 40)
+    learner = haram(quantized=True, **kw)
+    cap = kw["capacity"]
+    s1, st1 = run_orderings(learner, X, rooms, orders, batch_size=4)
+    monkeypatch.setattr(H, "_BOUNDED", False)
+    jax.clear_caches()  # retrace the same learner without the bounds
+    s0, st0 = run_orderings(learner, X, rooms, orders, batch_size=4)
+    jax.clear_caches()
+    np.testing.assert_array_equal(np.asarray(s1), np.asarray(s0))
+    for f in ("w", "w_sum", "count", "room", "cluster", "src", "rep"):
+        np.testing.assert_array_equal(np.asarray(getattr(st1, f))[:, :cap],
+                                      np.asarray(getattr(st0, f))[:, :cap], err_msg=f)
+    for f in ("n", "overflow", "n_clusters", "cluster_overflow"):
+        np.testing.assert_array_equal(np.asarray(getattr(st1, f)), np.asarray(getattr(st0, f)))
+    if kw["hierarchical"]:
+        nc = min(cap, kw.get("cluster_capacity", cap))
+        np.testing.assert_array_equal(np.asarray(st1.cw)[:, :nc], np.asarray(st0.cw)[:, :nc])
