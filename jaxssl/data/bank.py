@@ -497,26 +497,42 @@ def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, lay
                        keep):
     """:func:`build_banks` (JAX backend) split over ``jobs`` worker processes: XLA runs one
     program at a time per process, mostly on one core, so layouts are built side by side
-    in separate processes (spawned; each compiles its own programs). Blocks of
-    contiguous layouts (at least ``8 layout_batch``, ~4 per worker) go to the workers."""
+    in separate processes (spawned; each compiles its own programs, once per wall count).
+    The layouts are ordered by wall count and cut into ``jobs`` contiguous ranges of about
+    equal estimated cost (samples x (1 + walls / 40)), so each worker compiles only the
+    wall counts of its range; a range goes to its worker in ~4 blocks (progress)."""
     import concurrent.futures as cf
     import multiprocessing
 
     from tqdm.auto import tqdm
 
+    from jaxssl.scene.acoustics.rirs import scene_geometry
+
     n = len(scenes)
-    block = max(8 * layout_batch, -(-n // (4 * jobs)))
-    out = [None] * n
+    walls = [len(scene_geometry(s)[0]) for s in scenes]
+    order = sorted(range(n), key=lambda i: (walls[i], i))
+    cost = np.cumsum([int(scenes[i].n_samples) * (1 + walls[i] / 40) for i in order])
+    cuts = [0] + [int(np.searchsorted(cost, cost[-1] * k / jobs)) for k in range(1, jobs)] + [n]
+    ranges = [order[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(min(jobs, -(-n // block)), mp_context=ctx) as ex, \
-            tqdm(total=n, desc="layouts", unit="layout", disable=not progress) as bar:
-        futs = {ex.submit(_banks_worker, scenes[s : s + block], features, backend, cache_dir,
-                          layout_batch): s for s in range(0, n, block)}
-        for f in cf.as_completed(futs):
-            paths = f.result()
-            s = futs[f]
-            out[s : s + len(paths)] = paths
-            bar.update(len(paths))
+    out = [None] * n
+    pools = [cf.ProcessPoolExecutor(1, mp_context=ctx) for _ in ranges]
+    try:
+        futs = {}
+        for pool, idx in zip(pools, ranges, strict=True):
+            block = max(4 * layout_batch, -(-len(idx) // 4))
+            for s0 in range(0, len(idx), block):
+                part = idx[s0 : s0 + block]
+                futs[pool.submit(_banks_worker, [scenes[i] for i in part], features, backend,
+                                 cache_dir, layout_batch)] = part
+        with tqdm(total=n, desc="layouts", unit="layout", disable=not progress) as bar:
+            for f in cf.as_completed(futs):
+                for i, path in zip(futs[f], f.result(), strict=True):
+                    out[i] = path
+                bar.update(len(futs[f]))
+    finally:
+        for pool in pools:
+            pool.shutdown(cancel_futures=True)
     return [_cached(p) for p in out] if keep else out
 
 

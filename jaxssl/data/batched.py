@@ -35,6 +35,9 @@ import numpy as np
 __all__ = ["render_layouts", "mix_batch", "diffuse_noise_jax", "vad_starts", "host_draws",
            "build_batched", "MIX_CHUNK"]
 
+#: Candidate slots per (wall count, acoustic settings), kept for the life of the process.
+_CAPS: dict = {}
+
 #: Samples per jitted mixing call (one compile per chunk size; a shorter last chunk is
 #: padded to a multiple of :data:`MIX_CHUNK_MIN`, so at most 4 sizes).
 MIX_CHUNK = 16
@@ -534,7 +537,10 @@ def build_batched(todo, features, layout_batch):
                    "n_rooms": max(len(pl.rooms) for pl in plans_w),
                    "n_vertices": max(len(r.polygon) for pl in plans_w for r in pl.rooms)
                    } if poly else {}
-            caps_state = {}
+            # candidate slots learnt in this process for this wall count and order (they
+            # only grow, and do not change the RIRs): later calls start from them
+            caps_state = _CAPS.setdefault((pad.get("n_walls", len(items[0][2][0]["geom"][0])),
+                                           repr(items[0][2][0]["settings"])), {})
             size = min(layout_batch, len(items))  # one shape per wall count: pad the last batch
             for b in range(0, len(items), size):
                 part = items[b : b + size]
