@@ -172,12 +172,16 @@ def _run_ordering(learner, X, rooms, order, n_rooms, table=None):
     # Only the filled prefix of a fixed-capacity state can be non-empty: after
     # t steps at most t nodes exist. Chunk the scan so each chunk works on a
     # statically narrowed state instead of the whole capacity.
-    outs = []
+    # Each chunk starts from a fresh state of its size with the previous chunk's
+    # state written in (no full-capacity state is carried and narrowed).
+    outs, sub = [], None
     for a, b, size in _chunks(n_steps, state.capacity):
-        sub, s = _scan(learner, X, rooms, order[a:b], state.narrow(size), a, table)
-        state = state.widen(sub)
+        start = state.narrow(size) if sub is None else state.narrow(size).widen(sub)
+        sub, s = _scan(learner, X, rooms, order[a:b], start, a, table)
         outs.append(s)
-    return jnp.concatenate(outs, axis=0), state
+    if sub.capacity < state.capacity:
+        sub = state.widen(sub)
+    return jnp.concatenate(outs, axis=0), sub
 
 
 def _n_rooms(rooms, n_rooms):

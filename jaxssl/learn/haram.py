@@ -181,6 +181,18 @@ def _set_row_rule(axis_size, in_batched, m, i, row):
     return jax.lax.fori_loop(0, axis_size, body, m), True
 
 
+@jax.custom_batching.custom_vmap
+def _any_batch(pred):
+    """``pred`` (a bool scalar); under ``vmap`` the OR over the batch, unbatched, so a
+    ``lax.cond`` on it stays a real branch (skipped when no example needs it)."""
+    return pred
+
+
+@_any_batch.def_vmap
+def _any_batch_rule(axis_size, in_batched, pred):
+    return (jnp.any(pred) if in_batched[0] else pred), False
+
+
 def _last_argmax(v):
     """Index of the maximum, ties broken towards the highest index."""
     return v.shape[0] - 1 - jnp.argmax(v[::-1])
@@ -539,7 +551,12 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         unity = jnp.full_like(fc, one)
         row = jnp.where(commit, shrink(unity, fc), shrink(old, fc))
         row = jnp.where(write, row, old)
-        row_sum = rsum(row)
+        if quantized and lam == 1.0:
+            # |fc ∧ w_j| is num[j] (exact integers); a new node is fc itself
+            row_sum = jnp.where(commit, fcs, jnp.where(modify, num[j], state.w_sum[j]))
+            row_sum = row_sum.astype(jnp.int32)
+        else:
+            row_sum = rsum(row)
         old_r = state.wr[j]
         if lam_r == 1.0:
             rrow = jnp.where(commit, rc, jnp.minimum(old_r, rc))
@@ -740,17 +757,27 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             return (a_max_safe - a_of(v)) / a_max_safe
 
         # nodes that the bounds do not rule out of the selection
+        def unsettled(num, lo, done):
+            """Computed nodes whose selection depends on where a_min lies."""
+            b_lo, b_hi, _ = band(num, lo)
+            g = gap(num)
+            return (active & done & ((g > b_lo) != (g > b_hi))).any()
+
         need2 = active & ~need & ~(gap(num) > band(num, lo)[1])
-        ex2, w = overlap_rows(w, fc, need2, dt)
-        num, lo = jnp.where(need2, ex2, num), jnp.where(need2, ex2, lo)
-        done = need | need2
-        # a computed node whose selection depends on where a_min lies: make a_min exact
-        b_lo, b_hi, amin_hi = band(num, lo)
-        g = gap(num)
-        open_ = (active & done & ((g > b_lo) != (g > b_hi))).any()
-        need3 = open_ & active & ~done & (a_of(lo) <= amin_hi)
-        ex3, w = overlap_rows(w, fc, need3, dt)
-        num = jnp.where(need3, ex3, num)
+
+        def more(w, num, lo):
+            ex2, w = overlap_rows(w, fc, need2, dt)
+            num, lo = jnp.where(need2, ex2, num), jnp.where(need2, ex2, lo)
+            done = need | need2
+            # a computed node whose selection depends on a_min: make a_min exact
+            need3 = (unsettled(num, lo, done) & active & ~done
+                     & (a_of(lo) <= band(num, lo)[2]))
+            ex3, w = overlap_rows(w, fc, need3, dt)
+            return w, jnp.where(need3, ex3, num)
+
+        # usually settled after the first pass: skip the rest for the whole group
+        rest = _any_batch(need2.any() | unsettled(num, lo, need))
+        w, num = jax.lax.cond(rest, more, lambda w, num, lo: (w, num), w, num, lo)
         state = state._replace(w=w)
 
         if hierarchical:
