@@ -290,6 +290,8 @@ def homes(a):
         load0 = os.getloadavg()[0]
         with tempfile.TemporaryDirectory() as tmp:
             cache_dir = a.cache_dir or tmp
+            if a.xla_cache:  # workers inherit it; else each build compiles afresh
+                os.environ["JAX_COMPILATION_CACHE_DIR"] = a.xla_cache
             ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t, c = time.perf_counter(), time.process_time()
             if a.from_cache:  # only the layouts already built (timings stored in their meta)
@@ -364,6 +366,9 @@ def main():
     ap.add_argument("--check", action="store_true",
                     help="with --homes: batched == per-sample on the first home")
     ap.add_argument("--table", action="store_true", help="with --homes: one row per home")
+    ap.add_argument("--xla-cache", default=None,
+                    help="with --homes: persistent XLA compile cache dir (default: a fresh one "
+                         "per feature list, i.e. cold compiles)")
     ap.add_argument("--layout-batch", type=int, default=4)
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--from-cache", action="store_true",

@@ -488,7 +488,35 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
     return banks
 
 
+def _worker_init():
+    """Worker processes run XLA's Eigen ops single-threaded (one worker per core; and a
+    multi-threaded Eigen pool was seen to wedge materialising a vmapped RIR batch, all
+    threads idle, cf. PyAutoLabs/PyAutoFit#1530)."""
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_multi_thread_eigen=false".strip()
+
+
+def enable_compile_cache(cache_dir=None):
+    """Use JAX's persistent compilation cache in ``<cache root>/xla`` (unless one is set),
+    so the per-wall-count RIR, mixing and feature programs compile once across processes
+    and runs."""
+    import jax
+
+    try:
+        if not jax.config.jax_compilation_cache_dir:
+            d = cache.cache_root(cache_dir) / "xla"
+            d.mkdir(parents=True, exist_ok=True)
+            jax.config.update("jax_compilation_cache_dir", str(d))
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except AttributeError:  # pragma: no cover - a jax without these options
+        pass
+
+
 def _banks_worker(scenes, features, backend, cache_dir, layout_batch):
+    enable_compile_cache(cache_dir)
     return build_banks(scenes, features, backend=backend, cache_dir=cache_dir, progress=False,
                        jobs=1, layout_batch=layout_batch, keep=False)
 
@@ -516,7 +544,8 @@ def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, lay
     ranges = [order[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
     ctx = multiprocessing.get_context("spawn")
     out = [None] * n
-    pools = [cf.ProcessPoolExecutor(1, mp_context=ctx) for _ in ranges]
+    pools = [cf.ProcessPoolExecutor(1, mp_context=ctx, initializer=_worker_init)
+             for _ in ranges]
     try:
         futs = {}
         for pool, idx in zip(pools, ranges, strict=True):

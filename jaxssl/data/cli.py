@@ -70,6 +70,9 @@ def main(args) -> int:
         import time
 
         t = time.perf_counter()
+        from jaxssl.data.bank import enable_compile_cache
+
+        enable_compile_cache(args.cache_dir)  # compiles per wall count, kept across runs
         jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
         paths = build_banks(scenes, features, jobs=jobs, cache_dir=args.cache_dir,
                             backend=args.backend, progress=not args.quiet, keep=False)
