@@ -688,15 +688,15 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         Every node's box contains the input that committed it (``w <= fc(X_rep)``),
         so with ``P = table[i][rep]`` and the box width ``wid = |fc| - |w|``:
         ``P - wid <= |fc ∧ w| <= min(|w|, P)`` (exact for a node that is still a
-        copy of one input, ``wid = 0``); clusters likewise. The outputs depend on
-        the overlaps only through: the vigilance test and choice of same-room nodes
-        (match tracking), the largest and smallest activation of the active nodes
-        and the activations of the threshold-selected ones (scores), the top
-        clusters (active set) and, on a commit, the clusters' match test and
-        choice. Exact overlaps are computed for every node or cluster whose bounds
-        do not settle these (the same float expressions on the bounds: they are
-        monotone in the overlap); the others take their upper bound, which changes
-        none of the outputs. Results equal :func:`step` bit for bit.
+        copy of one input, ``wid = 0``). The outputs depend on the node overlaps
+        only through: the vigilance test and choice of same-room nodes (match
+        tracking), and the largest and smallest activation of the active nodes and
+        the activations of the threshold-selected ones (scores). Exact overlaps are
+        computed for every node whose bounds do not settle these (the same float
+        expressions on the bounds: they are monotone in the overlap); the others
+        take their upper bound, which changes none of the outputs. Clusters are
+        all computed exactly (those still equal to one input from the table).
+        Results equal :func:`step` bit for bit.
         """
         dt = state.wr.dtype
         cap = state.w.shape[0]
@@ -711,24 +711,13 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
 
         cnum = None
         if hierarchical:
-            ccap = state.cw.shape[0]
-            cvalid = jnp.arange(ccap) < state.n_clusters
-            cws = state.cw_sum.astype(dt)
-            cknown = state.crep >= 0
-            cpk = pi[jnp.maximum(state.crep, 0)]
-            chi = jnp.where(cknown, jnp.minimum(cws, cpk), cws)
-            clo = jnp.where(cknown, jnp.maximum(cpk - (fcs - cws), 0), 0)
-
-            def cchoice(v):
-                return jnp.where(cvalid, v / (cluster_alpha + cws), -jnp.inf)
-
-            k = min(top_clusters, ccap)
-            kth = jax.lax.top_k(cchoice(clo), k)[0][-1]
-            cneed = cvalid & (cchoice(chi) >= kth)
-            cex, cw = overlap_rows(state.cw, fc, cneed, dt)
+            # all clusters (the top clusters need nearly all of them: their boxes are
+            # wide, so their bounds are loose), except those still equal to one
+            # input's code (|C| = |fc|, C <= fc(X_crep)), read from the table
+            cexact = (state.crep >= 0) & (state.cw_sum.astype(dt) == fcs)
+            cex, cw = overlap_prefix(state.cw, fc, state.n_clusters, dt, need=~cexact)
             state = state._replace(cw=cw)
-            cdone = cneed
-            cnum = jnp.where(cdone, cex, chi)
+            cnum = jnp.where(cexact, pi[jnp.maximum(state.crep, 0)], cex)
         active = active_nodes(state, fc, dt, cnum)
 
         same = valid & (state.room == room)
@@ -742,6 +731,8 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         need = same & (hi / fcs > vigilance)  # may pass the vigilance test
         need |= same & (act(hi) >= jnp.max(act(lo)))  # may be the best same-room node
         need |= active & (a_of(hi) >= jnp.max(jnp.where(active, a_of(lo), -jnp.inf)))
+        exact = lo >= hi  # bounds that meet are exact (a node still a copy of its input)
+        need &= ~exact
         ex, w = overlap_rows(state.w, fc, need, dt)
         num, lo = jnp.where(need, ex, hi), jnp.where(need, ex, lo)
         # a_max is now exact; a_min lies in [amin_lo, amin_hi], the band in [b_lo, b_hi]
@@ -763,12 +754,12 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             g = gap(num)
             return (active & done & ((g > b_lo) != (g > b_hi))).any()
 
-        need2 = active & ~need & ~(gap(num) > band(num, lo)[1])
+        need2 = active & ~need & ~exact & ~(gap(num) > band(num, lo)[1])
 
         def more(w, num, lo):
             ex2, w = overlap_rows(w, fc, need2, dt)
             num, lo = jnp.where(need2, ex2, num), jnp.where(need2, ex2, lo)
-            done = need | need2
+            done = need | need2 | exact
             # a computed node whose selection depends on a_min: make a_min exact
             need3 = (unsettled(num, lo, done) & active & ~done
                      & (a_of(lo) <= band(num, lo)[2]))
@@ -776,23 +767,10 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             return w, jnp.where(need3, ex3, num)
 
         # usually settled after the first pass: skip the rest for the whole group
-        rest = _any_batch(need2.any() | unsettled(num, lo, need))
+        rest = _any_batch(need2.any() | unsettled(num, lo, need | exact))
         w, num = jax.lax.cond(rest, more, lambda w, num, lo: (w, num), w, num, lo)
         state = state._replace(w=w)
 
-        if hierarchical:
-            # on a commit the new node (p = x) is matched against the clusters
-            passing = same & (num / fcs > vigilance) & (jnp.max(act(num)) != 0)
-            commit = ~passing.any() & (state.n < cap)
-            full = state.n_clusters >= ccap
-            surely = cvalid & (clo / fcs >= cluster_vigilance)
-            best = jnp.max(jnp.where(surely, cchoice(clo), -jnp.inf))
-            c2 = cvalid & (chi / fcs >= cluster_vigilance) & (cchoice(chi) >= best)
-            c2 |= full & cvalid & (cchoice(chi) >= jnp.max(cchoice(clo)))
-            c2 = commit & c2 & ~cdone
-            cex2, cw = overlap_rows(state.cw, fc, c2, dt)
-            state = state._replace(cw=cw)
-            cnum = jnp.where(c2, cex2, cnum)
         s = scores(state, x, num, cnum, fc)
         return update(state, x, room, num, cnum, i, fc), s
 
