@@ -32,7 +32,8 @@ Pipeline per sample ``n`` (key ``keys[n]``, see :mod:`jaxssl.scene.acoustics.rir
    ``min(8 kHz, fs/2)``. :meth:`SampleBank.feature` returns any of them as float32 in
    [0, 1] (spectrum ``/ 255``; the uint8 quantisation error is at most 1/510).
 
-The whole bank is one cache entry ``<cache>/banks/<hash>.npz`` (atomic), ``hash`` over
+The whole bank is one cache entry ``<cache>/banks/<hash>.npz`` (atomic; the uint8 spectra
+stored, every other member deflated, see :data:`COMPRESS_SPECTRA`), ``hash`` over
 the RIR key, positions, sample keys, speech/noise specs, fs, features, their parameters
 and the library versions; the RIRs it uses are cached per position as well. Same scene
 and seed ⇒ bit-identical bank.
@@ -42,7 +43,7 @@ layouts; an interrupted run keeps every finished layout). With the ``'jax'`` bac
 runs the batched path of :mod:`jaxssl.data.batched` (RIRs vmapped per wall count with
 one compile each, jitted mixing over chunks of samples, WebRTC VAD on mic 0 per sample
 on the host, no per-position RIR cache), whose banks equal the per-sample path's to
-float32 round-off.
+float32 round-off; ``jobs > 1`` splits the layouts over worker processes.
 """
 
 from __future__ import annotations

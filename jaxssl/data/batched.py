@@ -16,7 +16,9 @@ per-sample recipe, see :mod:`jaxssl.data.bank`), but
   sample key, so both paths mix the same signals;
 * WebRTC VAD stays per sample on the host, on mic 0 only (as in the per-sample path;
   ~0.5 ms per sample, see ``evals/bench_bank.py``);
-* features by the same jitted chunk functions as :func:`build_bank`.
+* mixing and feature chunks run across the layouts of a batch (no padding per layout);
+* features by the faster kernels of :mod:`jaxssl.data.features` (equal to the
+  reference kernels of :func:`build_bank` to float32 round-off).
 
 The two paths agree to float32 round-off (RIRs from a differently batched kernel,
 float32 instead of float64 mixing); in rare cases that moves a WebRTC VAD frame
