@@ -74,7 +74,7 @@ def home(settings, seed, n_spots=None):
     return sc, (corners, height, walls, floor, ceil), sc.mic_xyz(), src
 
 
-def bench_speed(settings, seed, n_layouts, n_pra):
+def bench_speed(settings, seed, n_layouts, n_pra, reps=5):
     sc, geom, mic, src = home(settings, seed, 13)
     fs = sc.fs
     acs = sc.acoustics
@@ -82,23 +82,37 @@ def bench_speed(settings, seed, n_layouts, n_pra):
     print(f"home seed {seed}: {len(corners)} walls, {len(sc.room_names)} rooms, "
           f"{len(src)} spots x {len(mic)} mics, fs {fs}, order {acs.ism_order}, "
           f"{acs.rir_max_len_s} s, pra n_rays {acs.n_rays}")
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     ref = render_polygon(corners, height, walls, floor, ceil, mic, src[:n_pra], fs=fs,
                          settings=acs)
     t_pra = (time.perf_counter() - t) / n_pra
-    print(f"pyroomacoustics hybrid: {t_pra:.2f} s per source (16 mics) -> "
-          f"{len(mic) / t_pra:.1f} RIRs/s")
+    c_pra = (time.process_time() - c) / n_pra
+    print(f"pyroomacoustics hybrid: {t_pra:.2f} s wall, {c_pra:.2f} s CPU per source (16 mics)"
+          f" -> {len(mic) / t_pra:.1f} RIRs/s (load {os.getloadavg()[0]:.1f})")
 
-    # JAX, one layout, all 13 spots (first call compiles)
+    # JAX, one layout, all 13 spots (first call compiles); the coupled-room tail as
+    # render_rirs / build_banks use it for these polygon plans
+    from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
+
+    rooms = rooms_of_scene(sc)
     t = time.perf_counter()
-    out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs)
+    out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs,
+                    rooms=rooms)
     t_first = time.perf_counter() - t
-    t = time.perf_counter()
-    out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs)
-    t_one = time.perf_counter() - t
+    t_one, c_one = [], []
+    for _ in range(reps):
+        t, c = time.perf_counter(), time.process_time()
+        out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs,
+                        rooms=rooms)
+        t_one.append(time.perf_counter() - t)
+        c_one.append(time.process_time() - c)
+    t_one, c_one = float(np.median(t_one)), float(np.median(c_one))
     rate1 = out.shape[0] * out.shape[1] / t_one
-    print(f"jax render (1 home, 13 spots): first call {t_first:.1f} s (compile), then "
-          f"{t_one:.2f} s -> {rate1:.0f} RIRs/s, {rate1 / (len(mic) / t_pra):.0f}x pyroomacoustics")
+    print(f"jax render (1 home, 13 spots, {'coupled' if rooms else 'single'} tail, median of "
+          f"{reps}): first call {t_first:.1f} s (compile), then {t_one:.3f} s wall, "
+          f"{c_one:.3f} s CPU -> {rate1:.0f} RIRs/s; per RIR {rate1 / (len(mic) / t_pra):.0f}x "
+          f"pyroomacoustics by wall, {c_pra * len(src) / c_one:.0f}x by CPU seconds "
+          f"(load {os.getloadavg()[0]:.1f})")
 
     # JAX, a batch of layouts vmapped (pad to the largest wall count)
     homes = [home(settings, seed + i, 13) for i in range(n_layouts)]
@@ -121,15 +135,16 @@ def bench_speed(settings, seed, n_layouts, n_pra):
     t = time.perf_counter()
     jax.block_until_ready(fn(arr, mics, srcs, keys))
     t_c = time.perf_counter() - t
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     res = jax.block_until_ready(fn(arr, mics, srcs, keys))
-    t_b = time.perf_counter() - t
+    t_b, c_b = time.perf_counter() - t, time.process_time() - c
     n_rirs = n_layouts * 13 * len(mic)
     rate = n_rirs / t_b
-    print(f"jax vmapped over {n_layouts} homes (padded to {n_w} walls, beam slots {src_caps},"
-          f" array slots {caps}, default sizes {t_caps:.1f} s): compile+run {t_c:.1f} s, "
-          f"run {t_b:.2f} s -> {rate:.0f} RIRs/s, {rate / (len(mic) / t_pra):.0f}x "
-          f"pyroomacoustics; overflow {bool(res[2].any())}")
+    print(f"jax vmapped over {n_layouts} homes (single-volume tail, padded to {n_w} walls, "
+          f"beam slots {src_caps}, array slots {caps}, default sizes {t_caps:.1f} s): "
+          f"compile+run {t_c:.1f} s, run {t_b:.2f} s wall, {c_b:.2f} s CPU -> {rate:.0f} "
+          f"RIRs/s, {rate / (len(mic) / t_pra):.0f}x pyroomacoustics by wall, "
+          f"{c_pra * 13 * n_layouts / c_b:.0f}x by CPU; overflow {bool(res[2].any())}")
     print(f"  1,000 homes x 13 spots x 16 mics (RIRs only): {1000 * 13 * 16 / rate / 60:.1f} min "
           f"(pyroomacoustics: {1000 * 13 * t_pra / 3600:.1f} h)")
     return ref, out

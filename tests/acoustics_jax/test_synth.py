@@ -114,3 +114,34 @@ def test_directional_density_known_answers():
                                rtol=2e-3)
     assert float(jax_synth.directional_density(jnp.asarray([-0.01]), v, s, areas, eq, air,
                                                343.0)[0, 0]) == 0.0
+
+
+def test_build_trains_equals_numpy_loop_at_the_edges():
+    """Window scatter of the fractional-delay pulses == a NumPy loop over arrivals and taps,
+    with pulses cut at both ends of the window and arrivals wholly outside dropped."""
+    fs, n = 16000.0, 300
+    tau = np.array([0.0, 40.3, 41.0, 150.7, 280.2, 330.0, 299.9, 500.0]) / fs
+    amp = np.random.default_rng(0).uniform(0.1, 1.0, (len(tau), 3))
+    got = np.asarray(jax_synth.build_trains(jnp.asarray(tau, jnp.float32),
+                                            jnp.asarray(amp, jnp.float32), n, fs))
+    first, taps = (np.asarray(v) for v in jax_synth.frac_delay_kernel(
+        jnp.asarray(tau, jnp.float32), fs))
+    ref = np.zeros((n, 3))
+    for i in range(len(tau)):
+        for k in range(jax_synth.FDL):
+            if 0 <= first[i] + k < n:
+                ref[first[i] + k] += taps[i, k] * amp[i]
+    np.testing.assert_allclose(got, ref, atol=1e-6)
+    assert np.abs(ref[-20:]).max() > 0.01  # a pulse really is cut at the end
+
+
+def test_compact_keeps_the_first_true_entries_in_order():
+    from jaxssl.scene.acoustics import jax_ism
+
+    ok = np.random.default_rng(2).uniform(size=5000) < 0.03
+    for cap in (8, 64, 512, 6000):
+        ix, valid, ovf = (np.asarray(v) for v in jax_ism._compact(jnp.asarray(ok), cap))
+        true = np.flatnonzero(ok)[:cap]
+        assert valid.sum() == len(true) and bool(ovf) == (ok.sum() > cap)
+        np.testing.assert_array_equal(ix[valid], true)
+        assert np.all(ix[~valid] == 0)

@@ -204,11 +204,16 @@ def build_trains(tau, amp, n_taps: int, fs: float, exact: bool = False):
       ``[n_taps, B]``; taps past the end are dropped.
     """
     first, taps = frac_delay_kernel(tau, fs, exact)
-    pos = first[:, None] + jnp.arange(FDL)[None, :]
-    vals = taps[:, :, None] * amp[:, None, :]
-    pos = jnp.where(pos >= 0, pos, n_taps)  # out of range -> dropped
-    out = jnp.zeros((n_taps, amp.shape[1]), amp.dtype)
-    return out.at[pos.reshape(-1)].add(vals.reshape(-1, amp.shape[1]), mode="drop")
+    vals = taps[:, :, None] * amp[:, None, :]  # [N, FDL, B]
+    # one [FDL, B] window per arrival (far fewer scatter indices than one per tap), into a
+    # buffer padded by FDL on both sides so that every window inside [0, n_taps) lands
+    # whole; windows entirely outside are clamped into the padding and cut off
+    out = jnp.zeros((n_taps + 2 * FDL, amp.shape[1]), amp.dtype)
+    dims = jax.lax.ScatterDimensionNumbers(update_window_dims=(1, 2), inserted_window_dims=(),
+                                           scatter_dims_to_operand_dims=(0,))
+    start = jnp.clip(first + FDL, 0, n_taps + FDL)[:, None]
+    out = jax.lax.scatter_add(out, start, vals, dims, mode=jax.lax.GatherScatterMode.CLIP)
+    return out[FDL : FDL + n_taps]
 
 
 def band_filter(x, fs: float, n_fft: int | None = None):
