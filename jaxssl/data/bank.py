@@ -289,8 +289,9 @@ def _compute_features(cuts, features, scene, mic_xyz, params, progress, make_fns
         pad = CHUNK - len(chunk)
         if pad:  # fixed chunk shape: one compile, results independent of n
             chunk = np.concatenate([chunk, np.zeros((pad,) + chunk.shape[1:], chunk.dtype)])
+        chunk = jnp.asarray(chunk)  # one transfer for every feature
         for k, f in fns.items():
-            parts[k].append(np.asarray(f(jnp.asarray(chunk)))[: CHUNK - pad].astype(dtypes[k]))
+            parts[k].append(np.asarray(f(chunk))[: CHUNK - pad].astype(dtypes[k]))
         bar.update(CHUNK - pad)
     bar.close()
     for k in fns:
