@@ -600,9 +600,15 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         old = state.cw[c]
         crow = jnp.where(c_new, p, jnp.minimum(old, p))
         crow = jnp.where(touch, crow, old)
+        if quantized and lam == 1.0:
+            # C <= every member's prototype, so C ∧ p = C ∧ x for a member's update
+            # and a new node is p = x: |crow| is cnum[c] (exact integers)
+            crow_sum = jnp.where(c_new, p_sum, cnum[c].astype(jnp.int32))
+        else:
+            crow_sum = rsum(crow)
         return state._replace(
             cw=_set_row(state.cw, c, crow),
-            cw_sum=state.cw_sum.at[c].set(jnp.where(touch, rsum(crow), state.cw_sum[c])),
+            cw_sum=state.cw_sum.at[c].set(jnp.where(touch, crow_sum, state.cw_sum[c])),
             cluster=state.cluster.at[j].set(jnp.where(commit, c, state.cluster[j])),
             crep=state.crep.at[c].set(jnp.where(c_new, state.rep[j], state.crep[c])),
             n_clusters=state.n_clusters + c_new.astype(jnp.int32),
