@@ -72,13 +72,13 @@ def run_mlaram(X, rooms, orders, vigilance, threshold):
     mlaram.numpy = StableNumpy()
     Y = np.eye(int(rooms.max()) + 1, dtype=np.int64)[rooms]
     models, probas = [], []
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for o in orders:
         m = MLARAM(vigilance=vigilance, threshold=threshold)
         m.fit(X[o], Y[o].copy())
         probas.append(m.predict_proba(X[o]))
         models.append(m)
-    return time.perf_counter() - t, models, probas
+    return time.perf_counter() - t, time.process_time() - c, models, probas
 
 
 def final_scores(learner, data, states):
@@ -133,10 +133,11 @@ def main(argv=None):
     bw = copy_bandwidth_gbs()
     print(f"measured copy bandwidth (numpy, 256 MiB): {bw:.1f} GB/s")
 
-    t_ml, models, probas = run_mlaram(X, rooms, orders[: args.mlaram], args.vigilance, 0.02)
-    ml_rate = args.mlaram / t_ml
-    print(f"MLARAM: {args.mlaram} orderings in {t_ml:.2f} s = {ml_rate:.2f} orderings/s "
-          f"(peak RSS so far {peak_rss_mb():.0f} MB)")
+    t_ml, c_ml, models, probas = run_mlaram(X, rooms, orders[: args.mlaram], args.vigilance,
+                                            0.02)
+    ml_rate, ml_cpu = args.mlaram / t_ml, c_ml / args.mlaram
+    print(f"MLARAM: {args.mlaram} orderings in {t_ml:.2f} s = {ml_rate:.2f} orderings/s, "
+          f"{ml_cpu * 1e3:.1f} CPU ms/ordering (peak RSS so far {peak_rss_mb():.0f} MB)")
 
     rows = []
     for name, learner, data, itemsize in [
@@ -154,9 +155,9 @@ def main(argv=None):
         t = time.perf_counter()  # compile (one warm-up run), then one timed run
         f = compiled(learner, data, rooms, o, batch)
         t_compile = time.perf_counter() - t
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         scores, st = jax.block_until_ready(f(o))
-        dt = time.perf_counter() - t
+        dt, cpu = time.perf_counter() - t, (time.process_time() - c) / n_ord
         rate = n_ord / dt
         # agreement with MLARAM on the orderings it ran
         k = args.mlaram
@@ -181,22 +182,26 @@ def main(argv=None):
         useful = fills.sum() * 2 * dim * itemsize  # one read of the filled prototypes per step
         rows.append((f"{name}, batch {batch}, {n_ord} orderings", rate, rate / ml_rate, rate * 60, t_compile,
                      useful * n_ord / dt / 1e9, ok_proto, ok_rank,
-                     float(np.asarray(st.n).mean()), int(np.asarray(st.overflow).sum())))
+                     float(np.asarray(st.n).mean()), int(np.asarray(st.overflow).sum()), cpu))
         print(f"jaxssl {name} ({n_ord} orderings, batch {batch}): {rate:.0f} orderings/s ({rate / ml_rate:.0f}x MLARAM, "
               f"{rate * 60:.0f}/min), compile {t_compile:.1f} s, "
-              f"useful bandwidth {rows[-1][5]:.1f} GB/s, mean nodes {rows[-1][8]:.1f}, "
+              f"useful bandwidth {rows[-1][5]:.1f} GB/s, {cpu * 1e3:.2f} CPU ms/ordering "
+              f"({ml_cpu / cpu:.0f}x MLARAM per CPU second), mean nodes {rows[-1][8]:.1f}, "
               f"prototypes==MLARAM {ok_proto}, rankings==MLARAM {ok_rank}, "
               f"peak RSS {peak_rss_mb():.0f} MB")
         del scores, st
 
     print()
-    print("| path | orderings/s | x MLARAM | orderings/min | compile s | useful GB/s "
-          f"(copy {bw:.1f}) | == MLARAM (prototypes / rankings) |")
-    print("|---|---|---|---|---|---|---|")
-    print(f"| MLARAM (skmultilearn-ng) | {ml_rate:.2f} | 1 | {ml_rate * 60:.0f} | - | - | - |")
+    # CPU ms per ordering: robust to a shared machine's load; jaxssl's runs use
+    # every core (one part of the orderings per core), MLARAM one
+    print("| path | orderings/s | x MLARAM | orderings/min | CPU ms/ordering | x MLARAM (CPU) "
+          f"| compile s | useful GB/s (copy {bw:.1f}) | == MLARAM (prototypes / rankings) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    print(f"| MLARAM (skmultilearn-ng) | {ml_rate:.2f} | 1 | {ml_rate * 60:.0f} | "
+          f"{ml_cpu * 1e3:.1f} | 1 | - | - | - |")
     for r in rows:
-        print(f"| {r[0]} | {r[1]:.0f} | {r[2]:.0f} | {r[3]:.0f} | {r[4]:.1f} | {r[5]:.1f} | "
-              f"{r[6]} / {r[7]} |")
+        print(f"| {r[0]} | {r[1]:.0f} | {r[2]:.0f} | {r[3]:.0f} | {r[10] * 1e3:.2f} | "
+              f"{ml_cpu / r[10]:.0f} | {r[4]:.1f} | {r[5]:.1f} | {r[6]} / {r[7]} |")
     print(f"peak RSS {peak_rss_mb():.0f} MB; mean nodes per ordering {rows[0][8]:.1f}, "
           f"overflows {rows[0][9]}")
     return 0 if all(r[6] and r[7] for r in rows[:2]) else 1
