@@ -30,10 +30,15 @@ highest choice value for the input are activated.
 Speed (the runners' fused step, same results): the overlap pass covers only the
 filled node rows, in blocks, and under ``vmap`` a custom batching rule runs it to
 the group's largest fill with contiguous slices; row writes under ``vmap`` are
-per-example in-place updates; in quantized mode a node that is still a copy of
-one input (``state.src``) takes its overlap from a pairwise table of the sample
-set built once per batch of orderings (:func:`jaxssl.learn._api.batch_table`),
-and blocks made only of such nodes are skipped.
+per-example in-place updates. In quantized mode the runners build a pairwise
+overlap table of the sample set once per batch of orderings
+(:func:`jaxssl.learn._api.batch_table`); with it (MLARAM rule) every node's
+overlap is bounded by the table entry of the input that committed it (which stays
+inside the node's box) and the box width, and exact overlaps are computed only for
+the nodes whose bounds leave match tracking, the extreme activations or the
+threshold selection open (typically 2-3 of ~40 nodes; gathered across the
+vmapped group), cluster overlaps in one pass over the filled clusters, those
+still equal to one input read from the table (``bounded_step``).
 
 Capacity is fixed. A sample that needs a new node when all ``capacity`` nodes
 are taken increments ``state.overflow`` and updates the best same-room node
