@@ -847,7 +847,7 @@ def _over_layouts(fn, layout, *args):
 
 
 #: Default visible 3-D arrivals per (mic, source) pair with beam tracing (measured maximum
-#: on random homes at order 3: 42 over seeds 0-39 x 13 spots x 16 mics; overflow doubles it).
+#: on random homes at order 3: 46 over seeds 0-39 x 13 spots x 16 mics; overflow doubles it).
 DEFAULT_ARRIVALS = 64
 #: Default beam-tracing slots per order 2, 3, ... (orders 0 and 1 always hold 1 and W):
 #: measured maxima on random homes (44-52 walls, order 3) are ~200 and ~800.
