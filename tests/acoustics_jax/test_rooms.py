@@ -132,42 +132,39 @@ def test_make_rooms_rejects_bad_input():
 
 def test_directional_coupled_one_room_equals_single_volume_directional():
     """A plan of one room: the direction-resolved coupled response is
-    ``jax_synth.directional_density`` (same directions) to float32 round-off, and the
-    rendered 'directional' tail with rooms matches the single-volume one within 0.5 dB
-    per 50 ms window (512 vs 128 directions, 1 ms grid)."""
+    ``jax_synth.directional_density`` (same directions) to float32 round-off, below Fitzroy's
+    single exponential at 50-150 ms, and the rendered 'directional' tail with rooms carries
+    ``4 pi c / fs`` times it per sample (within 1 dB per 50 ms window, flat materials)."""
     from jaxssl.scene.acoustics import jax_synth
 
     box = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
     rooms = jax_rooms.make_rooms([box], [30.0], [0, 0, 0, 0], [])
-    mats = (["plasterboard"] * 4, "carpet_tufted_9.5mm", "ceiling_fissured_tile")
-    lay = jb.as_arrays(jb.prepare_layout(box, 2.7, *mats, fs=16000, rooms=rooms))
+    mats = ([0.05] * 4, 0.3, 0.6)  # reflective walls, absorbing ceiling
+    lay = jb.as_arrays(jb.prepare_layout(box, 2.7, *mats, fs=FS, air_absorption=False,
+                                         rooms=rooms))
     lr = (lay.rooms, lay.walls, lay.height, lay.wall_alpha, lay.floor_alpha, lay.ceil_alpha,
           lay.air)
-    t = jnp.linspace(-0.001, 0.5, 60)
+    n = int(0.3 * FS)
+    t = (jnp.arange(n) - 40) / FS
     got = np.asarray(jax_rooms.directional_response(*jax_rooms.directional_modes(*lr), 0, t))
     _, _, areas, alphas = jax_rooms.room_groups(*lr[:-1])
     ref = np.asarray(jax_synth.directional_density(t, 81.0, None, areas[0], alphas[0],
                                                    lay.air, C, n_dir=128))
-    np.testing.assert_allclose(got[1:, :, 0], ref[1:], rtol=2e-5)
-    assert got[-1, 3, 0] > 3 * 81.0**-1 * np.exp(-float(np.mean(np.asarray(
-        jax_synth.directional_rates(81.0, areas[0], alphas[0], lay.air, C, 128))[:, 3]) * 0.5))
-    settings = {"ism_order": 1, "ray_tracing": True, "air_absorption": True,
+    np.testing.assert_allclose(got[41:, :, 0], ref[41:], rtol=2e-5)
+    fitz = np.asarray(jax_rooms.coupled_response(*jax_rooms.coupled_modes(
+        *jax_rooms.room_params(*lr, c=C), C), 0, 0, t))
+    mid = (np.asarray(t) > 0.05) & (np.asarray(t) < 0.15)
+    assert np.all(fitz[mid, 0] > 1.5 * got[mid, 0, 0])
+    settings = {"ism_order": 1, "ray_tracing": True, "air_absorption": False,
                 "rir_max_len_s": 0.3, "jax_decay": "directional"}
-    mic = np.array([[1.0, 3.0, 1.4], [1.05, 3.0, 1.4]])
-    src = np.array([[4.5, 1.2, 1.5]])
-    single = jb.render(box, 2.7, *mats, mic, src, fs=FS, settings=settings)
-    coupled = jb.render(box, 2.7, *mats, mic, src, fs=FS, settings=settings, rooms=rooms)
-    fitz = jb.render(box, 2.7, *mats, mic, src, fs=FS,
-                     settings={**settings, "jax_decay": "fitzroy"}, rooms=rooms)
-
-    def windows(h):
-        w = int(0.05 * FS)
-        return np.array([np.sum(h[..., a : a + w] ** 2) for a in range(int(0.03 * FS) + 40,
-                                                                        h.shape[-1] - w, w)])
-
-    db = 10 * np.log10(windows(coupled) / windows(single))
-    assert np.max(np.abs(db)) < 0.5, db
-    assert np.mean(10 * np.log10(windows(fitz) / windows(single))) > 1.0  # Fitzroy: louder
+    mic = np.array([[1.0, 3.0, 1.4], [1.05, 3.0, 1.4], [1.0, 3.05, 1.4]])
+    out = jb.render(box, 2.7, *mats, mic, np.array([[4.5, 1.2, 1.5]]), fs=FS,
+                    settings=settings, rooms=rooms, highpass=False)[0]
+    w = int(0.05 * FS)
+    for a in range(int(0.05 * FS) + 40, n - w, w):
+        expected = 4 * np.pi * C / FS * got[a : a + w, 0, 0].sum()
+        e = float(np.sum(out[:, a : a + w] ** 2, axis=-1).mean())
+        assert abs(10 * np.log10(e / expected)) < 1.0, (a, e, expected)
 
 
 def test_directional_modes_equal_scipy_expm_per_direction(x64):
