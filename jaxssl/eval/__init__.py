@@ -17,7 +17,14 @@ from jaxssl.eval.metrics import (
     travel_per_sample,
     wrong_visits_per_block,
 )
-from jaxssl.eval.spec import ArmSpec, ExperimentSpec, SpecError, load_spec, spec_from_dict
+from jaxssl.eval.spec import (
+    ArmSpec,
+    ExperimentSpec,
+    SpecError,
+    load_spec,
+    select_arms,
+    spec_from_dict,
+)
 from jaxssl.eval.stats import (
     Interval,
     bootstrap_ci,
@@ -29,7 +36,7 @@ from jaxssl.eval.stats import (
 __all__ = [
     "STEP_METRICS", "cumulative_hit_rate", "hit_rate", "hits_within", "per_ordering_metrics",
     "random_expectation", "summarize", "travel_per_sample", "wrong_visits_per_block",
-    "ArmSpec", "ExperimentSpec", "SpecError", "load_spec", "spec_from_dict",
+    "ArmSpec", "ExperimentSpec", "SpecError", "load_spec", "select_arms", "spec_from_dict",
     "Interval", "bootstrap_ci", "hierarchical_bootstrap_ci", "normal_ci", "z_value",
     "run_experiment",
 ]

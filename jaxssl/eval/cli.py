@@ -25,16 +25,21 @@ def _common(p):
     p.add_argument("--prepare", action="store_true",
                    help="specs with 'layouts': only build (cache) the banks, auto-encoder and "
                         "embeddings, no episodes (resumable; run again without it after)")
+    p.add_argument("--arms", default=None,
+                   help="comma-separated arm names: run only these arms of the spec (their "
+                        "results equal the full run's)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def _run(args, spec_path) -> int:
     from jaxssl.eval.runner import run_experiment
-    from jaxssl.eval.spec import load_spec
+    from jaxssl.eval.spec import load_spec, select_arms
 
     if args.orderings is not None and args.orderings < 1:
         raise ValueError(f"--orderings: expected a positive integer, got {args.orderings}")
     spec = load_spec(spec_path)
+    if args.arms is not None:
+        spec = select_arms(spec, args.arms.split(","))
     if args.layouts is not None:
         if spec.layouts is None:
             raise ValueError(f"--layouts: {spec_path} has a single scene, not random 'layouts'")

@@ -75,7 +75,7 @@ import numbers
 from pathlib import Path
 
 __all__ = ["SpecError", "ArmSpec", "AESpec", "StatsSpec", "LayoutsSpec", "ExperimentSpec",
-           "load_spec",
+           "load_spec", "select_arms",
            "spec_from_dict", "FEATURES", "LEARNERS", "FIGURE_GROUPS"]
 
 FEATURES = ("ae", "gcc", "gccfb", "geometry")
@@ -448,3 +448,28 @@ def load_spec(path) -> ExperimentSpec:
 
     path = Path(path)
     return spec_from_dict(read_toml(path, "experiment spec", SpecError), path=path)
+
+
+def select_arms(spec: ExperimentSpec, names) -> ExperimentSpec:
+    """The spec with only the arms named in ``names`` (spec order kept).
+
+    Arms are independent (each has its own keys from its name and the spec seed), so a run of
+    a subset gives those arms' results of the full run. The keyframe arm moves to the first
+    kept arm when it is dropped.
+
+    Raises:
+      SpecError: ``names`` is empty or names an arm the spec does not have.
+    """
+    names = [str(n).strip() for n in names if str(n).strip()]
+    have = [a.name for a in spec.arms]
+    if not names:
+        raise SpecError("--arms: expected at least one arm name")
+    unknown = [n for n in names if n not in have]
+    if unknown:
+        raise SpecError(f"--arms: no arm named {unknown[0]!r} in {spec.path or spec.name} "
+                        f"(arms: {', '.join(have)})")
+    arms = tuple(a for a in spec.arms if a.name in names)
+    keyframes = dict(spec.keyframes)
+    if keyframes.get("arm") not in names:
+        keyframes["arm"] = arms[0].name
+    return dataclasses.replace(spec, arms=arms, keyframes=keyframes)

@@ -164,3 +164,20 @@ def test_cli_layouts_flag_errors(capsys):
     assert "--layouts: expected a positive integer" in capsys.readouterr().err
     assert main(["run", str(TINY), "--layouts", "3"]) == 2
     assert "has a single scene" in capsys.readouterr().err
+
+
+def test_select_arms_keeps_order_and_moves_keyframes(capsys):
+    from jaxssl.eval import select_arms
+
+    s = load_spec(ROOT / "evals" / "random_homes.toml")
+    sub = select_arms(s, ["random", "HARAM+GCC"])
+    assert [a.name for a in sub.arms] == ["HARAM+GCC", "random"]   # spec order
+    assert sub.arms == tuple(a for a in s.arms if a.name in ("HARAM+GCC", "random"))
+    assert sub.keyframes["arm"] == "HARAM+GCC" and s.keyframes["arm"] == "HARAM+AE"
+    assert sub.layouts == s.layouts and sub.orderings == s.orderings
+    with pytest.raises(SpecError, match=r"--arms: no arm named 'MLP' .*arms: HARAM\+AE, "):
+        select_arms(s, ["MLP"])
+    with pytest.raises(SpecError, match="--arms: expected at least one arm name"):
+        select_arms(s, [" ", ""])
+    assert main(["run", str(ROOT / "evals" / "random_homes.toml"), "--arms", "nope"]) == 2
+    assert "--arms: no arm named 'nope'" in capsys.readouterr().err
