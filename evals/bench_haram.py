@@ -1,9 +1,12 @@
 """Benchmark: HARAM over many sample orderings vs scikit-multilearn-ng MLARAM.
 
 The thesis-sized problem: 120 samples, D = 16*256 + 132 = 4228, 3 rooms,
-vigilance 0.965, 1,000 orderings. Features are synthetic (13 source spots in 3
-rooms, a centre per spot plus noise), stored as 8-bit values (multiples of
-1/255) so the float and the uint8 (quantized) paths see identical inputs.
+vigilance 0.965, 1,000 orderings. Features (``--data``): ``synthetic`` (default;
+13 source spots in 3 rooms, a centre per spot plus noise: nodes merge, the hard
+case) or ``thesis`` (the 120 streamed samples' HARAM+AE 16-mic features of
+evals/thesis.toml, from the cache as in bench_episodes.py: every sample commits its
+own node), stored as 8-bit values (multiples of 1/255) so the float and the
+uint8 (quantized) paths see identical inputs.
 
 Peer: MLARAM, one fresh model per ordering, ``fit`` over the ordering plus
 ``predict_proba`` on every sample (the work of scores + update per step).
@@ -41,6 +44,16 @@ def make_data(seed=0, n=120, dim=16 * 256 + 132, n_rooms=3, n_spots=13, noise=0.
     X = np.clip(centres[spot] + noise * rng.standard_normal((n, dim)), 0, 1)
     Xq = np.round(X * 255).astype(np.uint8)
     return Xq.astype(np.float64) / 255, Xq, spot_room[spot].astype(np.int32)
+
+
+def thesis_data():
+    """The thesis spec's streamed HARAM+AE 16-mic features, rounded to 1/255 (bench_episodes)."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_episodes import thesis_inputs
+
+    _, _, X, rooms, stream_idx, _ = thesis_inputs()
+    Xq = np.round(np.clip(np.asarray(X, np.float64)[stream_idx], 0, 1) * 255).astype(np.uint8)
+    return Xq.astype(np.float64) / 255, Xq, np.asarray(rooms)[stream_idx].astype(np.int32)
 
 
 def peak_rss_mb():
@@ -120,13 +133,16 @@ def main(argv=None):
     p.add_argument("--capacity", type=int, default=128,
                    help="HARAM node capacity (120 samples make at most 120 nodes)")
     p.add_argument("--vigilance", type=float, default=0.965)
+    p.add_argument("--data", choices=("synthetic", "thesis"), default="synthetic",
+                   help="synthetic spot clusters (nodes merge) or the thesis HARAM+AE 16-mic "
+                        "features (from the cache; every sample its own node)")
     args = p.parse_args(argv)
 
-    X, Xq, rooms = make_data()
+    X, Xq, rooms = make_data() if args.data == "synthetic" else thesis_data()
     n, dim = X.shape
     rng = np.random.default_rng(1)
     orders = np.stack([rng.permutation(n) for _ in range(args.orderings)]).astype(np.int32)
-    print(f"problem: {n} samples, D = {dim}, 3 rooms, vigilance {args.vigilance}, "
+    print(f"problem ({args.data} features): {n} samples, D = {dim}, 3 rooms, vigilance {args.vigilance}, "
           f"{args.orderings} orderings; nproc = {os.cpu_count()}, jax {jax.__version__} "
           f"{jax.devices()[0].platform}; orderings split over {n_workers()} threads "
           f"(JAXSSL_THREADS); load average {os.getloadavg()[0]:.1f}")
