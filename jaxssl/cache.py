@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["cache_root", "hash_key", "entry_path", "atomic_write_bytes", "save_npz", "load_npz",
-           "save_json", "load_json"]
+           "save_json", "load_json", "enable_compile_cache"]
 
 
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
@@ -115,3 +115,19 @@ def save_json(path, obj) -> Path:
 def load_json(path):
     with open(path) as f:
         return json.load(f)
+
+
+def enable_compile_cache(cache_dir=None) -> None:
+    """Use JAX's persistent compilation cache in ``<cache root>/xla`` (unless one is set),
+    so programs (RIR kernels per wall count, episodes per arm) compile once across processes
+    and runs."""
+    import jax
+
+    try:
+        if not jax.config.jax_compilation_cache_dir:
+            d = cache_root(cache_dir) / "xla"
+            d.mkdir(parents=True, exist_ok=True)
+            jax.config.update("jax_compilation_cache_dir", str(d))
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except AttributeError:  # pragma: no cover - a jax without these options
+        pass

@@ -501,20 +501,7 @@ def _worker_init():
         os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_multi_thread_eigen=false".strip()
 
 
-def enable_compile_cache(cache_dir=None):
-    """Use JAX's persistent compilation cache in ``<cache root>/xla`` (unless one is set),
-    so the per-wall-count RIR, mixing and feature programs compile once across processes
-    and runs."""
-    import jax
-
-    try:
-        if not jax.config.jax_compilation_cache_dir:
-            d = cache.cache_root(cache_dir) / "xla"
-            d.mkdir(parents=True, exist_ok=True)
-            jax.config.update("jax_compilation_cache_dir", str(d))
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    except AttributeError:  # pragma: no cover - a jax without these options
-        pass
+enable_compile_cache = cache.enable_compile_cache
 
 
 def _banks_worker(scenes, features, backend, cache_dir, layout_batch):

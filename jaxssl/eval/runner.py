@@ -249,17 +249,6 @@ def _write_csv(path: Path, rows: list[dict], fields=None):
     os.replace(tmp, path)
 
 
-def _enable_compile_cache(cache_dir):
-    try:
-        if not jax.config.jax_compilation_cache_dir:
-            d = cache.cache_root(cache_dir) / "xla"
-            d.mkdir(parents=True, exist_ok=True)
-            jax.config.update("jax_compilation_cache_dir", str(d))
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    except Exception:  # pragma: no cover - older/newer jax without these options
-        pass
-
-
 def prepare_run(spec: ExperimentSpec, *, orderings=None, out=None, cache_dir=None):
     """Shared start of a run: ``--orderings`` override (checked), output folder (created),
     persistent XLA compile cache. Returns ``(spec, out)``."""
@@ -269,7 +258,7 @@ def prepare_run(spec: ExperimentSpec, *, orderings=None, out=None, cache_dir=Non
         spec = dataclasses.replace(spec, orderings=orderings)
     out = Path(out if out is not None else spec.out)
     out.mkdir(parents=True, exist_ok=True)
-    _enable_compile_cache(cache_dir)
+    cache.enable_compile_cache(cache_dir)
     return spec, out
 
 
