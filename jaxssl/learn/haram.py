@@ -387,6 +387,12 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
 
         return jax.lax.fori_loop(0, n_blocks, body, (jnp.zeros(w.shape[:axis + 1], dt), w))
 
+    def _batch_all(axis_size, args, batched):
+        """``args`` with a leading batch axis on each (unbatched ones broadcast), for the
+        custom batching rules."""
+        return tuple(a if b else jnp.broadcast_to(a, (axis_size,) + a.shape)
+                     for a, b in zip(args, batched, strict=True))
+
     @functools.cache
     def _prefix_fn(dt):
         @jax.custom_batching.custom_vmap
@@ -395,14 +401,8 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
 
         @f.def_vmap
         def rule(axis_size, in_batched, w, fc, bound, need):
-            w_b, fc_b, bound_b, need_b = in_batched
-            if not w_b:
-                w = jnp.broadcast_to(w, (axis_size,) + w.shape)
-            if not fc_b:
-                fc = jnp.broadcast_to(fc, (axis_size,) + fc.shape)
-            if not need_b:
-                need = jnp.broadcast_to(need, (axis_size,) + need.shape)
-            if bound_b:
+            w, fc, need = _batch_all(axis_size, (w, fc, need), in_batched[:2] + in_batched[3:])
+            if in_batched[2]:
                 bound = jnp.max(bound)
             return _prefix_loop(w, fc[:, None, :], bound, need, dt, 1), (True, True)
 
@@ -457,13 +457,7 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
 
         @f.def_vmap
         def rule(axis_size, in_batched, w, fc, need):
-            w_b, fc_b, need_b = in_batched
-            if not w_b:
-                w = jnp.broadcast_to(w, (axis_size,) + w.shape)
-            if not fc_b:
-                fc = jnp.broadcast_to(fc, (axis_size,) + fc.shape)
-            if not need_b:
-                need = jnp.broadcast_to(need, (axis_size,) + need.shape)
+            w, fc, need = _batch_all(axis_size, (w, fc, need), in_batched)
             return _rows_loop(w, fc, need, dt), (True, True)
 
         return f
