@@ -59,7 +59,7 @@ import numpy as np
 from jaxssl import cache
 
 __all__ = ["SampleBank", "StackedBank", "FEATURES", "build_bank", "build_banks", "stack_banks",
-           "load_bank", "mix_sample", "feature_params"]
+           "load_bank", "bank_path", "mix_sample", "feature_params"]
 
 FEATURES = ("spectrum", "gcc", "gccfb", "geometry")
 _BANK_VERSION = "bank-v1"
@@ -380,6 +380,12 @@ def _plan_bank(scene, features, backend, cache_dir):
     return rplan, params, key, cache.entry_path("banks", key, ".npz", cache_dir)
 
 
+def bank_path(scene, features=FEATURES, *, backend=None, cache_dir=None):
+    """The cache file (``pathlib.Path``) of ``scene``'s bank with ``features``; it exists once
+    :func:`build_bank` / :func:`build_banks` has built it."""
+    return _plan_bank(scene, _check_features(features), backend, cache_dir)[3]
+
+
 def _cached(path):
     bank = load_bank(path)
     bank.meta["cache_hit"] = True
@@ -517,7 +523,28 @@ def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, lay
     in separate processes (spawned; each compiles its own programs, once per wall count).
     The layouts are ordered by wall count and cut into ``jobs`` contiguous ranges of about
     equal estimated cost (samples x (1 + walls / 40)), so each worker compiles only the
-    wall counts of its range; a range goes to its worker in ~4 blocks (progress)."""
+    wall counts of its range; a range goes to its worker in blocks of 4-8 layout batches
+    (progress). Layouts already in the cache are read from it, not sent to a worker."""
+    out = [None] * len(scenes)
+    todo = []  # layouts already in the cache are not sent to a worker
+    for i, s in enumerate(scenes):
+        path = bank_path(s, features, backend=backend, cache_dir=cache_dir)
+        if path.exists():
+            out[i] = str(path)
+        else:
+            todo.append(i)
+    if todo:
+        built = _spawn_builds([scenes[i] for i in todo], features, backend, cache_dir,
+                              progress, jobs, layout_batch, n_cached=len(scenes) - len(todo))
+        for i, path in zip(todo, built, strict=True):
+            out[i] = path
+    return [_cached(p) for p in out] if keep else out
+
+
+def _spawn_builds(scenes, features, backend, cache_dir, progress, jobs, layout_batch,
+                  n_cached=0):
+    """Build the (uncached) layouts ``scenes`` in ``jobs`` spawned worker processes;
+    returns their bank paths in order."""
     import concurrent.futures as cf
     import multiprocessing
 
@@ -538,12 +565,13 @@ def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, lay
     try:
         futs = {}
         for pool, idx in zip(pools, ranges, strict=True):
-            block = max(4 * layout_batch, -(-len(idx) // 4))
+            block = max(4 * layout_batch, min(-(-len(idx) // 4), 8 * layout_batch))
             for s0 in range(0, len(idx), block):
                 part = idx[s0 : s0 + block]
                 futs[pool.submit(_banks_worker, [scenes[i] for i in part], features, backend,
                                  cache_dir, layout_batch)] = part
-        with tqdm(total=n, desc="layouts", unit="layout", disable=not progress) as bar:
+        with tqdm(total=n + n_cached, initial=n_cached, desc="layouts", unit="layout",
+                  disable=not progress) as bar:
             for f in cf.as_completed(futs):
                 for i, path in zip(futs[f], f.result(), strict=True):
                     out[i] = path
@@ -551,7 +579,7 @@ def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, lay
     finally:
         for pool in pools:
             pool.shutdown(cancel_futures=True)
-    return [_cached(p) for p in out] if keep else out
+    return out
 
 
 #: Layouts per vmapped RIR call in :func:`build_banks` (JAX backend).

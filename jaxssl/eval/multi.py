@@ -12,9 +12,11 @@
    ``layout_seed ..``, disjoint from the evaluated ones, checked by the spec)
    train one auto-encoder (cached, ``jaxssl.nn.autoencoder.train``), which then
    encodes every evaluated home (embeddings cached per home);
-3. banks are built a few homes at a time (``jaxssl.data.build_banks``, one cache
-   entry per home); only the arms' feature matrices are kept, so memory does
-   not grow with the spectra;
+3. the missing banks are built first, all in one :func:`jaxssl.data.build_banks`
+   call (one cache entry per home; with ``jobs > 1`` one set of worker processes
+   for the whole run, layouts grouped by wall count), then loaded a few homes at a
+   time; only the arms' feature matrices are kept, so memory does not grow with
+   the spectra;
 4. each home streams ``n_stream`` of its samples (a seeded subset; all of them
    if it has fewer, the missing steps are padding) in ``orderings`` random
    orders; homes are grouped by room count and each group runs as one stacked
@@ -52,9 +54,6 @@ from jaxssl.eval import metrics as M
 
 __all__ = ["run_layouts", "headline_steps", "pretrained_autoencoder", "encode_cached",
            "stream_orders"]
-
-#: Homes whose banks are held in memory at once.
-CHUNK = 4
 
 
 def _say(msg, progress):
@@ -179,7 +178,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     """
     from tqdm.auto import tqdm
 
-    from jaxssl.data.bank import build_banks
+    from jaxssl.data.bank import bank_path, build_banks, load_bank
     from jaxssl.eval.layouts import layout_scene, layout_settings
     from jaxssl.eval.runner import (
         RunResult,
@@ -225,44 +224,48 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         del ae_banks
     timings["autoencoder_s"] = time.perf_counter() - t
 
-    # ---- banks -> features, a few homes at a time
+    # ---- banks: build the missing ones in one call (one set of worker processes), then
+    # load -> features a few homes at a time
     t = time.perf_counter()
+    seeds = lay.seeds
+    _say(f"[jaxssl] banks of {len(seeds)} homes ({', '.join(feats)})", progress)
+    scenes = scenes_of(seeds)
+    hits = [bank_path(sc, feats, cache_dir=cache_dir).exists() for sc in scenes]
+    paths = build_banks(scenes, feats, cache_dir=cache_dir, progress=progress, jobs=jobs,
+                        keep=False)
+    t_bank = time.perf_counter() - t
     keys = {}
     for arm in spec.arms:
         keys.setdefault(_feature_key(arm), arm)
     X = {k: [] for k in keys}
     homes = []
-    t_bank = t_enc = 0.0
+    t_enc = 0.0
     n_emb_cached = 0
-    seeds = lay.seeds
-    bar = tqdm(total=len(seeds), desc="layouts", unit="home", disable=not progress,
-               file=sys.stderr)
-    for c0 in range(0, len(seeds), CHUNK):
-        chunk = seeds[c0:c0 + CHUNK]
+    bar = tqdm(total=len(seeds), desc="features" if not prepare_only else "embeddings",
+               unit="home", disable=not progress, file=sys.stderr)
+    for s, sc, path, hit in zip(seeds, scenes, paths, hits, strict=True):
         t0 = time.perf_counter()
-        scs = scenes_of(chunk)
-        banks = build_banks(scs, feats, cache_dir=cache_dir, progress=False, jobs=jobs)
+        bank = load_bank(path)
         t_bank += time.perf_counter() - t0
-        for s, sc, bank in zip(chunk, scs, banks, strict=True):
-            emb = None
-            if uses_ae:
-                t1 = time.perf_counter()
-                emb, hit = encode_cached(params, bank.features["spectrum"], cache_dir=cache_dir)
-                n_emb_cached += int(hit)
-                t_enc += time.perf_counter() - t1
-            if not prepare_only:
-                for k, arm in keys.items():
-                    X[k].append(arm_features(arm, bank, emb))
-            homes.append({"seed": int(s), "name": sc.name, "n_rooms": int(sc.n_rooms),
-                          "n_spots": int(len(sc.spots)),
-                          "samples_per_spot": int(sc.samples_per_spot),
-                          "n_samples": int(bank.n_samples),
-                          "n_dropped": int(bank.meta.get("n_dropped", 0)),
-                          "rooms": np.asarray(bank.room, np.int32),
-                          "travel": np.asarray(bank.travel, np.float32),
-                          "bank_cache_hit": bool(bank.meta.get("cache_hit", False))})
-            bar.update()
-        del banks
+        emb = None
+        if uses_ae:
+            t1 = time.perf_counter()
+            emb, hit = encode_cached(params, bank.features["spectrum"], cache_dir=cache_dir)
+            n_emb_cached += int(hit)
+            t_enc += time.perf_counter() - t1
+        if not prepare_only:
+            for k, arm in keys.items():
+                X[k].append(arm_features(arm, bank, emb))
+        homes.append({"seed": int(s), "name": sc.name, "n_rooms": int(sc.n_rooms),
+                      "n_spots": int(len(sc.spots)),
+                      "samples_per_spot": int(sc.samples_per_spot),
+                      "n_samples": int(bank.n_samples),
+                      "n_dropped": int(bank.meta.get("n_dropped", 0)),
+                      "rooms": np.asarray(bank.room, np.int32),
+                      "travel": np.asarray(bank.travel, np.float32),
+                      "bank_cache_hit": hit})
+        del bank
+        bar.update()
     bar.close()
     timings["banks_s"] = t_bank
     timings["encode_s"] = t_enc
