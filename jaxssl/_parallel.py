@@ -7,9 +7,11 @@ starts; the ``jaxssl`` command sets N = the number of cores unless XLA_FLAGS
 already chooses, or ``JAXSSL_CPU_DEVICES`` says otherwise), :func:`over_cores`
 splits a batch into equal parts, places part i on device i and runs the same
 compiled program on every part from its own Python thread, so the parts run
-concurrently on different cores; the results are gathered on the first device.
-No cross-device collectives are involved, so a busy machine only slows it down.
-With one device it simply calls the function.
+concurrently on different cores. Each part's thread copies its outputs straight
+into one host buffer per output (page-aligned, huge pages where available),
+which the first device then aliases without a copy, so the results are the
+usual arrays on the first device. No cross-device collectives are involved, so a
+busy machine only slows it down. With one device it simply calls the function.
 
 ``JAXSSL_THREADS`` (default: the number of cores) caps the number of parts.
 """
@@ -17,6 +19,7 @@ With one device it simply calls the function.
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import jax
@@ -24,6 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["n_workers", "over_cores"]
+
+_ALIGN = 64  # bytes; XLA:CPU aliases host buffers aligned like this
 
 
 def n_workers() -> int:
@@ -37,6 +42,24 @@ def n_workers() -> int:
     if not v.isdigit() or int(v) < 1:
         raise ValueError(f"JAXSSL_THREADS: expected a positive integer, got {v!r}")
     return int(v)
+
+
+def _host_buffer(shape, dtype) -> np.ndarray:
+    """An uninitialised host array aligned to ``_ALIGN`` bytes, so that a CPU device
+    can alias it (``device_put(..., may_alias=True)``). NumPy backs large arrays with
+    transparent huge pages where the kernel allows: one page fault per 2 MiB instead
+    of per 4 KiB (faulting fresh 4 KiB pages dominated gathering ~1 GB of states)."""
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape, dtype=np.int64))
+    raw = np.empty(count * dtype.itemsize + _ALIGN, np.uint8)
+    off = -raw.ctypes.data % _ALIGN
+    return raw[off:off + count * dtype.itemsize].view(dtype).reshape(shape)
+
+
+def _gatherable(x) -> bool:
+    """A plain-dtype CPU array that can be copied through host memory."""
+    return (isinstance(x, jax.Array) and not jax.dtypes.issubdtype(x.dtype, jax.dtypes.extended)
+            and all(d.platform == "cpu" for d in x.devices()))
 
 
 def over_cores(f, args, split, *, axis: int = 0, min_per_part: int = 2):
@@ -67,13 +90,37 @@ def over_cores(f, args, split, *, axis: int = 0, min_per_part: int = 2):
     per = -(-n // k)
     idx = np.minimum(np.arange(k * per), n - 1).reshape(k, per)  # pad with the last item
 
+    bufs, lock = {}, threading.Lock()
+
+    def gather(i, out):
+        """Copy part ``i``'s rows of every output into the shared host buffers."""
+        leaves, tree = jax.tree_util.tree_flatten(out)
+        rows = min(per, n - i * per)
+        for j, x in enumerate(leaves):
+            if not _gatherable(x):
+                continue
+            shape = x.shape[:axis] + (n,) + x.shape[axis + 1:]
+            with lock:
+                if j not in bufs:
+                    bufs[j] = _host_buffer(shape, x.dtype)
+            dst = bufs[j][(slice(None),) * axis + (slice(i * per, i * per + rows),)]
+            np.copyto(dst, np.asarray(x)[(slice(None),) * axis + (slice(0, rows),)])
+        return leaves, tree
+
     def part(i):
         a_i = [jnp.take(a, idx[i], axis=axis) if s else a
                for a, s in zip(args, split, strict=True)]
         a_i = jax.device_put(a_i, devices[i])
-        return jax.device_put(jax.block_until_ready(f(*a_i)), devices[0])
+        return gather(i, jax.block_until_ready(f(*a_i)))
 
     with ThreadPoolExecutor(k) as ex:
-        outs = list(ex.map(part, range(k)))
-    return jax.tree_util.tree_map(
-        lambda *o: jax.lax.slice_in_dim(jnp.concatenate(o, axis=axis), 0, n, axis=axis), *outs)
+        parts = list(ex.map(part, range(k)))
+    tree = parts[0][1]
+
+    def combine(j):
+        if j in bufs:  # aliased by device 0, no copy
+            return jax.device_put(bufs[j], devices[0], may_alias=True)
+        o = [jax.device_put(p[0][j], devices[0]) for p in parts]  # e.g. PRNG keys
+        return jax.lax.slice_in_dim(jnp.concatenate(o, axis=axis), 0, n, axis=axis)
+
+    return jax.tree_util.tree_unflatten(tree, [combine(j) for j in range(len(parts[0][0]))])

@@ -46,3 +46,48 @@ def test_over_cores_errors(monkeypatch):
     monkeypatch.setenv("JAXSSL_THREADS", "zero")
     with pytest.raises(ValueError, match="JAXSSL_THREADS"):
         n_workers()
+
+
+_MULTI_DEVICE = r"""
+import jax, jax.numpy as jnp, numpy as np
+from jaxssl._parallel import over_cores
+
+@jax.jit
+def f(keys, w, x):
+    noise = jax.vmap(lambda k: jax.random.uniform(k, (3,)))(keys)
+    return {"a": x * w + noise, "b": jnp.sum(x, axis=-1) > 0, "k": keys,
+            "u": (x[:, :1] * 255).astype(jnp.uint8)}
+
+g = jax.jit(lambda x: (x * 2, x.sum(-1)))
+assert jax.local_device_count() == 3
+for n in (7, 9, 2, 3):
+    keys = jax.random.split(jax.random.key(0), n)
+    x = jnp.asarray(np.random.default_rng(n).normal(size=(n, 3)), jnp.float32)
+    want, got = f(keys, 2.5, x), over_cores(f, (keys, 2.5, x), (True, False, True), min_per_part=1)
+    for k in want:
+        a, b = (jax.random.key_data(v) if k == "k" else v for v in (want[k], got[k]))
+        assert got[k].dtype == want[k].dtype and got[k].shape == want[k].shape, k
+        assert got[k].devices() == {jax.devices()[0]}, (k, got[k].devices())
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    y = jnp.arange(2 * n * 3.0).reshape(2, n, 3)
+    for u, v in zip(over_cores(g, (y,), (True,), axis=1, min_per_part=1), g(y), strict=True):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
+    del got  # the gathered outputs alias host buffers: still valid after the call
+print("ok")
+"""
+
+
+@pytest.mark.parametrize("threads", ["3", "2"])
+def test_over_cores_on_several_devices(threads):
+    """The real split (one CPU device per part, outputs gathered through host
+    buffers that device 0 aliases): equal to the direct call, on device 0, also
+    with padding (7 = 3 + 3 + 1), along axis 1, with PRNG-key outputs."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAXSSL_THREADS=threads,
+               XLA_FLAGS="--xla_force_host_platform_device_count=3")
+    r = subprocess.run([sys.executable, "-c", _MULTI_DEVICE], env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]
