@@ -15,6 +15,11 @@ batches). Prints orderings/s, the ratio, peak memory, achieved memory
 bandwidth against a measured copy bandwidth, and checks that the final
 prototypes, labels and rankings agree with MLARAM on the orderings it ran.
 
+The script re-executes itself once with ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1``
+(malloc asks for transparent huge pages, so XLA's ~1 GB of fresh output states
+fault in 2 MiB instead of 4 KiB pages: measured ~4 us per 4 KiB fault in this VM,
+i.e. ~1 ms per ordering); ``--no-hugepages`` keeps the default allocator.
+
 Usage: python evals/bench_haram.py [--orderings 1000] [--mlaram 8] [--batch 8]
 """
 
@@ -27,6 +32,12 @@ import sys
 import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+_HUGE = "glibc.malloc.hugetlb=1"
+if ("--no-hugepages" not in sys.argv and __name__ == "__main__"
+        and _HUGE not in os.environ.get("GLIBC_TUNABLES", "")):
+    # glibc reads its tunables at process start only
+    tun = ":".join(t for t in (os.environ.get("GLIBC_TUNABLES"), _HUGE) if t)
+    os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, "GLIBC_TUNABLES": tun})
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -136,6 +147,8 @@ def main(argv=None):
     p.add_argument("--data", choices=("synthetic", "thesis"), default="synthetic",
                    help="synthetic spot clusters (nodes merge) or the thesis HARAM+AE 16-mic "
                         "features (from the cache; every sample its own node)")
+    p.add_argument("--no-hugepages", action="store_true",
+                   help="do not re-run with GLIBC_TUNABLES=glibc.malloc.hugetlb=1")
     args = p.parse_args(argv)
 
     X, Xq, rooms = make_data() if args.data == "synthetic" else thesis_data()
@@ -145,7 +158,10 @@ def main(argv=None):
     print(f"problem ({args.data} features): {n} samples, D = {dim}, 3 rooms, vigilance {args.vigilance}, "
           f"{args.orderings} orderings; nproc = {os.cpu_count()}, jax {jax.__version__} "
           f"{jax.devices()[0].platform}; orderings split over {n_workers()} threads "
-          f"(JAXSSL_THREADS); load average {os.getloadavg()[0]:.1f}")
+          f"(JAXSSL_THREADS) on {jax.local_device_count()} CPU devices; malloc huge pages "
+          f"{'on' if _HUGE in os.environ.get('GLIBC_TUNABLES', '') else 'off'} (GLIBC_TUNABLES={os.environ.get('GLIBC_TUNABLES', '')!r}); "
+          f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}; load average "
+          + " ".join(f"{v:.1f}" for v in os.getloadavg()))
     bw = copy_bandwidth_gbs()
     print(f"measured copy bandwidth (numpy, 256 MiB): {bw:.1f} GB/s")
 

@@ -186,6 +186,14 @@ def _set_row_rule(axis_size, in_batched, m, i, row):
     return jax.lax.fori_loop(0, axis_size, body, m), True
 
 
+def _put(a, j, v):
+    """``a.at[j].set(v)`` for a small per-node array ``a [rows, ...]``, as a select:
+    under ``vmap`` one elementwise op that fuses with its neighbours, where a
+    scatter is a separate loop (the per-step overhead of the scan body)."""
+    hit = (jnp.arange(a.shape[0]) == j).reshape((a.shape[0],) + (1,) * (a.ndim - 1))
+    return jnp.where(hit, jnp.asarray(v, a.dtype), a)
+
+
 @jax.custom_batching.custom_vmap
 def _any_batch(pred):
     """``pred`` (a bool scalar); under ``vmap`` the OR over the batch, unbatched, so a
@@ -565,13 +573,13 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
         rrow = jnp.where(write, rrow, old_r)
         new = state._replace(
             w=_set_row(state.w, j, row),
-            w_sum=state.w_sum.at[j].set(jnp.where(write, row_sum, state.w_sum[j])),
-            wr=state.wr.at[j].set(rrow),
-            room=state.room.at[j].set(jnp.where(commit, room, state.room[j])),
-            count=state.count.at[j].add(write.astype(jnp.int32)),
-            src=state.src.at[j].set(jnp.where(
+            w_sum=_put(state.w_sum, j, jnp.where(write, row_sum, state.w_sum[j])),
+            wr=_put(state.wr, j, rrow),
+            room=_put(state.room, j, jnp.where(commit, room, state.room[j])),
+            count=_put(state.count, j, state.count[j] + write.astype(jnp.int32)),
+            src=_put(state.src, j, jnp.where(
                 write, jnp.where(commit, -1 if i is None else i, -1), state.src[j])),
-            rep=state.rep.at[j].set(jnp.where(commit, -1 if i is None else i, state.rep[j])),
+            rep=_put(state.rep, j, jnp.where(commit, -1 if i is None else i, state.rep[j])),
             n=state.n + commit.astype(jnp.int32),
             overflow=state.overflow + over.astype(jnp.int32),
         )
@@ -607,9 +615,9 @@ def _haram(vigilance, threshold, capacity, learning_rate, choice_alpha, predict_
             crow_sum = rsum(crow)
         return state._replace(
             cw=_set_row(state.cw, c, crow),
-            cw_sum=state.cw_sum.at[c].set(jnp.where(touch, crow_sum, state.cw_sum[c])),
-            cluster=state.cluster.at[j].set(jnp.where(commit, c, state.cluster[j])),
-            crep=state.crep.at[c].set(jnp.where(c_new, state.rep[j], state.crep[c])),
+            cw_sum=_put(state.cw_sum, c, jnp.where(touch, crow_sum, state.cw_sum[c])),
+            cluster=_put(state.cluster, j, jnp.where(commit, c, state.cluster[j])),
+            crep=_put(state.crep, c, jnp.where(c_new, state.rep[j], state.crep[c])),
             n_clusters=state.n_clusters + c_new.astype(jnp.int32),
             cluster_overflow=state.cluster_overflow + c_over.astype(jnp.int32),
         )
