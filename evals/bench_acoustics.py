@@ -150,10 +150,14 @@ def bench_speed(settings, seed, n_layouts, n_pra, reps=5):
     return ref, out
 
 
-#: Fidelity variants: name -> (coupled rooms?, tail decay). 'coupled-fitzroy' is what
-#: VERSION jax-2 rendered for polygon plans, 'coupled-directional' the jax-3 default.
+#: Fidelity variants: name -> (coupled rooms?, tail decay[, pyroomacoustics' tail level]).
+#: 'coupled-fitzroy' is what VERSION jax-2 rendered for polygon plans, 'coupled-directional'
+#: the jax-3 default, 'coupled-2.5d' the session-4 option (exact floor/ceiling images,
+#: pyroomacoustics' tail-synthesis gain), '-phys' without that gain.
 VARIANTS = {"coupled-directional": (True, "directional"), "coupled-fitzroy": (True, "fitzroy"),
-            "single-directional": (False, "directional"), "single-fitzroy": (False, "fitzroy")}
+            "single-directional": (False, "directional"), "single-fitzroy": (False, "fitzroy"),
+            "coupled-2.5d": (True, "2.5d"), "single-2.5d": (False, "2.5d"),
+            "coupled-2.5d-phys": (True, "2.5d", False)}
 
 
 def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional",
@@ -177,10 +181,10 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
         ref = render_polygon(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
                              settings=acs)
         for name in variants:
-            coupled, decay = VARIANTS[name]
+            coupled, decay, *level = VARIANTS[name]
             est = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
                             settings=acs, rooms=rooms_of_scene(sc) if coupled else None,
-                            decay=decay)
+                            decay=decay, pra_level=level[0] if level else True)
             for j, i in enumerate(pick):
                 d = float(np.linalg.norm(src[i] - m0[0]))
                 br, be = _bands(ref[j, 0], sc.fs), _bands(est[j, 0], sc.fs)

@@ -35,7 +35,9 @@ samples, pyroomacoustics' 10 Hz high-pass, length policy of
   coupled-room balance of the plan's rooms through their doors, from the
   source's room to the array's room (lower level and a double-slope decay
   behind a door; with ``'directional'`` one coupled system per direction of travel,
-  averaged, :func:`jax_rooms.directional_modes`);
+  averaged, :func:`jax_rooms.directional_modes`); ``decay='2.5d'`` (an option) instead sums
+  the floor/ceiling images exactly and keeps only the plan directions resolved
+  (:func:`jax_synth.layered_density`, :func:`jax_rooms.plane_modes`);
 * optional door diffraction (``diffraction=True``): pairs without a direct
   path get the around-the-jamb path with Maekawa's attenuation
   (:mod:`.jax_paths`), so their first arrival comes from the door with the
@@ -83,6 +85,8 @@ __all__ = [
     "VERSION",
     "DECAYS",
     "DEFAULT_DECAY",
+    "LAYERED",
+    "LAYERED_MIN_HEIGHT",
     "tail_decay",
 ]
 
@@ -92,9 +96,15 @@ __all__ = [
 #: in the directional rates.
 VERSION = "jax-3"
 
+#: The 2.5-D tail (``decay='2.5d'``): exact floor/ceiling images times the in-plane
+#: direction-resolved (coupled) rooms, :func:`jax_synth.layered_density`. Not the default.
+LAYERED = "2.5d"
 #: Tail decay models (``AcousticsSpec.jax_decay``) and the default.
-DECAYS = JAX_DECAYS
+DECAYS = tuple(JAX_DECAYS) + tuple(d for d in (LAYERED,) if d not in JAX_DECAYS)
 DEFAULT_DECAY = JAX_DECAYS[0]
+#: Lowest ceiling (m) for which ``'2.5d'`` sums every floor/ceiling image inside the RIR
+#: (the image count is static: ``c n_taps / (fs LAYERED_MIN_HEIGHT)`` orders).
+LAYERED_MIN_HEIGHT = 2.0
 
 #: Speed of sound (m/s), pyroomacoustics' default.
 C_SOUND = 343.0
@@ -149,12 +159,13 @@ class RenderConfig(NamedTuple):
     n_early: int | None = None
     n_arrivals: int | None = None
     tail_frame: int = 0
+    pra_level: bool = True
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
                 hybrid=None, c=C_SOUND, diffraction=False, decay=DEFAULT_DECAY,
                 exact_sinc=False, src_caps=None, n_early=None, n_arrivals=None,
-                tail_frame=None) -> RenderConfig:
+                tail_frame=None, pra_level=True) -> RenderConfig:
     """A :class:`RenderConfig`.
 
     ``caps``: slots per horizontal order for candidate images passing the hit
@@ -168,6 +179,12 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     exponential is 4-8 dB too loud at 25-200 ms; with ``rooms``: direction-resolved
     coupled rooms, :func:`jax_rooms.directional_modes`), or ``'fitzroy'`` / ``'eyring'``
     (single exponentials, :func:`jax_synth.decay_rates`; per room with ``rooms``).
+    ``'2.5d'``: the floor/ceiling reflections summed image by image (2.5-D plans: vertical
+    walls, one floor and ceiling) times the in-plane direction-resolved response of the plan
+    (one volume) or of its coupled rooms (:func:`jax_synth.layered_density`,
+    :func:`jax_rooms.plane_modes`); the rendered orders are left out image by image;
+    with ``pra_level`` (default) its energy carries pyroomacoustics' tail-synthesis gain
+    (:func:`jax_synth.pra_sequence_gain`: +1.3 dB at 16 kHz), off for the plain physics.
     ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
@@ -208,7 +225,7 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
                         bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
                         float(c), bool(diffraction), str(decay), bool(exact_sinc), src_caps,
                         n_early, None if n_arrivals is None else int(n_arrivals),
-                        int(tail_frame))
+                        int(tail_frame), bool(pra_level))
 
 
 # ----------------------------------------------------------------------------- materials
@@ -492,8 +509,9 @@ def _room_stats(layout: Layout, cfg: RenderConfig):
     groups.append((2.0 * layout.area, layout.area * (layout.floor_alpha + layout.ceil_alpha)))
     areas = jnp.stack([g[0] for g in groups])
     alphas = jnp.stack([g[1] / jnp.maximum(g[0], 1e-9) for g in groups])
-    delta = jax_synth.decay_rates(volume, surface, areas, alphas, layout.air, cfg.c, cfg.decay)
-    if cfg.decay == "directional":
+    model = "fitzroy" if cfg.decay == LAYERED else cfg.decay  # '2.5d': delta unused
+    delta = jax_synth.decay_rates(volume, surface, areas, alphas, layout.air, cfg.c, model)
+    if cfg.decay in ("directional", LAYERED):
         return volume, surface, delta, (areas, alphas)
     return volume, surface, delta
 
@@ -547,7 +565,28 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
     if cfg.tail:
         volume, surface, delta, *groups = _room_stats(layout, cfg)
         coupled = layout.rooms is not None
-        if coupled:
+        layered = cfg.decay == LAYERED
+        per_source = coupled or layered  # the envelope depends on the source
+        step = max(cfg.fs // 1000, 1)
+        if layered:  # in-plane response on a 1 mm-of-sound (1 ms) grid of horizontal distance
+            d_rho = cfg.c / 1000.0
+            rho_grid = jnp.arange(int(math.ceil(cfg.n_taps / cfg.fs * 1000.0)) + 2,
+                                  dtype=dtype) * d_rho
+            n_vert = int(math.ceil(cfg.c * cfg.n_taps / cfg.fs / LAYERED_MIN_HEIGHT)) + 1
+            nu_plane = layout.perimeter / (jnp.pi * layout.area)
+            coarse = np.unique(np.r_[np.arange(0, cfg.n_taps, step), cfg.n_taps - 1])
+            t_c = t_axis[coarse]
+            if not coupled:
+                g_table = jax_synth.direction_average(
+                    rho_grid, jax_synth.plane_rates(volume, *groups[0])) / layout.area
+        if coupled and layered:
+            rcv_room = jax_rooms.room_of(jnp.mean(mic_xyz[:, :2], axis=0), layout.rooms)
+            r_fix = jnp.where(rcv_room >= 0, rcv_room,
+                              jnp.argmax(jnp.where(layout.rooms.mask, layout.rooms.area, 0.0)))
+            pr, pphi = jax_rooms.plane_modes(layout.rooms, layout.walls, layout.height,
+                                             layout.wall_alpha)
+            g_table = jax_rooms.directional_response(pr, pphi, r_fix, rho_grid)  # [N, B, S]
+        elif coupled:
             rp = jax_rooms.room_params(layout.rooms, layout.walls, layout.height,
                                        layout.wall_alpha, layout.floor_alpha, layout.ceil_alpha,
                                        layout.air, c=cfg.c, model=cfg.decay)
@@ -561,13 +600,28 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 rd, phid = jax_rooms.directional_modes(
                     layout.rooms, layout.walls, layout.height, layout.wall_alpha,
                     layout.floor_alpha, layout.ceil_alpha, layout.air, c=cfg.c)
-                step = max(cfg.fs // 1000, 1)
                 coarse = np.unique(np.r_[np.arange(0, cfg.n_taps, step), cfg.n_taps - 1])
                 t_c = t_axis[coarse]
                 dir_dens = jax_rooms.directional_response(rd, phid, r_fix, t_c)  # [Tc, B, R]
 
         def envelope(s):
             density = None
+            if layered:
+                g = g_table
+                if coupled:
+                    src_room = jax_rooms.room_of(s[:2], layout.rooms)
+                    g = g_table[:, :, jnp.where(src_room >= 0, src_room, r_fix)]
+                dens_c = jax_synth.layered_density(
+                    t_c, s[2], jnp.mean(mic_xyz[:, 2]), layout.height, g, d_rho,
+                    layout.floor_alpha, layout.ceil_alpha, layout.air, cfg.c, n_vert,
+                    order=cfg.order, nu_plane=nu_plane)
+                density = jax.vmap(lambda col: jnp.interp(t_axis, t_c, col), 1, 1)(dens_c)
+                density = jnp.clip(density, 0.0, None)  # interp can round 0 to -1e-15
+                if cfg.pra_level:
+                    density = density * jax_synth.pra_sequence_gain(t_axis, volume, cfg.fs,
+                                                                    cfg.c)[:, None]
+                return jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
+                                               cfg.order, cfg.c, _DELAY, density, weighted=True)
             if coupled:
                 src_room = jax_rooms.room_of(s[:2], layout.rooms)
                 rr = jnp.where(rcv_room >= 0, rcv_room, jnp.maximum(src_room, 0))
@@ -583,8 +637,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
             return jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
                                            cfg.order, cfg.c, _DELAY, density)
 
-        env_plan = None if coupled else envelope(None)  # one volume: same for all sources
-        if not coupled and cfg.tail_frame > 0:
+        env_plan = None if per_source else envelope(None)  # one volume: same for all sources
+        if not per_source and cfg.tail_frame > 0:
             ola_plan = jax_synth.ola_envelope(env_plan, cfg.fs, cfg.tail_frame, _DELAY)
         if cfg.tail_frame > 0:
             mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, cfg.tail_frame, cfg.c)
@@ -614,7 +668,7 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         # no late sound before the shortest path around the walls can arrive
         gate = (t_axis[None, :] >= onset[:, None]).astype(dtype)  # [M, T]
         if cfg.tail:
-            env = envelope(s) if coupled else env_plan
+            env = envelope(s) if per_source else env_plan
         if cfg.tail and cfg.tail_frame == 0:  # reference: per-band noise, full-length filter
             noise = jax_synth.coherent_noise(skey, mix, cfg.n_taps, n_fft, dtype)  # [M, T]
             trains = jnp.pad(trains, ((0, 0), (0, cfg.n_taps - n_early), (0, 0)))
@@ -624,7 +678,7 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         rir = jnp.pad(early, ((0, 0), (0, cfg.n_taps - n_early)))
         if cfg.tail:
             amp_t, spec = (jax_synth.ola_envelope(env, cfg.fs, cfg.tail_frame, _DELAY)
-                           if coupled else ola_plan)
+                           if per_source else ola_plan)
             noise = jax_synth.ola_noise(skey, mix, spec, cfg.n_taps, dtype)  # [M, T]
             rir = rir + noise * gate * amp_t[None]
         return rir, t_max, overflow
@@ -673,7 +727,7 @@ def tail_decay(settings) -> str:
 
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
-           diffraction=None, decay=None, prune=True, rooms=None):
+           diffraction=None, decay=None, prune=True, rooms=None, pra_level=True):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -696,7 +750,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       diffraction: add the Maekawa-attenuated around-corner path (door jambs)
         for pairs without a direct path (default ``settings.jax_diffraction``
         if present, else off: pyroomacoustics has no diffraction).
-      decay: tail decay model, ``'directional'``, ``'fitzroy'`` or ``'eyring'`` (see
+      decay: tail decay model, ``'directional'``, ``'fitzroy'``, ``'eyring'`` or ``'2.5d'`` (see
         :func:`make_config`; default ``settings.jax_decay`` if present, else
         :data:`DEFAULT_DECAY`).
       prune: run the receiver-independent beam test per source first
@@ -704,6 +758,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       rooms: optional :class:`jax_rooms.Rooms` of the plan (e.g.
         :func:`jax_rooms.rooms_of_scene`): the tail follows the coupled-room model
         (source room to array room through the doors) instead of one volume.
+      pra_level: with ``decay='2.5d'``, apply pyroomacoustics' tail-synthesis gain
+        (:func:`jax_synth.pra_sequence_gain`; default) or not (the image-source level).
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -747,6 +803,9 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
     if decay is None:
         decay = tail_decay(settings)
+    if decay == LAYERED and use_tail and float(height) < LAYERED_MIN_HEIGHT:
+        raise ValueError(f"height: decay '2.5d' needs a ceiling of at least "
+                         f"{LAYERED_MIN_HEIGHT} m, got {float(height)}")
     if prune:
         src_caps, caps0 = default_caps(n_walls, order)
         caps = caps0 if caps is None else caps
@@ -759,7 +818,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         cfg = make_config(fs=fs, order=order, n_walls=n_walls,
                           n_bands=layout.wall_alpha.shape[1], n_taps=max_taps, caps=caps,
                           tail=use_tail, highpass=hpf, diffraction=diffraction, decay=decay,
-                          src_caps=src_caps, n_arrivals=n_arr, n_early=n_early)
+                          src_caps=src_caps, n_arrivals=n_arr, n_early=n_early,
+                          pra_level=pra_level)
         rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
         if not bool(jnp.any(overflow)):
             break

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["Rooms", "make_rooms", "rooms_of_scene", "room_of", "room_groups", "room_params",
-           "directional_modes", "directional_response",
+           "directional_modes", "directional_response", "plane_modes",
            "coupled_modes", "coupled_response"]
 
 
@@ -209,6 +209,34 @@ def directional_modes(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil
     a_eq = jnp.where(rooms.mask[:, None, None], a_eq, 1.0)
     s_open = rooms.door_width * height
     return jax.vmap(lambda a: coupled_modes(volume, a, s_open, c), in_axes=1)(a_eq)
+
+
+def plane_modes(rooms: Rooms, walls, height, wall_alpha, *, n_phi: int = 64):
+    """In-plane coupled rooms of the 2.5-D tail (``jax_decay='2.5d'``): decay exponents per
+    metre of horizontal travel ``[P, B, R]`` and mode shapes ``[P, B, R, R]`` of ``n_phi``
+    systems, one per plan direction ``phi`` (:func:`jax_synth.plane_rates`).
+
+    Floor and ceiling are the same everywhere and the doors span the full height, so the
+    floor/ceiling reflections factor out exactly (:func:`jax_synth.layered_density` sums
+    them image by image) and the rooms exchange energy in the plan: with ``E_i`` the energy
+    per plan area of room ``i`` (area ``A_i``) and ``rho`` the horizontal distance
+    travelled, ``A_i dE_i/drho = -A_i b_i(phi) E_i + sum_j (w_ij / pi) (E_j - E_i)``
+    (a 2-D diffuse field crosses a door of width ``w`` at ``w / pi`` per metre; the mean
+    horizontal speed ``pi c / 4`` of 3-D directions turns this into the 3-D balance's
+    ``c S_ij / 4`` with ``S_ij = w h``). :func:`coupled_modes` solves it with ``c = 4``;
+    :func:`directional_response` at ``t = rho`` gives the response (1/m^2), which for one
+    room is ``<exp(-b(phi) rho)>_phi / A``.
+    """
+    from jaxssl.scene.acoustics.jax_synth import plane_rates
+
+    volume, _, areas, alphas = room_groups(rooms, walls, height, wall_alpha,
+                                           jnp.zeros(wall_alpha.shape[-1], wall_alpha.dtype),
+                                           jnp.zeros(wall_alpha.shape[-1], wall_alpha.dtype))
+    b = jax.vmap(lambda v, a_, al: plane_rates(v, a_, al, n_phi))(volume, areas, alphas)
+    a_eq = rooms.area[:, None, None] * b  # [R, P, B] m
+    a_eq = jnp.where(rooms.mask[:, None, None], a_eq, 1.0)
+    return jax.vmap(lambda a: coupled_modes(rooms.area, a, rooms.door_width / jnp.pi, 4.0),
+                    in_axes=1)(a_eq)
 
 
 def directional_response(rates, phi, rcv_room, t):

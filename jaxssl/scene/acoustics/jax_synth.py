@@ -41,6 +41,10 @@ __all__ = [
     "directional_rates",
     "direction_average",
     "directional_density",
+    "plane_rates",
+    "vertical_stack",
+    "layered_density",
+    "pra_sequence_gain",
     "tail_envelope",
     "ola_envelope",
     "ola_noise",
@@ -422,8 +426,132 @@ def directional_density(t, volume, surface, areas, alphas, air, c: float, n_dir:
     return direction_average(t, rate) / volume * (t > 0)[:, None]
 
 
+def plane_rates(volume, areas, alphas, n_phi: int = 64):
+    """In-plane absorption exponents ``[P, B]`` per metre of horizontal travel along
+    ``n_phi`` plan directions ``phi`` (midpoints of ``[0, pi / 2]``; ``|cos|``, ``|sin|``
+    make the quarter enough): ``sum_g |u_g(phi)| S_g / (2 V) (-ln(1 - alpha_g))`` over the
+    plan-x and plan-y wall groups (``alpha`` clipped to 0.999; arguments as
+    :func:`decay_rates`; floor and ceiling are left to :func:`layered_density`). In a box
+    ``S_x / (2 V) = 1 / L_x``: a horizontal path of length ``rho`` meets ``rho |cos phi| / L_x``
+    x-walls."""
+    phi = (np.arange(n_phi) + 0.5) * (0.5 * np.pi / n_phi)
+    u = np.stack([np.abs(np.cos(phi)), np.abs(np.sin(phi))], axis=-1)  # [P, 2]
+    hits = jnp.asarray(u, alphas.dtype) * (areas[:2] / (2.0 * volume))[None]  # [P, 2] per m
+    return hits @ -jnp.log1p(-jnp.clip(alphas[:2], 0.0, 0.999))
+
+
+@functools.lru_cache(maxsize=16)
+def vertical_stack(n_vert: int):
+    """All floor/ceiling image sources of order ``<= n_vert`` in closed form (NumPy,
+    static): ``(k [V], sign [V], n_floor [V], n_ceil [V])``, the image of a source at height
+    ``z`` (room height ``h``) lying at ``2 k h + sign z`` (``sign = +1``: ``|k|`` floor and
+    ``|k|`` ceiling reflections; ``-1``: ``|k| + 1`` floor and ``|k|`` ceiling for ``k <= 0``,
+    ``k - 1`` and ``k`` for ``k >= 1``), the same images as ``jax_ism.vertical_images``."""
+    rows = []
+    for k in range(-n_vert, n_vert + 1):
+        rows.append((k, 1, abs(k), abs(k)))
+        rows.append((k, -1, abs(k) + 1, abs(k)) if k <= 0 else (k, -1, k - 1, k))
+    out = np.array([r for r in rows if r[2] + r[3] <= n_vert], np.int64)
+    out = tuple(np.ascontiguousarray(out[:, i]) for i in range(4))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def layered_density(t, src_z, rcv_z, height, g_plane, d_rho, floor_alpha, ceil_alpha, air,
+                    c: float, n_vert: int, *, order: int | None = None, nu_plane=None):
+    """Energy density ``[T, B]`` (1/m^3 per unit injected energy) of a 2.5-D room: the exact
+    sum over its floor/ceiling image sources times an in-plane (horizontal) response.
+
+    Walls are vertical and span floor to ceiling, so a path of length ``d = c t`` to the
+    floor/ceiling image ``k`` (height offset ``dz_k`` from the receiver, ``n_f`` floor and
+    ``n_c`` ceiling reflections) travels ``rho_k = sqrt(d^2 - dz_k^2)`` horizontally, and the
+    wall reflections depend on that horizontal path only. Horizontal images lie in the plane
+    with a density of one per plan area ``A``: the ring of width ``d dd / rho`` at ``rho_k``
+    holds ``2 pi d dd / A`` of them, each of energy ``1 / d^2``, so
+    ``E(t) = sum_k (1 - alpha_f)^n_f (1 - alpha_c)^n_c g(rho_k) / (2 d) exp(-m d)``
+    with ``g(rho) = <exp(-rho b(phi))>_phi / A`` (1/m^2) for one room
+    (:func:`plane_rates`), or the direction-resolved coupled rooms' in-plane response
+    (``jax_rooms.plane_modes``). It averages to ``1 / V`` when nothing absorbs (the
+    ``|dz_k| < d`` images are ``~ 2 d / h``). Unlike :func:`directional_density`, floor and
+    ceiling keep their own coefficients (no mean of the two) and the grazing paths with
+    few floor/ceiling reflections are counted image by image (a continuous ``|u_z|`` gives
+    them a mean ``exp`` of the count): in a 6 x 5 x 2.7 m box with a carpet floor and a
+    tile ceiling this sum is within 0.2 dB of the box's image sources at 50-390 ms in
+    every band, ``directional_density`` 0.6 (1-2 kHz) to 5.5 dB (8 kHz) low.
+
+    Args:
+      t: ``[T]`` seconds since emission (density 0 for ``t <= 0``).
+      src_z, rcv_z, height: source and receiver heights, room height (m).
+      g_plane: ``[N, B]`` in-plane response at ``rho = 0, d_rho, 2 d_rho, ...`` (1/m^2);
+        linear in between, the last value beyond.
+      d_rho: its spacing (m).
+      floor_alpha, ceil_alpha, air: ``[B]`` (alphas clipped to 0.999; air 1/m).
+      c: speed of sound; n_vert: floor/ceiling orders summed (static; cover ``c t / h``).
+      order: optional image-source order already rendered: image ``k`` then counts only
+        paths with more than ``order - n_f - n_c`` wall reflections, their number being
+        Poisson with mean ``nu_plane rho_k`` (``nu_plane = P / (pi A)`` per metre: the
+        plan's 2-D mean free path ``pi A / P``, perimeter ``P``).
+
+    References: J. B. Allen, D. A. Berkley, JASA 65(4), 1979 (image sources of a box);
+    H. Kuttruff, "Room Acoustics", 2009, ch. 4-5 (image-source density, 2-D mean free path
+    ``pi A / P``).
+    """
+    k, sign, n_f, n_c = (np.asarray(a) for a in vertical_stack(int(n_vert)))
+    dtype = g_plane.dtype
+    dz = 2.0 * height * jnp.asarray(k, dtype) + jnp.asarray(sign, dtype) * src_z - rcv_z  # [V]
+    d = c * jnp.clip(t, 0.0, None)  # [T]
+    rho2 = d[:, None] ** 2 - dz[None] ** 2  # [T, V]
+    on = (rho2 > 0.0) & (t > 0.0)[:, None]
+    rho = jnp.where(on, jnp.sqrt(jnp.where(on, rho2, 1.0)), 0.0)  # (finite gradients)
+    x = rho / d_rho
+    n_g = g_plane.shape[0]
+    i0 = jnp.clip(jnp.floor(x), 0, n_g - 2).astype(jnp.int32)
+    w = jnp.clip(x - i0, 0.0, 1.0)[..., None]
+    # (coupled responses can dip below 0 by round-off near rho = 0: clip)
+    g = jnp.clip(g_plane[i0] * (1.0 - w) + g_plane[i0 + 1] * w, 0.0, None)  # [T, V, B]
+    lq = (jnp.asarray(n_f, dtype)[:, None] * jnp.log1p(-jnp.clip(floor_alpha, 0.0, 0.999))[None]
+          + jnp.asarray(n_c, dtype)[:, None] * jnp.log1p(-jnp.clip(ceil_alpha, 0.0, 0.999))[None])
+    terms = g * jnp.exp(lq)[None]  # [T, V, B]
+    if order is not None:
+        left = int(order) - (n_f + n_c)  # wall reflections the early part has rendered
+        nu = nu_plane * rho
+        term = jnp.exp(-nu)
+        cdf = jnp.zeros_like(nu)
+        for j in range(max(int(order), 0) + 1):
+            cdf = cdf + jnp.where(jnp.asarray(j <= left)[None], term, 0.0)
+            term = term * nu / (j + 1)
+        terms = terms * jnp.clip(1.0 - cdf, 0.0, 1.0)[..., None]
+    terms = jnp.where(on[..., None], terms, 0.0)
+    dens = jnp.sum(terms, axis=1) / (2.0 * jnp.maximum(d, 1e-9))[:, None]
+    return dens * jnp.exp(-air[None] * d[:, None])
+
+
+def pra_sequence_gain(t, volume, fs: float, c: float, max_rate: float = 10000.0):
+    """Energy gain ``[T]`` of pyroomacoustics' ray-tracing tail over its own histogram:
+    ``mu / (1 - exp(-mu))``, ``mu = min(4 pi c^3 t^2 / V, max_rate) / fs`` pulses per sample.
+
+    ``simulation.rt.compute_rt_rir`` (0.10-0.11) scales a Poisson pulse train of rate
+    ``min(4 pi c^3 t^2 / V, 10000)`` to unit energy per histogram bin with
+    ``seq_rolling_power`` of ``binary_sequence``, which writes one +-1 per *occupied* sample,
+    while ``directional_sequence`` *adds* the pulses that share a sample: the synthesised tail
+    carries ``E[N] / P(N > 0)`` times the histogram's energy, ``N ~ Poisson(mu)`` per sample,
+    i.e. +1.29 dB at 16 kHz and +0.44 dB at 48 kHz once the rate saturates (measured on the
+    sequence itself: +1.32 / +0.44 dB). pyroomacoustics' hybrid RIRs therefore sit that much
+    above their own deep image sources in a box; the ``'2.5d'`` tail applies the same gain so
+    that the two backends' direct-to-reverberant ratios agree.
+
+    Args:
+      t: ``[T]`` seconds since emission (gain 1 for ``t <= 0``); volume: m^3 (the plan's, as
+        pyroomacoustics' ``room.get_volume()``); fs: sample rate; c: speed of sound.
+    """
+    rate = jnp.minimum(4.0 * jnp.pi * c**3 * jnp.clip(t, 0.0, None) ** 2 / volume, max_rate)
+    mu = jnp.maximum(rate / fs, 1e-6)
+    return mu / -jnp.expm1(-mu)
+
+
 def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c: float,
-                  delay: int, density=None):
+                  delay: int, density=None, weighted: bool = False):
     """Standard deviation per sample and band of the diffuse late tail.
 
     Single-volume model: the expected energy per sample of a diffuse
@@ -446,6 +574,8 @@ def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c:
       density: optional ``[n_taps, B]`` energy density per unit injected energy (1/m^3)
         replacing the single volume's ``exp(-delta t) / V``, e.g. the coupled-room
         response of :func:`jax_rooms.coupled_response` at ``t``.
+      weighted: ``density`` already leaves out the rendered orders (e.g.
+        :func:`layered_density` with ``order``): no Poisson factor.
 
     Returns:
       ``[n_taps, B]`` standard deviations.
@@ -459,6 +589,8 @@ def tail_envelope(n_taps: int, fs: float, volume, surface, delta, order: int, c:
         cdf = cdf + term
         term = term * nu / (n + 1)
     weight = jnp.clip(1.0 - cdf, 0.0, 1.0) * (t > 0)
+    if weighted:
+        weight = (t > 0).astype(tp.dtype)
     if density is None:
         density = jnp.exp(-delta[None] * tp[:, None]) / volume
     energy = 4.0 * jnp.pi * c / fs * weight[:, None] * density

@@ -198,13 +198,13 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
 
     out = {k: get_setting(settings, k) for k in DEFAULTS}
     if backend == "jax":
-        from jaxssl.scene.spec import JAX_DECAYS
+        from jaxssl.scene.acoustics.jax_backend import DECAYS, DEFAULT_DECAY
 
         v = settings.get("jax_decay") if isinstance(settings, dict) else \
             getattr(settings, "jax_decay", None)
-        decay = JAX_DECAYS[0] if v is None else str(v)
-        if decay not in JAX_DECAYS:
-            raise ValueError(f"settings.jax_decay: expected one of {list(JAX_DECAYS)}, "
+        decay = DEFAULT_DECAY if v is None else str(v)
+        if decay not in DECAYS:
+            raise ValueError(f"settings.jax_decay: expected one of {list(DECAYS)}, "
                              f"got {decay!r}")
         d = settings.get("jax_diffraction") if isinstance(settings, dict) else \
             getattr(settings, "jax_diffraction", None)
