@@ -139,6 +139,8 @@ def main(argv=None):
     p.add_argument("--mlaram", type=int, default=8, help="orderings timed for MLARAM")
     p.add_argument("--batch", type=int, default=16,
                    help="orderings vmapped per group (uint8 paths)")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="timed runs per jaxssl path after the warm-up; the best is reported")
     p.add_argument("--batch-other", type=int, default=1,
                    help="orderings vmapped per group for float32 (1 = one at a time)")
     p.add_argument("--capacity", type=int, default=128,
@@ -184,12 +186,16 @@ def main(argv=None):
         n_ord = args.orderings if fast else args.slow_orderings
         batch = args.batch if fast else args.batch_other
         o = orders[:n_ord]
-        t = time.perf_counter()  # compile (one warm-up run), then one timed run
+        t = time.perf_counter()  # compile (one warm-up run), then the timed runs
         f = compiled(learner, data, rooms, o, batch)
         t_compile = time.perf_counter() - t
-        t, c = time.perf_counter(), time.process_time()
-        scores, st = jax.block_until_ready(f(o))
-        dt, cpu = time.perf_counter() - t, (time.process_time() - c) / n_ord
+        dt = cpu = np.inf  # best of --repeats timed runs (wall and CPU separately)
+        for _ in range(args.repeats):
+            scores = st = None  # free the previous run's outputs first
+            t, c = time.perf_counter(), time.process_time()
+            scores, st = jax.block_until_ready(f(o))
+            dt = min(dt, time.perf_counter() - t)
+            cpu = min(cpu, (time.process_time() - c) / n_ord)
         rate = n_ord / dt
         # agreement with MLARAM on the orderings it ran
         k = args.mlaram
