@@ -74,7 +74,7 @@ def home(settings, seed, n_spots=None):
     return sc, (corners, height, walls, floor, ceil), sc.mic_xyz(), src
 
 
-def bench_speed(settings, seed, n_layouts, n_pra, reps=5):
+def bench_speed(settings, seed, n_layouts, n_pra, reps=5, decays=("directional",)):
     sc, geom, mic, src = home(settings, seed, 13)
     fs = sc.fs
     acs = sc.acoustics
@@ -95,24 +95,26 @@ def bench_speed(settings, seed, n_layouts, n_pra, reps=5):
     from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
 
     rooms = rooms_of_scene(sc)
-    t = time.perf_counter()
-    out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs,
-                    rooms=rooms)
-    t_first = time.perf_counter() - t
-    t_one, c_one = [], []
-    for _ in range(reps):
-        t, c = time.perf_counter(), time.process_time()
+    for decay in decays:  # tail models back to back (CPU seconds: robust to the load)
+        t = time.perf_counter()
         out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=acs,
-                        rooms=rooms)
-        t_one.append(time.perf_counter() - t)
-        c_one.append(time.process_time() - c)
-    t_one, c_one = float(np.median(t_one)), float(np.median(c_one))
-    rate1 = out.shape[0] * out.shape[1] / t_one
-    print(f"jax render (1 home, 13 spots, {'coupled' if rooms else 'single'} tail, median of "
-          f"{reps}): first call {t_first:.1f} s (compile), then {t_one:.3f} s wall, "
-          f"{c_one:.3f} s CPU -> {rate1:.0f} RIRs/s; per RIR {rate1 / (len(mic) / t_pra):.0f}x "
-          f"pyroomacoustics by wall, {c_pra * len(src) / c_one:.0f}x by CPU seconds "
-          f"(load {os.getloadavg()[0]:.1f})")
+                        rooms=rooms, decay=decay)
+        t_first = time.perf_counter() - t
+        t_one, c_one = [], []
+        for _ in range(reps):
+            t, c = time.perf_counter(), time.process_time()
+            out = jb.render(corners, height, walls, floor, ceil, mic, src, fs=fs,
+                            settings=acs, rooms=rooms, decay=decay)
+            t_one.append(time.perf_counter() - t)
+            c_one.append(time.process_time() - c)
+        t_med, c_med, c_min = (float(np.median(t_one)), float(np.median(c_one)),
+                               float(np.min(c_one)))
+        rate1 = out.shape[0] * out.shape[1] / t_med
+        print(f"jax render (1 home, 13 spots, {'coupled' if rooms else 'single'} tail, decay "
+              f"{decay!r}, median of {reps}): first call {t_first:.1f} s (compile), then "
+              f"{t_med:.3f} s wall, {c_med:.3f} s CPU (best {c_min:.3f}) -> {rate1:.0f} "
+              f"RIRs/s; per RIR {rate1 / (len(mic) / t_pra):.0f}x pyroomacoustics by wall, "
+              f"{c_pra * len(src) / c_med:.0f}x by CPU seconds (load {os.getloadavg()[0]:.1f})")
 
     # JAX, a batch of layouts vmapped (pad to the largest wall count)
     homes = [home(settings, seed + i, 13) for i in range(n_layouts)]
@@ -247,6 +249,8 @@ def main(argv=None):
     ap.add_argument("--fidelity-layouts", type=int, default=20)
     ap.add_argument("--pra-sources", type=int, default=3)
     ap.add_argument("--no-speed", action="store_true", help="fidelity part only")
+    ap.add_argument("--decays", default="directional",
+                    help=f"tail models timed in the speed part (from {list(jb.DECAYS)})")
     ap.add_argument("--variants", default="coupled-directional,coupled-fitzroy",
                     help=f"fidelity variants, from {list(VARIANTS)}")
     args = ap.parse_args(argv)
@@ -257,7 +261,8 @@ def main(argv=None):
     print(f"nproc {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}")
     settings = load_random_homes("scenes/random_homes.toml")
     if not args.no_speed:
-        bench_speed(settings, args.seed, args.layouts, args.pra_sources)
+        bench_speed(settings, args.seed, args.layouts, args.pra_sources,
+                    decays=tuple(args.decays.split(",")))
     if args.fidelity_layouts:
         fidelity(settings, args.fidelity_layouts, variants=variants)
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
