@@ -226,8 +226,10 @@ class AcousticsSpec:
       rir_max_len_s: RIRs are truncated to this length in seconds.
       jax_decay: late-tail decay model of the ``"jax"`` backend: ``"directional"``
         (default; direction-averaged, non-exponential, ``jax_synth.directional_density``),
-        ``"fitzroy"`` or ``"eyring"`` (single exponentials, ``jax_synth.decay_rates``).
-        Part of the JAX RIR / bank cache keys; ignored by pyroomacoustics.
+        ``"fitzroy"`` or ``"eyring"`` (single exponentials, ``jax_synth.decay_rates``), or
+        ``"2.5d"`` (exact floor/ceiling image sum x in-plane direction-resolved coupled
+        rooms, ``jax_synth.layered_density``; closer to pyroomacoustics' DRR and T30,
+        BENCHMARKS.md). Part of the JAX RIR / bank cache keys; ignored by pyroomacoustics.
     """
 
     backend: str = "pyroomacoustics"
@@ -247,7 +249,7 @@ class AcousticsSpec:
 
 #: Decay models of the JAX backend's tail (``AcousticsSpec.jax_decay``; the first is the
 #: default).
-JAX_DECAYS = ("directional", "fitzroy", "eyring")
+JAX_DECAYS = ("directional", "fitzroy", "eyring", "2.5d")
 
 
 @dataclasses.dataclass(frozen=True)
