@@ -106,7 +106,8 @@ def main(argv=None):
         banks["pra"] = list(render_polygon(corners, height, walls, floor, ceiling, mic, pos,
                                            fs=fs, settings=scene.acoustics))
     kw = {"default": {}, "notail": {"tail": False}, "diffraction": {"diffraction": True},
-          "eyring": {"decay": "eyring"}, "directional": {"decay": "directional"}}
+          "eyring": {"decay": "eyring"}, "directional": {"decay": "directional"},
+          "2.5d": {"decay": "2.5d"}, "2.5d-phys": {"decay": "2.5d", "pra_level": False}}
     for v in args.variants.split(","):
         t0 = time.perf_counter()
         if v == "pra-ism":  # pyroomacoustics image sources only (no ray tracing)
