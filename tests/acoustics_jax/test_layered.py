@@ -122,8 +122,8 @@ def test_layered_density_limits(x64):
     np.testing.assert_allclose(w3[t > 0.25], full[t > 0.25], rtol=1e-3)
     k, sign, n_f, n_c = jax_synth.vertical_stack(5)
     z, nf, nc = (np.asarray(x) for x in jax_ism.vertical_images(1.4, 2.7, 5))
-    mine = sorted(zip(np.round(2 * 2.7 * k + sign * 1.4, 9), n_f, n_c))
-    theirs = sorted(zip(np.round(z, 9), nf, nc))
+    mine = sorted(zip(np.round(2 * 2.7 * k + sign * 1.4, 9), n_f, n_c, strict=True))
+    theirs = sorted(zip(np.round(z, 9), nf, nc, strict=True))
     assert mine == [tuple(x) for x in theirs]
 
 
