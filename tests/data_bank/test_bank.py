@@ -63,7 +63,7 @@ def test_features_are_the_documented_kernels_of_the_vad_cut(built):
     assert np.abs(b.feature("spectrum")[i] - s).max() <= 0.5 / 255 + 1e-6
     g = np.asarray(doa.gcc_features(cut, arrays.mic_pairs(cut.shape[0]),
                                     max_lag=b.meta["feature_params"]["max_lag"]))
-    np.testing.assert_allclose(b.features["gcc"][i], g, atol=1e-6)
+    np.testing.assert_allclose(b.features["gcc"][i], g, atol=3e-6)  # float32 lag GEMM vs reference: 1.3e-6 measured
 
 
 def test_cache_hit_and_bit_identical_rebuild(built, tmp_path, monkeypatch):

@@ -198,7 +198,9 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
 
     out = {k: get_setting(settings, k) for k in DEFAULTS}
     if backend == "jax":
-        from jaxssl.scene.acoustics.jax_backend import DECAYS, DEFAULT_DECAY
+        from jaxssl.scene.spec import JAX_DECAYS as DECAYS  # the first is the default
+
+        DEFAULT_DECAY = DECAYS[0]
 
         v = settings.get("jax_decay") if isinstance(settings, dict) else \
             getattr(settings, "jax_decay", None)
