@@ -250,8 +250,8 @@ def test_layered_decay_in_cache_keys_and_settings():
 def test_layered_gradients_finite():
     """``jax.grad`` of the rendered '2.5d' RIR energy w.r.t. the absorption (walls, floor,
     ceiling) and the source position is finite (the setting of test_render's gradient
-    test, with the full-length reference tail synthesis ``tail_frame=0``; through the
-    overlap-add synthesis the '2.5d' gradient is NaN, not solved yet); more absorption,
+    test, with the full-length reference tail synthesis ``tail_frame=0``; the overlap-add
+    synthesis is covered by test_render's coupled-rooms gradient test); more absorption,
     less energy."""
     lay = jb.as_arrays(jb.prepare_layout(TWO_ROOMS, 2.7, [0.25] * 12, 0.25, 0.25, fs=8000,
                                          air_absorption=False))

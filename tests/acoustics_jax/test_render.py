@@ -97,6 +97,70 @@ def test_gradients_finite_wrt_absorption_and_source_position():
     np.testing.assert_allclose(g, fd, rtol=0.02, atol=1e-3 * np.abs(fd).max())
 
 
+@pytest.mark.parametrize("decay", ["fitzroy", "directional", "2.5d"])
+def test_gradients_finite_coupled_rooms_default_synthesis(decay):
+    """The banks' setting: two coupled rooms (``rooms``), 7 octave bands with air absorption,
+    16 kHz, high-pass, the default overlap-add tail synthesis (``tail_frame > 0``). The
+    absorption gradient was NaN here before (the band-share quotient's derivative squared a
+    ~1e-30 denominator, which underflows in float32); more absorption, less energy, and the
+    derivative agrees with a central finite difference."""
+    from jaxssl.scene.acoustics import jax_rooms
+
+    outlines = [np.array([[0, 0], [4.1, 0], [4.1, 4], [0, 4]], float),
+                np.array([[4.1, 0], [8, 0], [8, 4], [4.1, 4]], float)]
+    rooms = jax_rooms.make_rooms(outlines, [16.0, 15.6], [0, 0, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0],
+                                 [(0, 1, 0.9)])
+    lay = jb.as_arrays(jb.prepare_layout(TWO_ROOMS, 2.7, [0.25] * 12, 0.25, 0.25, fs=16000,
+                                         air_absorption=True, rooms=rooms))
+    cfg = jb.make_config(fs=16000, order=1, n_walls=12, n_bands=lay.wall_alpha.shape[-1],
+                         n_taps=1024, caps=64, decay=decay)
+    assert cfg.tail_frame > 0 and cfg.highpass and lay.wall_alpha.shape[-1] == 7
+    mic = jnp.asarray(MIC)
+    key = jax.random.PRNGKey(1)
+
+    @jax.jit
+    def energy(scale, src):
+        lay2 = lay._replace(wall_alpha=lay.wall_alpha * scale, floor_alpha=lay.floor_alpha * scale,
+                            ceil_alpha=lay.ceil_alpha * scale)
+        return jnp.sum(jb.render_layout(lay2, mic, src[None], key, cfg)[0] ** 2)
+
+    src = jnp.asarray([2.0, 1.5, 1.6])
+    g_a, g_s = jax.jit(jax.grad(energy, argnums=(0, 1)))(jnp.asarray(1.0), src)
+    assert np.isfinite(float(g_a)) and float(g_a) < 0
+    assert np.all(np.isfinite(np.asarray(g_s)))
+    h = 0.02
+    fd = (float(energy(jnp.asarray(1.0 + h), src)) - float(energy(jnp.asarray(1.0 - h), src))) / (2 * h)
+    np.testing.assert_allclose(float(g_a), fd, rtol=0.05)
+
+
+def test_ola_envelope_gradient_is_the_quotient_rule_and_finite_at_zero():
+    """``ola_envelope``'s custom band-share derivative equals the plain quotient rule where
+    that is well conditioned, and stays finite on an envelope that is 0 before its onset."""
+    from jaxssl.scene.acoustics import jax_synth
+
+    rng = np.random.default_rng(0)
+    env = jnp.asarray(rng.uniform(0.1, 1.0, (256, 7)), jnp.float32)
+    w = jnp.asarray(rng.standard_normal((9, 33)), jnp.float32)
+
+    def loss(e, share):
+        gain, spec = jax_synth.ola_envelope(e, 16000.0, 64, 0)
+        return jnp.sum(gain) + jnp.sum(spec * w) if share else jnp.sum(spec * w)
+
+    def plain(e):  # the same spectra by the textbook quotient (no 1e-30 guards)
+        e2 = e**2
+        centres = np.minimum(np.arange(9) * 32, 255)
+        ratio = e2[centres] / jnp.mean(e2, axis=-1)[centres, None]
+        g2 = jax_synth.antoni_windows(16000.0, 64, 7) ** 2
+        spec = jnp.sqrt(ratio @ jnp.asarray(g2, e.dtype))
+        return jnp.sum(spec.at[:, 0].set(0.0).at[:, -1].set(0.0) * w)
+
+    np.testing.assert_allclose(np.asarray(jax.grad(lambda e: loss(e, False))(env)),
+                               np.asarray(jax.grad(plain)(env)), rtol=1e-4, atol=1e-6)
+    late = env.at[:40].set(0.0)  # silent before the onset
+    g = np.asarray(jax.grad(lambda e: loss(e, True))(late))
+    assert np.all(np.isfinite(g))
+
+
 def test_tail_noise_independent_of_batch_composition():
     """A source's hybrid RIR is the same alone or rendered with other sources."""
     lay = _layout(BOX, 0.2)

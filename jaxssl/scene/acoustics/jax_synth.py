@@ -620,14 +620,46 @@ def ola_envelope(env, fs: float, frame: int, delay: int):
     e2 = env**2
     gain2 = jnp.mean(e2, axis=-1)
     centres = np.minimum(np.arange(n_frames) * hop, n_taps - 1)
-    ratio = (e2[centres] + 1e-30) / (gain2[centres, None] + 1e-30)  # [n_frames, B]
+    ratio = _band_share(e2[centres], gain2[centres, None])  # [n_frames, B]
     if n_bands == 1:
         g2 = np.ones((1, frame // 2 + 1))
     else:
         g2 = antoni_windows(float(fs), int(frame), n_bands) ** 2
-    spec = jnp.sqrt(ratio @ jnp.asarray(g2, env.dtype))
+    spec = safe_sqrt(ratio @ jnp.asarray(g2, env.dtype))
     spec = spec.at[:, 0].set(0.0).at[:, -1].set(0.0)  # no DC / Nyquist
-    return jnp.sqrt(gain2), spec
+    return safe_sqrt(gain2), spec
+
+
+@jax.custom_jvp
+def _band_share(e2, gain2):
+    """``(e2 + 1e-30) / (gain2 + 1e-30)``: a band's share of the mean tail energy.
+
+    The derivative is ``(de2 - share dgain2) / (gain2 + 1e-30)`` (custom JVP): the default
+    rule of the quotient squares the denominator, which underflows to 0 in float32 where the
+    envelope is ~0 (before the tail's onset) and made the absorption gradients NaN.
+    """
+    return (e2 + 1e-30) / (gain2 + 1e-30)
+
+
+@_band_share.defjvp
+def _band_share_jvp(primals, tangents):
+    e2, gain2 = primals
+    de2, dgain2 = tangents
+    den = gain2 + 1e-30
+    share = (e2 + 1e-30) / den
+    return share, (de2 - share * dgain2) / den
+
+
+def safe_sqrt(x):
+    """``sqrt(x)`` for ``x >= 0`` with a zero (not infinite) gradient at ``x = 0``.
+
+    Same values as ``jnp.sqrt`` bit for bit; where ``x == 0`` (a tail envelope before its
+    onset, a frequency no band window covers) the derivative ``1 / (2 sqrt(x))`` would be
+    infinite and turn the zero cotangent from the masked samples into NaN gradients
+    (``0 * inf``), so the square root is taken of 1 there and masked (the "double where").
+    """
+    pos = x > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
 def ola_noise(key, mix, spec, n_taps: int, dtype=jnp.float32):
