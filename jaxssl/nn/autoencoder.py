@@ -38,6 +38,8 @@ import csv
 import dataclasses
 import functools
 import io
+import os
+import platform
 import time
 from typing import Any
 
@@ -54,7 +56,7 @@ from jaxssl._checks import check_choice, check_int, check_positive, is_traced
 __all__ = ["AEConfig", "AEParams", "CONFIGS", "init", "train", "encode", "decode", "reconstruct",
            "freq_weights", "weighted_loss", "macs", "param_count", "save", "load",
            "select_training", "spectra_of", "normalize_input", "SPECTRUM_SHAPE", "EMBED_DIM",
-           "INPUT_NORMS", "STANDARD_STD"]
+           "INPUT_NORMS", "STANDARD_STD", "training_environment"]
 
 SPECTRUM_SHAPE = (255, 255)
 EMBED_DIM = 256
@@ -593,8 +595,10 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
       max_time_s: optional wall-clock budget (for comparisons); a run with a budget is not cached.
     Returns:
       :class:`AEParams` (best validation loss; the last step's if ``val_fraction == 0``).
-      After a run that trained, ``train.last_summary`` holds the summary dict also written to
-      ``<hash>.json`` (best/baseline validation loss, steps, times).
+      ``train.last_summary`` then holds the summary dict also written to ``<hash>.json``
+      (cache key, best/baseline validation loss, best and stop steps, times and
+      :func:`training_environment`) plus ``cache_hit`` and ``checkpoint``; on a cache hit it is
+      the stored summary of the run that trained the checkpoint.
     """
     cfg = _config(config)
     _check_spectra("spectra", spectra)
@@ -625,6 +629,10 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
     ck = cache.hash_key(_hash_part(cfg), data, None if groups is None else np.asarray(groups), kd, hyper)
     path = cache.entry_path("autoencoder", ck, ".msgpack", cache_dir) if cacheable else None
     if path is not None and path.exists():
+        meta = path.with_suffix(".json")
+        # the stored summary of the run that trained it (never a previous call's)
+        train.last_summary = {**(cache.load_json(meta) if meta.exists() else {"cache_key": ck}),
+                              "cache_hit": True, "checkpoint": str(path)}
         return load(path)
 
     key = _as_key(jnp.asarray(kd) if not hasattr(key, "dtype") else key)
@@ -638,7 +646,7 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
         max_time_s=max_time_s)
     summary.update({"config": cfg.to_dict(), "hyper": hyper, "n_spectra": int(n),
                     "n_train": int(len(train_idx)), "n_val": int(len(val_idx)),
-                    "cache_key": ck})
+                    "cache_key": ck, "environment": training_environment()})
     if len(val_idx):
         base = _mean_spectrum_loss(data, train_idx, val_idx, weights, cfg)
         summary["mean_spectrum_val_loss"] = base
@@ -653,11 +661,61 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
         cache.atomic_write_bytes(path.with_suffix(".log.csv"), buf.getvalue().encode())
         cache.save_json(path.with_suffix(".json"), summary)
         save(path, best)  # last, so that an existing checkpoint implies a complete log
-    train.last_summary = summary
+    train.last_summary = {**summary, "cache_hit": False,
+                          "checkpoint": None if path is None else str(path)}
     return best
 
 
 train.last_summary = None
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _cpu_simd() -> list[str]:
+    """The host's x86 SIMD flags that change XLA:CPU's generated code (Linux /proc/cpuinfo)."""
+    want = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512_bf16", "amx_tile")
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    have = set(line.split(":", 1)[1].split())
+                    return [w for w in want if w in have]
+    except OSError:
+        pass
+    return []
+
+
+def training_environment() -> dict:
+    """What besides the cache key decides a training's floating-point result: library versions,
+    the CPU (XLA:CPU compiles for the host's instruction set; on the thesis lab the parameters
+    after 200 steps differ with ``--xla_cpu_max_isa=AVX`` vs the host's AVX2, evals/
+    diag_ae_repro.py), ``XLA_FLAGS`` and the JAX backend.
+
+    Returns:
+      dict of strings / lists (JSON-serialisable).
+    """
+    from importlib import metadata
+
+    def version(dist):
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return None
+
+    return {"jax": jax.__version__, "jaxlib": version("jaxlib"), "flax": version("flax"),
+            "optax": version("optax"), "numpy": np.__version__,
+            "python": platform.python_version(), "backend": jax.default_backend(),
+            "cpu": _cpu_model(), "cpu_simd": _cpu_simd(), "nproc": os.cpu_count(),
+            "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
 def _train_loop(cfg, data, train_idx, val_idx, weights, k_init, k_batch, *, lr, batch_size,

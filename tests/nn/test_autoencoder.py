@@ -1,6 +1,11 @@
 """Tests of the spectrum auto-encoder (jaxssl.nn.autoencoder)."""
 
 import csv
+import hashlib
+import os
+import subprocess
+import sys
+from importlib import metadata
 
 import jax
 import jax.numpy as jnp
@@ -205,6 +210,49 @@ def test_cache_hit_reuses_checkpoint(tmp_cache, monkeypatch):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(AssertionError, match="retrained"):  # other data -> other key -> trains
         ae.train(jax.random.key(5), x[::-1], **kw)
+
+
+def test_cache_hit_summary_is_the_stored_one(tmp_cache):
+    """After a cache hit ``train.last_summary`` is the summary of the run that trained the
+    checkpoint (cache key, best / stop steps, environment), not a previous call's."""
+    x = _toy_spectra(0, 24)
+    kw = dict(config=TINY, lr=1e-2, steps=4, eval_every=2, val_fraction=0.25, progress=False)
+    ae.train(jax.random.key(6), x, **kw)
+    first = dict(ae.train.last_summary)
+    assert first["cache_hit"] is False and first["checkpoint"].endswith(".msgpack")
+    ae.train(jax.random.key(9), x, **{**kw, "use_cache": False})  # another run in between
+    assert ae.train.last_summary["cache_key"] != first["cache_key"]
+    ae.train(jax.random.key(6), x, **kw)
+    hit = ae.train.last_summary
+    assert hit["cache_hit"] is True and hit["checkpoint"] == first["checkpoint"]
+    for k in ("cache_key", "best_step", "stopped_at_step", "best_val_loss", "environment"):
+        assert hit[k] == first[k], k
+    env = hit["environment"]
+    assert env["jax"] == jax.__version__ and env["numpy"] == np.__version__
+    for dist in ("jaxlib", "flax", "optax"):
+        assert env[dist] == metadata.version(dist)
+    assert env["backend"] == jax.default_backend() and env["nproc"] == os.cpu_count()
+
+
+def _tiny_params_sha(seed: int) -> str:
+    """SHA-256 of the checkpoint bytes of a short TINY training (run in this process or a child)."""
+    p = ae.train(jax.random.key(seed), _toy_spectra(0, 24), config=TINY, lr=1e-2, batch_size=4,
+                 steps=8, val_fraction=0.25, patience=0, eval_every=4, use_cache=False,
+                 progress=False)
+    return hashlib.sha256(ae.to_bytes(p)).hexdigest()
+
+
+def test_training_bit_identical_across_processes(trained):
+    """Same inputs and key on the same machine -> the same checkpoint bytes in a fresh process
+    (so a cache key identifies the parameters there; other CPUs may differ: XLA:CPU compiles for
+    the host's instruction set, evals/diag_ae_repro.py)."""
+    code = ("import importlib.util, sys; s = importlib.util.spec_from_file_location('t', sys.argv[1]);"
+            " m = importlib.util.module_from_spec(s); s.loader.exec_module(m);"
+            " print(m._tiny_params_sha(3))")
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    out = subprocess.run([sys.executable, "-c", code, __file__], capture_output=True, text=True,
+                         env=env, check=True, timeout=600)
+    assert out.stdout.strip().splitlines()[-1] == _tiny_params_sha(3)
 
 
 # ------------------------------------------------------------------ encode
