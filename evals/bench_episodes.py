@@ -15,14 +15,28 @@ geometry feature, 120 streamed samples, 3 rooms, perfect detector):
    caches as they are (warm after one run), and (``--cold``) with an empty cache.
 
 Needs the thesis bank and auto-encoder in the cache (run ``jaxssl replicate`` once).
+
+``--layouts N``: instead, the multi-layout episodes of ``jaxssl run evals/random_homes.toml
+--layouts N --arms HARAM+GCC,random`` (issue 8): the first N random homes' banks from the
+cache (never built here: run the spec first), grouped by room count and stacked as
+``jaxssl.eval.multi.run_layouts`` does (``group_inputs``), 100 orderings each. Per group and
+arm it times ``run_episodes`` on the previous path (one jitted call per CPU device from
+threads, the last vmapped group a remainder) and the current one (one SPMD program over the
+devices, whole groups), each first call (compile + run) and a warm call, in CPU and wall
+seconds, checks that every EpisodeTrace field is identical, and extrapolates to 1,000 homes.
+Run it with one CPU device per core, as the ``jaxssl`` command does
+(``XLA_FLAGS=--xla_force_host_platform_device_count=2``; set here if XLA_FLAGS is unset).
+
 Usage: python evals/bench_episodes.py [--orderings 10000] [--loop 100] [--mlaram 3]
        [--replicate] [--cold]
+       python evals/bench_episodes.py --layouts 10 [--arms HARAM+GCC,random]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import os
 import subprocess
 import sys
@@ -31,6 +45,8 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+if "--layouts" in sys.argv and "XLA_FLAGS" not in os.environ:  # one device per core, as jaxssl
+    os.environ["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={os.cpu_count() or 1}"
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -58,6 +74,149 @@ def thesis_inputs():
     arm = spec.arms[0]
     X = runner.arm_features(arm, bank, emb)
     return spec, arm, X, np.asarray(bank.room, np.int32), stream_idx, np.asarray(bank.travel)
+
+
+def layouts_inputs(n_layouts, arm_names):
+    """Homes 0..n_layouts-1 of evals/random_homes.toml as ``jaxssl.eval.multi.run_layouts``
+    sees them: ``(spec, arms, homes, feats {arm: [X per home]}, groups {R: [home index]})``.
+    Banks must be in the cache (raises FileNotFoundError naming the missing ones)."""
+    from jaxssl.data.bank import bank_path, load_bank
+    from jaxssl.eval.layouts import layout_scene, layout_settings
+    from jaxssl.eval.multi import stream_orders
+    from jaxssl.eval.runner import _needed_bank_features, arm_features
+    from jaxssl.eval.spec import load_spec
+    from jaxssl.scene.random_homes import load_random_homes
+
+    spec = load_spec(ROOT / "evals" / "random_homes.toml")
+    arms = [a for a in spec.arms if a.name in arm_names]
+    if any("ae" in a.features for a in arms):
+        raise ValueError("--arms: the auto-encoder arms are not supported here")
+    lay = spec.layouts
+    settings = layout_settings(load_random_homes(lay.settings), lay.room_counts)
+    need = _needed_bank_features(arms)
+    homes, feats, groups = [], {a.name: [] for a in arms}, {}
+    for s in range(n_layouts):
+        sc = layout_scene(settings, s, min_samples=lay.min_samples,
+                          overrides=spec.scene_overrides or None)
+        path = bank_path(sc, need)
+        if not path.exists():
+            raise FileNotFoundError(f"bank of home {s} not in the cache ({path}); run "
+                                    f"`jaxssl run evals/random_homes.toml --layouts {n_layouts}`")
+        bank = load_bank(path)
+        h = {"n_samples": int(bank.n_samples), "rooms": np.asarray(bank.room, np.int32),
+             "travel": np.asarray(bank.travel, np.float32)}
+        h["stream"], h["orders"] = stream_orders(h["n_samples"], spec.n_stream, spec.orderings,
+                                                 spec.seed, s)
+        for a in arms:
+            feats[a.name].append(arm_features(a, bank))
+        groups.setdefault(int(sc.n_rooms), []).append(len(homes))
+        homes.append(h)
+    return spec, arms, homes, feats, groups
+
+
+def layouts_main(args):
+    """The ``--layouts`` benchmark (module docstring): old vs current episode path."""
+    import jaxssl.explore.episode  # noqa: F401
+    from jaxssl.eval.multi import group_inputs
+    from jaxssl.eval.runner import episode_setup, make_learner
+    from jaxssl.explore import run_episodes
+
+    ep = sys.modules["jaxssl.explore.episode"]
+    spec, arms, homes, feats, groups = layouts_inputs(args.layouts, args.arms.split(","))
+    det, key = episode_setup(spec)
+    from jaxssl._parallel import n_workers
+
+    print(f"{args.layouts} homes x {spec.orderings} orderings, groups (rooms: homes) "
+          f"{ {r: len(i) for r, i in sorted(groups.items())} }; jax {jax.__version__}, "
+          f"{jax.local_device_count()} CPU devices, {n_workers()} parts (JAXSSL_THREADS); "
+          f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}, "
+          f"JAX_COMPILATION_CACHE_DIR={os.environ.get('JAX_COMPILATION_CACHE_DIR')!r}; "
+          f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}", flush=True)
+
+    def timed(fn):
+        t, c = time.perf_counter(), time.process_time()
+        out = jax.device_get(fn())
+        return out, time.process_time() - c, time.perf_counter() - t
+
+    rows, all_same = [], True
+    for arm in arms:
+        for r, idx in sorted(groups.items()):
+            xs, rooms, orders, travel = group_inputs(homes, feats[arm.name], idx)
+            learner = make_learner(arm, orders.shape[-1])
+            n_ep = orders.shape[0] * orders.shape[1]
+            res = {}
+            for path, spmd in [x for x in (("current", True), ("previous", False))
+                               if x[0] in args.paths.split(",")]:  # current first:
+                ep._SPMD = spmd  # the previous path then reuses its traces (fairer to it)
+                run = functools.partial(run_episodes, jax.random.fold_in(key, r), learner, xs,
+                                        rooms, orders, travel, detector=det,
+                                        sequential=arm.learner == "haram")
+                tr, c1, w1 = timed(run)
+                best = (np.inf, np.inf)
+                for _ in range(args.repeats):
+                    tr, c, w = timed(run)
+                    best = (min(best[0], c), min(best[1], w))
+                res[path] = tr
+                rows.append((arm.name, r, len(idx), n_ep, path, c1, w1, best[0], best[1],
+                             os.getloadavg()[0]))
+                print(f"{arm.name}, {r} rooms, {len(idx)} homes, {path}: first call "
+                      f"{c1:.1f} CPU s / {w1:.1f} s, warm {best[0]:.2f} CPU s / {best[1]:.2f} s "
+                      f"({best[0] / n_ep * 1e3:.2f} CPU ms/ordering), load "
+                      f"{os.getloadavg()[0]:.1f}", flush=True)
+            if len(res) == 2:
+                same = all(np.array_equal(np.asarray(a), np.asarray(b),
+                                          equal_nan=a.dtype.kind == "f")
+                           for a, b in zip(res["current"], res["previous"], strict=True))
+                all_same &= same
+                print(f"  EpisodeTrace identical (every field): {same}", flush=True)
+    ep._SPMD = True
+    if args.reference:
+        # the HARAM bench's path (evals/bench_haram.py: run_orderings, uint8, batch 16, the
+        # orderings split over the devices by threads; it also returns the final states) on
+        # home 0's features, in the same process and conditions: the learner's own rate
+        from jaxssl.learn import run_orderings
+
+        arm = next(a for a in arms if a.learner == "haram")
+        h, x = homes[0], feats[arm.name][0]
+        xq = np.round(x * np.float32(255)).astype(np.uint8)
+        o = np.concatenate([h["orders"]] * -(-args.reference // spec.orderings))[:args.reference]
+        lrn = make_learner(arm, o.shape[1])
+        r0 = int(h["travel"].shape[0] - 1)
+        run = functools.partial(run_orderings, lrn, xq, h["rooms"], o, n_rooms=r0, batch_size=16)
+        _, c1, w1 = timed(run)
+        best = (np.inf, np.inf)
+        for _ in range(args.repeats):
+            _, c, w = timed(run)
+            best = (min(best[0], c), min(best[1], w))
+        print(f"reference (bench_haram path: run_orderings uint8 batch 16, home 0, {len(o)} "
+              f"orderings): first call {c1:.1f} CPU s / {w1:.1f} s, warm {best[0]:.2f} CPU s / "
+              f"{best[1]:.2f} s = {best[0] / len(o) * 1e3:.2f} CPU ms/ordering, load "
+              f"{os.getloadavg()[0]:.1f}", flush=True)
+
+    print("\n| arm | path | first calls CPU s (wall s) | warm CPU s (wall s) | compile CPU s "
+          "(first - warm) | warm CPU ms/ordering | 1,000 homes: CPU s | 1,000 homes: wall s "
+          "on 2 cores |")
+    print("|---|---|---|---|---|---|---|---|")
+    for arm in arms:
+        for path in ("previous", "current"):
+            rr = [x for x in rows if x[0] == arm.name and x[4] == path]
+            if not rr:
+                continue
+            c1, w1 = sum(x[5] for x in rr), sum(x[6] for x in rr)
+            c2, w2 = sum(x[7] for x in rr), sum(x[8] for x in rr)
+            n_ep = sum(x[3] for x in rr)
+            per = c2 / n_ep
+            comp = c1 - c2
+            # 1,000 homes: the same compiles (one per room count; shapes grow, the program
+            # does not) + 100,000 orderings at the warm rate; wall: the warm wall rate, the
+            # compiles at their measured wall
+            big_cpu = comp + per * 1000 * spec.orderings
+            big_wall = (w1 - w2) + w2 / n_ep * 1000 * spec.orderings
+            print(f"| {arm.name} | {path} | {c1:.1f} ({w1:.1f}) | {c2:.2f} ({w2:.2f}) | "
+                  f"{comp:.1f} | {per * 1e3:.2f} | {big_cpu:.0f} | {big_wall:.0f} |")
+    print(f"traces identical: {all_same}; load average "
+          f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    return 0 if all_same else 1
 
 
 def mlaram_loop(X, rooms, orders, keys, vigilance, threshold, n_rooms):
@@ -91,7 +250,18 @@ def main(argv=None):
     p.add_argument("--mlaram", type=int, default=3, help="orderings timed with MLARAM")
     p.add_argument("--replicate", action="store_true", help="time `jaxssl replicate` (warm)")
     p.add_argument("--cold", action="store_true", help="also time it with an empty cache")
+    p.add_argument("--layouts", type=int, default=0,
+                   help="multi-layout mode: the first N random homes (banks from the cache)")
+    p.add_argument("--arms", default="HARAM+GCC,random", help="--layouts mode: arms to time")
+    p.add_argument("--repeats", type=int, default=2, help="--layouts mode: warm calls per path")
+    p.add_argument("--paths", default="current,previous",
+                   help="--layouts mode: episode paths to time (current, previous)")
+    p.add_argument("--reference", type=int, default=0,
+                   help="--layouts mode: also time the HARAM bench's path (run_orderings) on "
+                        "this many orderings of home 0")
     args = p.parse_args(argv)
+    if args.layouts:
+        return layouts_main(args)
 
     from jaxssl.eval.runner import make_learner, make_orders
     from jaxssl.explore import episode, run_episodes
@@ -172,4 +342,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -53,7 +53,7 @@ from jaxssl import cache
 from jaxssl.eval import metrics as M
 
 __all__ = ["run_layouts", "headline_steps", "pretrained_autoencoder", "encode_cached",
-           "stream_orders"]
+           "stream_orders", "group_inputs"]
 
 
 def _say(msg, progress):
@@ -135,6 +135,34 @@ def stream_orders(n_samples: int, n_stream, n_orderings: int, seed: int, layout_
         stream = np.sort(rng.permutation(n_samples)[:n_stream])
     orders = np.stack([rng.permutation(stream) for _ in range(n_orderings)]).astype(np.int32)
     return stream, orders
+
+
+def group_inputs(homes, feats, idx):
+    """Stacked episode inputs of the homes ``idx`` (one room count, one arm).
+
+    Args:
+      homes: per-home dicts with ``n_samples``, ``rooms [n]``, ``travel [R+1, R+1]`` and
+        ``orders [O, k]`` (:func:`stream_orders`).
+      feats: per-home feature matrices ``[n, D]`` (indexed like ``homes``).
+      idx: the homes of the group.
+
+    Returns:
+      ``(X [L, n_max, D] float32, rooms [L, n_max] int32, orders [L, O, t_max] int32,
+      travel [L, R+1, R+1])``: samples and steps padded to the group's largest home
+      (padded samples are zero and never streamed; padded steps are -1).
+    """
+    n_max = max(homes[i]["n_samples"] for i in idx)
+    tg = max(homes[i]["orders"].shape[1] for i in idx)
+    n_o = homes[idx[0]]["orders"].shape[0]
+    xs = np.zeros((len(idx), n_max, feats[idx[0]].shape[1]), np.float32)
+    rooms = np.zeros((len(idx), n_max), np.int32)
+    orders = np.full((len(idx), n_o, tg), -1, np.int32)
+    for j, i in enumerate(idx):
+        h = homes[i]
+        xs[j, : h["n_samples"]] = feats[i]
+        rooms[j, : h["n_samples"]] = h["rooms"]
+        orders[j, :, : h["orders"].shape[1]] = h["orders"]
+    return xs, rooms, orders, np.stack([homes[i]["travel"] for i in idx])
 
 
 def _feature_key(arm):
@@ -303,19 +331,8 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         for r, idx in sorted(groups.items()):
             bar.set_postfix_str(f"{arm.name}, {r} rooms")
             t1 = time.perf_counter()
-            n_max = max(homes[i]["n_samples"] for i in idx)
-            tg = max(len(homes[i]["stream"]) for i in idx)
-            d = X[k][idx[0]].shape[1]
-            xs = np.zeros((len(idx), n_max, d), np.float32)
-            rooms = np.zeros((len(idx), n_max), np.int32)
-            orders = np.full((len(idx), spec.orderings, tg), -1, np.int32)
-            travel = np.stack([homes[i]["travel"] for i in idx])
-            for j, i in enumerate(idx):
-                h = homes[i]
-                xs[j, : h["n_samples"]] = X[k][i]
-                rooms[j, : h["n_samples"]] = h["rooms"]
-                orders[j, :, : h["orders"].shape[1]] = h["orders"]
-            learner = make_learner(arm, tg)
+            xs, rooms, orders, travel = group_inputs(homes, X[k], idx)
+            learner = make_learner(arm, orders.shape[-1])
             tr = run_episodes(jax.random.fold_in(key, r), learner, xs, rooms, orders, travel,
                               detector=det, sequential=arm.learner == "haram")
             tr = jax.device_get(tr)

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
-from jaxssl._parallel import over_cores
+from jaxssl._parallel import n_workers, over_cores
 
 __all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs",
            "state_bytes"]
@@ -383,6 +383,61 @@ def _stacked_flat(learner, always_found: bool, group: int):
     return jax.jit(f)
 
 
+# Split episodes over the devices in one SPMD program with whole vmapped groups per part
+# (:func:`_over_devices`); False: one jitted call per device from threads
+# (``jaxssl._parallel.over_cores``), the last group a remainder (A/B only).
+_SPMD = True
+
+
+@functools.lru_cache(maxsize=64)
+def _spmd(f, n_devices: int, split: tuple):
+    """``f`` as one SPMD program over the first ``n_devices`` CPU devices
+    (``shard_map``): the ``split`` arguments' and every output's leading axis divided
+    into equal parts, one per device, the others replicated. It compiles once for
+    all devices, where one jitted call per device (``jaxssl._parallel.over_cores``)
+    compiles once per device; the parts run concurrently, one thread per device."""
+    from jax.sharding import Mesh, PartitionSpec
+
+    mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("part",))
+    specs = tuple(PartitionSpec("part") if s else PartitionSpec() for s in split)
+    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("part"),
+                                 check_vma=False))
+
+
+def _over_devices(make, args, split, group: int):
+    """``make(g)(*args)`` with the ``split`` arguments' leading axis (``n`` episodes)
+    divided over the CPU devices (at most ``jaxssl._parallel.n_workers()`` parts, each of
+    at least 2 episodes).
+
+    ``make(g)`` is a jitted function running its episodes in vmapped groups of ``g``
+    inside a ``lax.map``. Each part is padded (repeating the last episode, dropped
+    afterwards) to a whole number of groups, ``g = min(group, part size)``, so the
+    ``lax.map`` has no remainder: a remainder is a second copy of the vmapped scan
+    body in the program, which doubles the compile time. Episodes are independent, so
+    the results equal ``make(group)(*args)`` exactly (the outputs on the first device).
+    """
+    if not _SPMD:  # the previous path (A/B in evals/bench_episodes.py)
+        return over_cores(make(group), args, split)
+    n = {int(np.shape(a)[0]) for a, s in zip(args, split, strict=True) if s}.pop()
+    devices = jax.local_devices()
+    k = max(1, min(n_workers(), len(devices), n // 2))
+    per = -(-n // k)
+    group = min(group, per)
+    per = -(-per // group) * group
+    f = make(group)
+    if k * per != n:
+        take = jnp.asarray(np.minimum(np.arange(k * per), n - 1))
+        args = tuple(jnp.take(a, take, axis=0) if s else a
+                     for a, s in zip(args, split, strict=True))
+    if k > 1:
+        out = jax.device_put(_spmd(f, k, tuple(split))(*args), devices[0])
+    else:
+        out = f(*args)
+    if k * per != n:
+        out = jax.tree_util.tree_map(lambda a: a[:n], out)
+    return out
+
+
 def state_bytes(learner, dim: int, n_rooms: int) -> int:
     """Bytes of one learner state (``learner.init(dim, n_rooms)``), without allocating it."""
     shapes = jax.eval_shape(lambda: learner.init(dim, n_rooms))
@@ -421,7 +476,9 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
         another inside one compiled program (``lax.map`` over vmapped groups)
         instead of one vmap over all; same results, faster for HARAM on CPU
         (its per-step cost follows the group's largest fill).
-        ``batch_size=1``: strictly one ordering at a time.
+        ``batch_size=1``: strictly one ordering at a time. The orderings (stacked:
+        layouts x orderings) are divided over the CPU devices in one SPMD program,
+        compiled once, each part padded to whole groups (:func:`_over_devices`).
 
     Key splitting does not depend on ``batch_size``: results are identical for
     any chunking.
@@ -457,14 +514,18 @@ def run_episodes(key, learner, X, rooms, orders, travel, *, detector=Detector(),
     if sequential:
         seq = 16 if batch_size is None else check_int("batch_size", batch_size, min_value=1)
     if stacked and seq and n_order_axes == 1:
-        # layouts x orderings flattened into one batch, split over the CPU cores
+        # layouts x orderings flattened into one batch, split over the CPU devices
         n_l, n_o = lead
-        f = _stacked_flat(learner, always, seq)
         lay = jnp.repeat(jnp.arange(n_l, dtype=jnp.int32), n_o)
-        out = over_cores(f, (keys.reshape(n_l * n_o), lay, orders.reshape(n_l * n_o, -1), X,
+        out = _over_devices(lambda g: _stacked_flat(learner, always, g),
+                            (keys.reshape(n_l * n_o), lay, orders.reshape(n_l * n_o, -1), X,
                              rooms, travel, detector, room_mask),
-                         (True, True, True, False, False, False, False, False))
+                            (True, True, True, False, False, False, False, False), seq)
         return jax.tree_util.tree_map(lambda a: a.reshape((n_l, n_o) + a.shape[1:]), out)
+    if not stacked and seq and n_order_axes == 1:  # one layout, orderings [O, T]
+        return _over_devices(lambda g: _batched(learner, 1, False, always, g),
+                             (keys, X, rooms, orders, travel, detector, room_mask),
+                             (True, False, False, True, False, False, False), seq)
     f = _batched(learner, n_order_axes, stacked, always, seq)
     if n_order_axes == 0:
         return f(keys, X, rooms, orders, travel, detector, room_mask)
