@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import platform
 import sys
 import time
 
@@ -116,8 +115,11 @@ def pretrained_autoencoder(spec, banks, *, cache_dir=None, progress=True):
                       patience=a.patience, eval_every=a.eval_every,
                       freq_cutoff_hz=a.freq_cutoff_hz, fs=banks[0].fs, groups=groups,
                       cache_dir=cache_dir, progress=progress, max_time_s=a.max_time_s)
+    from jaxssl.eval.runner import autoencoder_info
+
     return params, {"train": [[int(b), int(i)] for b, i in chosen],
-                    "n_spectra": int(len(spectra))}
+                    "n_spectra": int(len(spectra))} | autoencoder_info(
+                        ae.train.last_summary, ae.to_bytes(params))
 
 
 def stream_orders(n_samples: int, n_stream, n_orderings: int, seed: int, layout_seed: int):
@@ -217,6 +219,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         episode_setup,
         make_learner,
         prepare_run,
+        run_environment,
     )
     from jaxssl.explore import run_episodes
     from jaxssl.scene.random_homes import load_random_homes
@@ -410,9 +413,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         "arms": arm_info, "autoencoder": ae_info,
         "embeddings": {"cached_layouts": n_emb_cached},
         "config": spec.resolved(), "timings": timings,
-        "environment": {"jax": jax.__version__, "numpy": np.__version__,
-                        "python": platform.python_version(), "nproc": os.cpu_count(),
-                        "loadavg": list(os.getloadavg())},
+        "environment": run_environment() | {"loadavg": list(os.getloadavg())},
         "files": {"steps": "steps.csv", "blocks": "blocks.csv", "layouts": "layouts.csv"},
     }
     cache.save_json(out / "summary.json", _jsonable(summary))

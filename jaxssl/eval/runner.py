@@ -33,7 +33,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import platform
 import sys
 import time
 import tomllib
@@ -187,14 +186,44 @@ def _embeddings(spec: ExperimentSpec, bank, train_idx, *, cache_dir, progress):
                       groups=groups, cache_dir=cache_dir, progress=progress,
                       max_time_s=a.max_time_s)
     pbytes = ae.to_bytes(params)
+    ae_info = autoencoder_info(ae.train.last_summary, pbytes)
     ekey = cache.hash_key("embeddings-v1", hashlib.sha256(pbytes).hexdigest(), np.asarray(spectra))
     path = cache.entry_path("embeddings", ekey, ".npz", cache_dir)
     if path.exists():
-        return cache.load_npz(path)["emb"], {"embeddings": str(path), "cached": True}
+        return cache.load_npz(path)["emb"], {"embeddings": str(path), "cached": True,
+                                             "autoencoder": ae_info}
     _say(f"[jaxssl] encoding {spectra.shape[0]} x {spectra.shape[1]} spectra", progress)
     emb = np.asarray(ae.encode(params, spectra), np.float32)
     cache.save_npz(path, emb=emb)
-    return emb, {"embeddings": str(path), "cached": False}
+    return emb, {"embeddings": str(path), "cached": False, "autoencoder": ae_info}
+
+
+def autoencoder_info(summary, pbytes: bytes) -> dict:
+    """Which auto-encoder a run used, for its summary.json: the training summary's cache
+    key, cache hit, best / stop step, validation losses, skill against the mean spectrum and
+    training environment (``jaxssl.nn.autoencoder.train.last_summary``), and the SHA-256 of
+    the parameters actually used (``pbytes``, :func:`jaxssl.nn.autoencoder.to_bytes`)."""
+    s = summary or {}
+    keys = ("cache_key", "cache_hit", "best_step", "stopped_at_step", "best_val_loss",
+            "mean_spectrum_val_loss", "skill_vs_mean", "environment")
+    return {k: s.get(k) for k in keys} | {"params_sha256": hashlib.sha256(pbytes).hexdigest()}
+
+
+def run_environment() -> dict:
+    """The software and host of a run (summary.json ``environment``): library versions,
+    CPU model and SIMD flags, XLA_FLAGS (:func:`jaxssl.nn.autoencoder.training_environment`:
+    the auto-encoder's trained weights depend on the host's floating-point code path), and
+    pyroomacoustics' version (the acoustics and the bank cache keys depend on it)."""
+    from importlib import metadata
+
+    from jaxssl.nn.autoencoder import training_environment
+
+    env = training_environment()
+    try:
+        env["pyroomacoustics"] = metadata.version("pyroomacoustics")
+    except metadata.PackageNotFoundError:  # pragma: no cover - a hard dependency
+        env["pyroomacoustics"] = None
+    return env | {"nproc": os.cpu_count()}
 
 
 def _ci_at(rows, metric, step):
@@ -426,8 +455,7 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
         "bank_meta": _jsonable(getattr(bank, "meta", {})),
         "config": spec.resolved(), "scene_spec": _jsonable(getattr(scene, "spec", {})),
         "timings": timings,
-        "environment": {"jax": jax.__version__, "numpy": np.__version__,
-                        "python": platform.python_version(), "nproc": os.cpu_count()},
+        "environment": run_environment(),
         "files": {"steps": "steps.csv", "blocks": "blocks.csv",
                   "wrong_visits_blocks": "wrong_visits_blocks.csv", "visits": "visits.csv"},
     }

@@ -89,6 +89,14 @@ def test_rerun_reuses_caches_and_figures_command(tiny_run, tmp_path, monkeypatch
     assert {p: p.stat().st_mtime for p in cache_dir.rglob("*.npz")} == before  # nothing rebuilt
     s2 = json.loads((out2 / "summary.json").read_text())
     assert s2["embeddings"]["cached"] is True
+    # which auto-encoder and host produced the numbers: the same weights, found in the cache
+    s = json.loads((out / "summary.json").read_text())
+    a1, a2 = s["embeddings"]["autoencoder"], s2["embeddings"]["autoencoder"]
+    assert a1["cache_hit"] is False and a2["cache_hit"] is True
+    assert a1["params_sha256"] == a2["params_sha256"] and a1["cache_key"] == a2["cache_key"]
+    assert a1["best_step"] == a2["best_step"] and a1["environment"] == a2["environment"]
+    env = s2["environment"]
+    assert env["pyroomacoustics"] and env["flax"] and env["optax"] and "cpu_simd" in env
     assert "HARAM+AE 4 mics" in capsys.readouterr().out  # the final table
     figs = tmp_path / "figs"
     assert main(["figures", str(out2), "--out", str(figs)]) == 0

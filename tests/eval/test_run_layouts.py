@@ -76,6 +76,10 @@ def test_prepare_then_run_reuses_the_cache(tiny_layouts_run):
     s = json.loads((out / "summary.json").read_text())
     assert all(h["bank_cache_hit"] for h in s["layouts"])
     assert s["embeddings"]["cached_layouts"] == 2
+    # the run used the auto-encoder --prepare trained (same weights, a cache hit)
+    assert s["autoencoder"]["cache_hit"] is True and prep["autoencoder"]["cache_hit"] is False
+    assert s["autoencoder"]["params_sha256"] == prep["autoencoder"]["params_sha256"]
+    assert s["environment"]["pyroomacoustics"] and "cpu_simd" in s["environment"]
 
 def test_prepare_needs_layouts(capsys):
     assert main(["run", str(ROOT / "evals" / "downstream_pra.toml"), "--prepare"]) == 2
