@@ -173,7 +173,8 @@ def cmd_train(args):
     spec, bank, x, groups = load_ae_inputs(args.spec)
     a = spec.autoencoder
     t = time.process_time()
-    p = ae.train(jax.random.key(a.seed), x, config=a.config, lr=a.lr, batch_size=a.batch_size,
+    seed = a.seed if args.seed is None else args.seed  # the AE key only (same samples)
+    p = ae.train(jax.random.key(seed), x, config=a.config, lr=a.lr, batch_size=a.batch_size,
                  steps=args.steps or a.steps, val_fraction=a.val_fraction,
                  patience=a.patience if args.patience is None else args.patience,
                  eval_every=a.eval_every, freq_cutoff_hz=a.freq_cutoff_hz, fs=bank.fs,
@@ -228,6 +229,7 @@ def main(argv=None):
     t.add_argument("--cache-dir", required=True, help="AE cache root (keep the shared one clean)")
     t.add_argument("--steps", type=int, default=None)
     t.add_argument("--patience", type=int, default=None, help="0: no early stopping")
+    t.add_argument("--seed", type=int, default=None, help="AE key seed (default: the spec's)")
     i = sub.add_parser("inputs")
     i.add_argument("--cache-dir", default=None)
     args = ap.parse_args(argv)
