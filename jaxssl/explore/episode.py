@@ -422,7 +422,7 @@ def _over_devices(make, args, split, group: int):
     devices = jax.local_devices()
     k = max(1, min(n_workers(), len(devices), n // 2))
     per = -(-n // k)
-    group = min(group, per)
+    group = max(1, min(group, per))
     per = -(-per // group) * group
     f = make(group)
     if k * per != n:
