@@ -18,6 +18,7 @@ busy machine only slows it down. With one device it simply calls the function.
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -26,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["n_workers", "over_cores"]
+__all__ = ["n_workers", "over_cores", "over_devices", "spmd_program"]
 
 _ALIGN = 64  # bytes; XLA:CPU aliases host buffers aligned like this
 
@@ -124,3 +125,53 @@ def over_cores(f, args, split, *, axis: int = 0, min_per_part: int = 2):
         return jax.lax.slice_in_dim(jnp.concatenate(o, axis=axis), 0, n, axis=axis)
 
     return jax.tree_util.tree_unflatten(tree, [combine(j) for j in range(len(parts[0][0]))])
+
+
+@functools.lru_cache(maxsize=64)
+def spmd_program(f, n_devices: int, split: tuple):
+    """``f`` as one SPMD program over the first ``n_devices`` CPU devices
+    (``shard_map``): the ``split`` arguments' and every output's leading axis divided
+    into equal parts, one per device, the others replicated. It compiles once for
+    all devices, where one jitted call per device (:func:`over_cores`) compiles once
+    per device; the parts run concurrently, one thread per device."""
+    from jax.sharding import Mesh, PartitionSpec
+
+    mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("part",))
+    specs = tuple(PartitionSpec("part") if s else PartitionSpec() for s in split)
+    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("part"),
+                                 check_vma=False))
+
+
+def over_devices(make, args, split, group: int, *, spmd: bool = True):
+    """``make(g)(*args)`` with the ``split`` arguments' leading axis (``n`` items)
+    divided over the CPU devices (at most :func:`n_workers` parts, each of at least 2).
+
+    ``make(g)`` is a jitted function running its items in vmapped groups of ``g``
+    inside a ``lax.map``. Each part is padded (repeating the last item, dropped
+    afterwards) to a whole number of groups, ``g = min(group, part size)``, so the
+    ``lax.map`` has no remainder: a remainder is a second copy of the vmapped body in
+    the program, which doubles the compile time. The parts run as one
+    :func:`spmd_program`. Items are independent, so the results equal
+    ``make(group)(*args)`` exactly (the outputs on the first device).
+    ``spmd=False``: :func:`over_cores` on ``make(group)`` (the previous path).
+    """
+    if not spmd:
+        return over_cores(make(group), args, split)
+    n = {int(np.shape(a)[0]) for a, s in zip(args, split, strict=True) if s}.pop()
+    devices = jax.local_devices()
+    k = max(1, min(n_workers(), len(devices), n // 2))
+    per = -(-n // k)
+    group = max(1, min(group, per))
+    per = -(-per // group) * group
+    f = make(group)
+    if k * per != n:
+        take = jnp.asarray(np.minimum(np.arange(k * per), n - 1))
+        args = tuple(jnp.take(a, take, axis=0) if s else a
+                     for a, s in zip(args, split, strict=True))
+    if k > 1:
+        out = jax.device_put(spmd_program(f, k, tuple(split))(*args), devices[0])
+    else:
+        out = f(*args)
+    if k * per != n:
+        out = jax.tree_util.tree_map(lambda a: a[:n], out)
+    return out

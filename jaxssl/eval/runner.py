@@ -223,7 +223,7 @@ def run_environment() -> dict:
         env["pyroomacoustics"] = metadata.version("pyroomacoustics")
     except metadata.PackageNotFoundError:  # pragma: no cover - a hard dependency
         env["pyroomacoustics"] = None
-    return env | {"nproc": os.cpu_count()}
+    return env
 
 
 def _ci_at(rows, metric, step):

@@ -30,7 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
-from jaxssl._parallel import n_workers, over_cores
+from jaxssl._parallel import over_cores, over_devices
+from jaxssl._parallel import spmd_program as _spmd  # noqa: F401 (tests)
 
 __all__ = ["Detector", "EpisodeTrace", "episode", "run_episodes", "validate_episode_inputs",
            "state_bytes"]
@@ -384,58 +385,15 @@ def _stacked_flat(learner, always_found: bool, group: int):
 
 
 # Split episodes over the devices in one SPMD program with whole vmapped groups per part
-# (:func:`_over_devices`); False: one jitted call per device from threads
+# (``jaxssl._parallel.over_devices``); False: one jitted call per device from threads
 # (``jaxssl._parallel.over_cores``), the last group a remainder (A/B only).
 _SPMD = True
 
 
-@functools.lru_cache(maxsize=64)
-def _spmd(f, n_devices: int, split: tuple):
-    """``f`` as one SPMD program over the first ``n_devices`` CPU devices
-    (``shard_map``): the ``split`` arguments' and every output's leading axis divided
-    into equal parts, one per device, the others replicated. It compiles once for
-    all devices, where one jitted call per device (``jaxssl._parallel.over_cores``)
-    compiles once per device; the parts run concurrently, one thread per device."""
-    from jax.sharding import Mesh, PartitionSpec
-
-    mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("part",))
-    specs = tuple(PartitionSpec("part") if s else PartitionSpec() for s in split)
-    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=specs, out_specs=PartitionSpec("part"),
-                                 check_vma=False))
-
-
 def _over_devices(make, args, split, group: int):
-    """``make(g)(*args)`` with the ``split`` arguments' leading axis (``n`` episodes)
-    divided over the CPU devices (at most ``jaxssl._parallel.n_workers()`` parts, each of
-    at least 2 episodes).
-
-    ``make(g)`` is a jitted function running its episodes in vmapped groups of ``g``
-    inside a ``lax.map``. Each part is padded (repeating the last episode, dropped
-    afterwards) to a whole number of groups, ``g = min(group, part size)``, so the
-    ``lax.map`` has no remainder: a remainder is a second copy of the vmapped scan
-    body in the program, which doubles the compile time. Episodes are independent, so
-    the results equal ``make(group)(*args)`` exactly (the outputs on the first device).
-    """
-    if not _SPMD:  # the previous path (A/B in evals/bench_episodes.py)
-        return over_cores(make(group), args, split)
-    n = {int(np.shape(a)[0]) for a, s in zip(args, split, strict=True) if s}.pop()
-    devices = jax.local_devices()
-    k = max(1, min(n_workers(), len(devices), n // 2))
-    per = -(-n // k)
-    group = max(1, min(group, per))
-    per = -(-per // group) * group
-    f = make(group)
-    if k * per != n:
-        take = jnp.asarray(np.minimum(np.arange(k * per), n - 1))
-        args = tuple(jnp.take(a, take, axis=0) if s else a
-                     for a, s in zip(args, split, strict=True))
-    if k > 1:
-        out = jax.device_put(_spmd(f, k, tuple(split))(*args), devices[0])
-    else:
-        out = f(*args)
-    if k * per != n:
-        out = jax.tree_util.tree_map(lambda a: a[:n], out)
-    return out
+    """:func:`jaxssl._parallel.over_devices`, or its previous thread path if ``_SPMD`` is
+    False (the A/B of evals/bench_episodes.py)."""
+    return over_devices(make, args, split, group, spmd=_SPMD)
 
 
 def state_bytes(learner, dim: int, n_rooms: int) -> int:
