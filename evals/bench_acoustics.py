@@ -3,6 +3,10 @@
 Usage:
   JAX_PLATFORMS=cpu .venv/bin/python evals/bench_acoustics.py [--seed 4] [--layouts 8]
       [--fidelity-layouts 20] [--pra-sources 3]
+  # the reference's own noise (issue 8): pyroomacoustics at 2000 rays, draws 0 and 1, and
+  # the JAX tails, all against a converged 20,000-ray reference (and its own second draw)
+  ... --no-speed --pra-rays 20000 --reference-noise --pra-extra 20000:1 \
+      --variants coupled-directional,coupled-2.5d [--rir-cache /tmp/pra_rirs]
 
 Speed: one random home (``scenes/random_homes.toml``), 13 source spots at head
 height x 16 mics, fs 16 kHz, order 3, the scene's settings (0.4 s RIRs,
@@ -17,6 +21,9 @@ the geometric direct delay; line-of-sight pairs only, an occluded pair has
 no direct sound in either backend), total and late (direct + 20 ms onwards) energy of both
 backends, with the JAX tail variants of ``--variants`` (one volume or coupled rooms
 (``jax_rooms``), decay 'directional' (jax-3 default) or 'fitzroy' (jax-2)).
+The reference is pyroomacoustics with ``--pra-rays`` rays (default the scene's 2000) and
+random draw 0; ``--pra-extra RAYS:DRAW,...`` and ``--reference-noise`` add pyroomacoustics
+sets (other ray counts, independent draws) compared the same way (:func:`fidelity`).
 """
 
 from __future__ import annotations
@@ -162,67 +169,169 @@ VARIANTS = {"coupled-directional": (True, "directional"), "coupled-fitzroy": (Tr
             "coupled-2.5d-phys": (True, "2.5d", False)}
 
 
+#: Seed stride between pyroomacoustics draws: draw ``d`` seeds ``render_polygon(seed=d * DRAW_SEED)``
+#: (which seeds source ``g`` of a call with ``seed + g``), so draw 0 is the historic seed 0.
+DRAW_SEED = 100_003
+
+
+def pra_label(n_rays, draw):
+    """Row label of a pyroomacoustics RIR set, e.g. ``'pra 2000 rays d0'``."""
+    return f"pra {n_rays} rays d{draw}"
+
+
+def parse_pra_sets(text):
+    """``'2000:1,20000'`` -> ``[(2000, 1), (20000, 0)]`` (rays, draw); empty text -> ``[]``."""
+    out = []
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        rays, _, draw = item.partition(":")
+        try:
+            n, d = int(rays), int(draw or 0)
+        except ValueError:
+            raise ValueError(f"--pra-extra: expected RAYS[:DRAW] items, got {item!r}") from None
+        if n < 1 or d < 0:
+            raise ValueError(f"--pra-extra: need RAYS >= 1 and DRAW >= 0, got {item!r}")
+        out.append((n, d))
+    return out
+
+
+def render_pra(geom, mic, src, fs, acs, n_rays, draw, cache=None, tag=""):
+    """pyroomacoustics hybrid RIRs ``[S, M, taps]`` with ``n_rays`` rays and random draw ``draw``.
+
+    pyroomacoustics 0.10.1 has two random streams, both set by ``pra.random.seed`` (which
+    ``render_polygon(seed=...)`` calls before each source): the C++ Mersenne Twister that picks
+    the Lambertian direction of a scattered ray at each wall hit (``libroom_src/wall.cpp``
+    ``Wall::sample_lambertian_reflection``, called from ``room.cpp`` ``Room::simul_ray``; the
+    ray start directions are a fixed Fibonacci sphere), and the NumPy generator of the tail
+    synthesis (``simulation/rt.py`` ``poisson_sequence`` / ``binary_sequence`` /
+    ``directional_sequence``). Another seed redraws both. ``cache``: a folder for ``.npz``
+    copies (keyed by ``tag``, the settings and the pyroomacoustics version).
+    """
+    import dataclasses
+    import hashlib
+
+    import pyroomacoustics as pra
+
+    corners, height, walls, floor, ceil = geom
+    st = dataclasses.replace(acs, n_rays=int(n_rays))
+    path = None
+    if cache:
+        h = hashlib.sha1(repr((tag, st, fs, np.asarray(mic).tolist(), np.asarray(src).tolist(),
+                               draw, pra.__version__)).encode()).hexdigest()[:16]
+        path = os.path.join(cache, f"pra_{tag}_{n_rays}_d{draw}_{h}.npz")
+        if os.path.exists(path):
+            return np.load(path)["rirs"]
+    out = render_polygon(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=st,
+                         seed=draw * DRAW_SEED)
+    if path:
+        os.makedirs(cache, exist_ok=True)
+        np.savez(path, rirs=out)
+    return out
+
+
+def compare_rir(ref, est, dist, fs, los):
+    """The fidelity metrics of one RIR ``est`` against ``ref`` (both ``[taps]``, mic 0).
+
+    T30 per band of :data:`BANDS` (:func:`t30_np` of :func:`_bands`), DRR (:func:`drr_db`,
+    NaN for an occluded pair), total and late (direct + 20 ms on) energy ratios in dB.
+    """
+    br, be = _bands(ref, fs), _bands(est, fs)
+    n_late = int(round(dist / 343.0 * fs)) + 40 + int(0.02 * fs)
+    return dict(los=bool(los),
+                t30_ref=np.array([t30_np(br[b], fs) for b in BANDS]),
+                t30_est=np.array([t30_np(be[b], fs) for b in BANDS]),
+                drr_ref=drr_db(ref, dist, fs) if los else np.nan,
+                drr_est=drr_db(est, dist, fs) if los else np.nan,
+                level_db=10 * np.log10(np.sum(est**2) / np.sum(ref**2)),
+                late_db=10 * np.log10(np.sum(est[n_late:] ** 2) / np.sum(ref[n_late:] ** 2)))
+
+
 def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional",
-                                                             "coupled-fitzroy")):
-    """T30 / DRR / level of both backends on ``n_layouts`` homes (mic 0, up to 2 spots each);
-    the JAX tail per :data:`VARIANTS` (one volume or coupled rooms, decay model)."""
+                                                             "coupled-fitzroy"),
+             pra_rays=None, pra_extra=(), reference_noise=False, cache=None):
+    """T30 / DRR / level against a pyroomacoustics reference on ``n_layouts`` homes (mic 0, up
+    to 2 spots each: the first in line of sight, the first occluded).
+
+    The reference is pyroomacoustics with ``pra_rays`` rays (default: the scene's) and draw 0.
+    Rows: each JAX tail of ``variants`` (:data:`VARIANTS`) and each pyroomacoustics set
+    ``(rays, draw)`` of ``pra_extra`` against the reference. ``reference_noise`` adds the
+    scene-ray sets of draws 0 and 1 and the row draw 1 vs draw 0 (the reference's own noise
+    at its default ray count); a second draw at ``pra_rays`` is ``pra_extra=[(pra_rays, 1)]``,
+    and its row vs the reference is the converged reference's own noise floor.
+    Returns ``{row label: [metric dict per RIR]}``.
+    """
     import shapely
 
     from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
 
-    rows = {v: [] for v in variants}
+    ref_set = None
+    extra = list(pra_extra)
+    pairs = []  # (estimate label, reference label)
+    rows = {}
     for seed in range(first_seed, first_seed + n_layouts):
         sc, geom, mic, src = home(settings, seed)
-        corners, height, walls, floor, ceil = geom
         acs = sc.acoustics
-        poly = shapely.Polygon(corners)
+        if ref_set is None:
+            scene_rays = int(acs.n_rays)
+            ref_set = (int(pra_rays or scene_rays), 0)
+            if reference_noise:
+                extra += [(scene_rays, 0), (scene_rays, 1)]
+            extra = [e for i, e in enumerate(extra) if e != ref_set and e not in extra[:i]]
+            ref = pra_label(*ref_set)
+            pairs = [(v, ref) for v in variants] + [(pra_label(*e), ref) for e in extra]
+            if reference_noise and ref_set != (scene_rays, 0):
+                pairs.append((pra_label(scene_rays, 1), pra_label(scene_rays, 0)))
+            rows = {p: [] for p in pairs}
+        poly = shapely.Polygon(geom[0])
         m0 = mic[:1]
         los = np.array([poly.buffer(1e-6).contains(shapely.LineString([m0[0, :2], p[:2]]))
                         for p in src])
         pick = [i for i in (np.flatnonzero(los)[:1].tolist() + np.flatnonzero(~los)[:1].tolist())]
-        ref = render_polygon(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
-                             settings=acs)
+        rirs = {pra_label(*s): render_pra(geom, m0, src[pick], sc.fs, acs, *s, cache=cache,
+                                          tag=f"home{seed}")
+                for s in [ref_set] + extra}
+        corners, height, walls, floor, ceil = geom
         for name in variants:
             coupled, decay, *level = VARIANTS[name]
-            est = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
-                            settings=acs, rooms=rooms_of_scene(sc) if coupled else None,
-                            decay=decay, pra_level=level[0] if level else True)
-            for j, i in enumerate(pick):
-                d = float(np.linalg.norm(src[i] - m0[0]))
-                br, be = _bands(ref[j, 0], sc.fs), _bands(est[j, 0], sc.fs)
-                tr = np.array([t30_np(br[b], sc.fs) for b in BANDS])
-                te = np.array([t30_np(be[b], sc.fs) for b in BANDS])
-                lvl = 10 * np.log10(np.sum(est[j, 0] ** 2) / np.sum(ref[j, 0] ** 2))
-                n_late = int(round(d / 343.0 * sc.fs)) + 40 + int(0.02 * sc.fs)
-                late = 10 * np.log10(np.sum(est[j, 0, n_late:] ** 2)
-                                     / np.sum(ref[j, 0, n_late:] ** 2))
-                rows[name].append(dict(seed=seed, spot=i, los=bool(los[i]), t30_pra=tr,
-                                       t30_jax=te, drr_pra=drr_db(ref[j, 0], d, sc.fs),
-                                       drr_jax=drr_db(est[j, 0], d, sc.fs), level_db=lvl,
-                                       late_db=late))
-        print(f"  home {seed}: done ({len(rows[variants[0]])} RIRs)", flush=True)
-    for name, rr in rows.items():
-        _report(name, rr, n_layouts, acs)
+            rirs[name] = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
+                                   settings=acs, rooms=rooms_of_scene(sc) if coupled else None,
+                                   decay=decay, pra_level=level[0] if level else True)
+        for j, i in enumerate(pick):
+            d = float(np.linalg.norm(src[i] - m0[0]))
+            for est, refl in pairs:
+                rows[(est, refl)].append(dict(seed=seed, spot=i, **compare_rir(
+                    rirs[refl][j, 0], rirs[est][j, 0], d, sc.fs, los[i])))
+        print(f"  home {seed}: done ({len(rows[pairs[0]]) if pairs else 0} RIRs, load "
+              f"{os.getloadavg()[0]:.1f})", flush=True)
+    summary = [_report(f"{est} vs {refl}", rr, n_layouts, acs) for (est, refl), rr in rows.items()]
+    print("\nsummary (T30: within 15 % / median error / p90 |err| per band 500, 1k, 2k, 4k Hz; "
+          "DRR line of sight: within 2 dB / median / p90 |err|):")
+    print("| row | T30 500 | T30 1k | T30 2k | T30 4k | DRR (LOS) |\n|---|---|---|---|---|---|")
+    for line in summary:
+        print(line)
     return rows
 
 
 def _report(name, rows, n_layouts, acs):
-    t30_err = np.array([(r["t30_jax"] - r["t30_pra"]) / r["t30_pra"] for r in rows])
+    """Print the metrics of ``rows`` (from :func:`compare_rir`); returns a markdown table row."""
+    t30_err = np.array([(r["t30_est"] - r["t30_ref"]) / r["t30_ref"] for r in rows])
     los_rows = [r for r in rows if r["los"]]
-    drr_err = np.array([r["drr_jax"] - r["drr_pra"] for r in los_rows])
+    drr_err = np.array([r["drr_est"] - r["drr_ref"] for r in los_rows])
     n_occ = len(rows) - len(los_rows)
-    print(f"fidelity, tail '{name}', over {n_layouts} homes ({len(rows)} RIRs: {len(los_rows)} "
+    print(f"fidelity, {name}, over {n_layouts} homes ({len(rows)} RIRs: {len(los_rows)} "
           f"line-of-sight, {n_occ} occluded), mic 0, order {acs.ism_order}, "
           f"{acs.rir_max_len_s} s:")
+    cells = []
     for i, b in enumerate(("500", "1k", "2k", "4k")):
         e = t30_err[:, i][np.isfinite(t30_err[:, i])]
         print(f"  T30 {b:>3} Hz: rel. error median {np.median(e):+.1%}, |err| median "
               f"{np.median(np.abs(e)):.1%}, p90 {np.quantile(np.abs(e), 0.9):.1%}, "
               f"within 15%: {np.mean(np.abs(e) <= 0.15):.0%} (n={e.size})")
+        cells.append(f"{np.mean(np.abs(e) <= 0.15):.0%} / {np.median(e):+.1%} / "
+                     f"{np.quantile(np.abs(e), 0.9):.0%}")
     for label, sel in (("line of sight", [r for r in rows if r["los"]]),
                        ("occluded", [r for r in rows if not r["los"]])):
         if sel:
-            e = np.array([(r["t30_jax"] - r["t30_pra"]) / r["t30_pra"] for r in sel]).ravel()
+            e = np.array([(r["t30_est"] - r["t30_ref"]) / r["t30_ref"] for r in sel]).ravel()
             e = e[np.isfinite(e)]
             print(f"  T30 all bands, {label}: median {np.median(e):+.1%}, within 15%: "
                   f"{np.mean(np.abs(e) <= 0.15):.0%} (n={e.size})")
@@ -230,16 +339,19 @@ def _report(name, rows, n_layouts, acs):
         print(f"  DRR (line of sight): error median {np.median(drr_err):+.1f} dB, |err| median "
               f"{np.median(np.abs(drr_err)):.1f} dB, p90 {np.quantile(np.abs(drr_err), 0.9):.1f}"
               f" dB, within 2 dB: {np.mean(np.abs(drr_err) <= 2):.0%} (n={drr_err.size})")
+        cells.append(f"{np.mean(np.abs(drr_err) <= 2):.0%} / {np.median(drr_err):+.1f} dB / "
+                     f"{np.quantile(np.abs(drr_err), 0.9):.1f} dB")
     for label, sel in (("line of sight", [r for r in rows if r["los"]]),
                        ("occluded", [r for r in rows if not r["los"]])):
         if sel:
             lv = np.array([r["level_db"] for r in sel])
-            print(f"  total energy jax/pra ({label}): median {np.median(lv):+.1f} dB, "
+            print(f"  total energy est/ref ({label}): median {np.median(lv):+.1f} dB, "
                   f"|.| p90 {np.quantile(np.abs(lv), 0.9):.1f} dB")
             lt = np.array([r["late_db"] for r in sel])
-            print(f"  late energy (direct + 20 ms ..) jax/pra ({label}): median "
+            print(f"  late energy (direct + 20 ms ..) est/ref ({label}): median "
                   f"{np.median(lt):+.1f} dB, |.| median {np.median(np.abs(lt)):.1f} dB, "
                   f"p90 {np.quantile(np.abs(lt), 0.9):.1f} dB")
+    return f"| {name} | " + " | ".join(cells) + " |"
 
 
 def main(argv=None):
@@ -253,8 +365,21 @@ def main(argv=None):
                     help=f"tail models timed in the speed part (from {list(jb.DECAYS)})")
     ap.add_argument("--variants", default="coupled-directional,coupled-fitzroy",
                     help=f"fidelity variants, from {list(VARIANTS)}")
+    ap.add_argument("--pra-rays", type=int, default=None,
+                    help="rays of the pyroomacoustics reference (default: the scene's n_rays)")
+    ap.add_argument("--pra-extra", default="",
+                    help="more pyroomacoustics sets compared to the reference, RAYS[:DRAW],... "
+                         "(DRAW: independent random draw, 0 = the reference's seed)")
+    ap.add_argument("--reference-noise", action="store_true",
+                    help="add pyroomacoustics at the scene's rays, draws 0 and 1, and the row "
+                         "draw 1 vs draw 0 (the reference's own noise)")
+    ap.add_argument("--rir-cache", default=None,
+                    help="folder for .npz copies of the pyroomacoustics fidelity RIRs")
     args = ap.parse_args(argv)
-    variants = tuple(args.variants.split(","))
+    variants = tuple(v for v in args.variants.split(",") if v)
+    if args.pra_rays is not None and args.pra_rays < 1:
+        raise ValueError(f"--pra-rays: expected a positive ray count, got {args.pra_rays}")
+    pra_extra = parse_pra_sets(args.pra_extra)
     for v in variants:
         if v not in VARIANTS:
             raise ValueError(f"--variants: expected names from {list(VARIANTS)}, got {v!r}")
@@ -264,7 +389,9 @@ def main(argv=None):
         bench_speed(settings, args.seed, args.layouts, args.pra_sources,
                     decays=tuple(args.decays.split(",")))
     if args.fidelity_layouts:
-        fidelity(settings, args.fidelity_layouts, variants=variants)
+        fidelity(settings, args.fidelity_layouts, variants=variants, pra_rays=args.pra_rays,
+                 pra_extra=pra_extra, reference_noise=args.reference_noise,
+                 cache=args.rir_cache)
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 
