@@ -164,14 +164,30 @@ def over_devices(make, args, split, group: int, *, spmd: bool = True):
     group = max(1, min(group, per))
     per = -(-per // group) * group
     f = make(group)
+    if k <= 1 or any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
+        return make(max(1, min(group, n)))(*args)
     if k * per != n:
         take = jnp.asarray(np.minimum(np.arange(k * per), n - 1))
         args = tuple(jnp.take(a, take, axis=0) if s else a
                      for a, s in zip(args, split, strict=True))
-    if k > 1:
-        out = jax.device_put(spmd_program(f, k, tuple(split))(*args), devices[0])
-    else:
-        out = f(*args)
-    if k * per != n:
-        out = jax.tree_util.tree_map(lambda a: a[:n], out)
-    return out
+    out = spmd_program(f, k, tuple(split))(*args)
+    leaves, tree = jax.tree_util.tree_flatten(out)
+    with ThreadPoolExecutor(k) as ex:
+        leaves = list(ex.map(lambda x: _on_device(x, n, devices[0]), leaves))
+    return jax.tree_util.tree_unflatten(tree, leaves)
+
+
+def _on_device(x, n: int, device):
+    """The first ``n`` rows of ``x`` (sharded along axis 0 over several CPU devices) as one
+    array on ``device``: the shards are copied into one aligned host buffer (huge pages
+    where available, see :func:`_host_buffer`) that ``device`` aliases, so large outputs
+    (e.g. 1,000 HARAM states) cost one copy and no 4 KiB page faults."""
+    if not _gatherable(x) or x.ndim == 0:  # e.g. PRNG keys
+        return jax.device_put(x, device)[:n]
+    buf = _host_buffer((n,) + x.shape[1:], x.dtype)
+    for sh in x.addressable_shards:
+        a = sh.index[0].start or 0
+        b = min(x.shape[0] if sh.index[0].stop is None else sh.index[0].stop, n)
+        if b > a:
+            np.copyto(buf[a:b], np.asarray(sh.data)[: b - a])
+    return jax.device_put(buf, device, may_alias=True)

@@ -261,9 +261,14 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     seeds = lay.seeds
     _say(f"[jaxssl] banks of {len(seeds)} homes ({', '.join(feats)})", progress)
     scenes = scenes_of(seeds)
-    hits = [bank_path(sc, feats, cache_dir=cache_dir).exists() for sc in scenes]
-    paths = build_banks(scenes, feats, cache_dir=cache_dir, progress=progress, jobs=jobs,
-                        keep=False)
+    paths = [str(bank_path(sc, feats, cache_dir=cache_dir)) for sc in scenes]
+    hits = [os.path.exists(p) for p in paths]
+    missing = [i for i, h in enumerate(hits) if not h]
+    if missing:  # plan (bank_path) only the missing homes again, not all of them
+        built = build_banks([scenes[i] for i in missing], feats, cache_dir=cache_dir,
+                            progress=progress, jobs=jobs, keep=False)
+        for i, p in zip(missing, built, strict=True):
+            paths[i] = p
     t_bank = time.perf_counter() - t
     keys = {}
     for arm in spec.arms:

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
-from jaxssl._parallel import over_cores
+from jaxssl._parallel import over_devices
 
 __all__ = ["Learner", "validate", "run_ordering", "run_orderings", "register_step"]
 
@@ -241,10 +241,12 @@ def run_orderings(learner: Learner, X, rooms, orders, *, n_rooms=None, batch_siz
         raise ValueError(f"orders: expected shape [n_orderings, n_steps], got {orders.shape}")
     if batch_size is not None:
         batch_size = check_int("batch_size", batch_size, min_value=1)
-    # equal parts of the orderings on the CPU cores, concurrently
-    return over_cores(_orderings_fn(learner, n_rooms, batch_size),
+    # equal parts of the orderings on the CPU devices, concurrently, as one SPMD program
+    # (compiled once; each part padded to whole batches, so no lax.map remainder body)
+    group = orders.shape[0] if batch_size is None else batch_size
+    return over_devices(lambda g: _orderings_fn(learner, n_rooms, g),
                         (jnp.asarray(X), jnp.asarray(rooms, jnp.int32), orders),
-                        (False, False, True))
+                        (False, False, True), max(group, 1))
 
 
 @functools.lru_cache(maxsize=64)

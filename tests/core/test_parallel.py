@@ -91,3 +91,71 @@ def test_over_cores_on_several_devices(threads):
     r = subprocess.run([sys.executable, "-c", _MULTI_DEVICE], env=env, capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]
+
+
+_OVER_DEVICES = r"""
+import functools
+import jax, jax.numpy as jnp, numpy as np
+from jaxssl._parallel import over_devices
+from jaxssl.learn import _api, haram, run_ordering, run_orderings
+
+assert jax.local_device_count() == 2
+compiles = []
+
+@functools.lru_cache
+def make(g):
+    def one(x, w):
+        return {"y": jnp.cumsum(x * w, axis=-1), "u": (x[:1] * 255).astype(jnp.uint8)}
+    def f(x, w):
+        compiles.append(g)  # traced once per compile
+        return jax.lax.map(lambda xi: one(xi, w), x, batch_size=g)
+    return jax.jit(f)
+
+for n, group in ((7, 2), (10, 4), (9, 16), (3, 1)):
+    x = jnp.asarray(np.random.default_rng(n).normal(size=(n, 5)), jnp.float32)
+    got = over_devices(make, (x, jnp.float32(1.5)), (True, False), group)
+    want = make(group)(x, jnp.float32(1.5))
+    for k in want:
+        assert got[k].shape == want[k].shape and got[k].dtype == want[k].dtype, k
+        assert got[k].devices() == {jax.devices()[0]}, got[k].devices()
+        np.testing.assert_array_equal(np.asarray(got[k]), np.asarray(want[k]))
+# one program per (group, part shape): 7 items in groups of 2 -> parts of 4 = 2 groups
+assert compiles.count(2) == 2, compiles  # the direct reference call + one SPMD program
+
+# run_orderings: split over the 2 devices == one ordering at a time (scores and states)
+rng = np.random.default_rng(0)
+X = rng.integers(0, 256, (14, 6)).astype(np.float32) / 255
+rooms = (np.arange(14) % 3).astype(np.int32)
+orders = np.stack([rng.permutation(14) for _ in range(9)]).astype(np.int32)
+for lrn in (haram(vigilance=0.9, capacity=14, quantized=True),
+            haram(vigilance=0.9, capacity=14, hierarchical=True, cluster_vigilance=0.6)):
+    for bs in (None, 1, 2, 16):
+        got = run_orderings(lrn, X, rooms, orders, batch_size=bs)
+        assert got[0].devices() == {jax.devices()[0]}
+        # the unsplit program on one device (its states carry the same table bookkeeping)
+        want = _api._orderings_fn(lrn, 3, bs)(jnp.asarray(X), jnp.asarray(rooms),
+                                               jnp.asarray(orders))
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        for o in (0, 4, 8):  # scores == the single unbatched ordering
+            np.testing.assert_array_equal(np.asarray(got[0][o]),
+                                          np.asarray(run_ordering(lrn, X, rooms, orders[o])[0]))
+print("ok")
+"""
+
+
+def test_over_devices_and_run_orderings_on_two_devices():
+    """Two CPU devices, one SPMD program: over_devices equals the direct call (odd sizes
+    padded to whole groups, groups larger than the part, uint8 outputs gathered on device
+    0) and compiles once; run_orderings split over both devices equals its unsplit program
+    (scores and states) and run_ordering's scores, for every batch size (flat and
+    hierarchical HARAM)."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAXSSL_THREADS="2",
+               XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = subprocess.run([sys.executable, "-c", _OVER_DEVICES], env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]
