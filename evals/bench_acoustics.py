@@ -194,6 +194,33 @@ def parse_pra_sets(text):
     return out
 
 
+def cached(cache, name, key, fn, *args, **kwargs):
+    """``np.asarray(fn(*args, **kwargs))``, stored in folder ``cache`` as
+    ``{name}_{hash of key}.npz`` and read back from there next time; no ``cache``: no file."""
+    import hashlib
+
+    if not cache:
+        return np.asarray(fn(*args, **kwargs))
+    path = os.path.join(cache, f"{name}_{hashlib.sha1(repr(key).encode()).hexdigest()[:16]}.npz")
+    if os.path.exists(path):
+        return np.load(path)["rirs"]
+    out = np.asarray(fn(*args, **kwargs))
+    os.makedirs(cache, exist_ok=True)
+    np.savez(path, rirs=out)
+    return out
+
+
+def _jax_source_hash():
+    """sha1 of the acoustics package's source (the JAX RIRs' cache key: any code change)."""
+    import glob
+    import hashlib
+
+    import jaxssl.scene.acoustics as pkg
+
+    files = sorted(glob.glob(os.path.join(os.path.dirname(pkg.__file__), "*.py")))
+    return hashlib.sha1(b"".join(open(f, "rb").read() for f in files)).hexdigest()
+
+
 def render_pra(geom, mic, src, fs, acs, n_rays, draw, cache=None, tag=""):
     """pyroomacoustics hybrid RIRs ``[S, M, taps]`` with ``n_rays`` rays and random draw ``draw``.
 
@@ -203,29 +230,19 @@ def render_pra(geom, mic, src, fs, acs, n_rays, draw, cache=None, tag=""):
     ``Wall::sample_lambertian_reflection``, called from ``room.cpp`` ``Room::simul_ray``; the
     ray start directions are a fixed Fibonacci sphere), and the NumPy generator of the tail
     synthesis (``simulation/rt.py`` ``poisson_sequence`` / ``binary_sequence`` /
-    ``directional_sequence``). Another seed redraws both. ``cache``: a folder for ``.npz``
-    copies (keyed by ``tag``, the settings and the pyroomacoustics version).
+    ``directional_sequence``). Another seed redraws both. ``cache``: see :func:`cached`
+    (keyed by ``tag``, the settings and the pyroomacoustics version).
     """
     import dataclasses
-    import hashlib
 
     import pyroomacoustics as pra
 
     corners, height, walls, floor, ceil = geom
     st = dataclasses.replace(acs, n_rays=int(n_rays))
-    path = None
-    if cache:
-        h = hashlib.sha1(repr((tag, st, fs, np.asarray(mic).tolist(), np.asarray(src).tolist(),
-                               draw, pra.__version__)).encode()).hexdigest()[:16]
-        path = os.path.join(cache, f"pra_{tag}_{n_rays}_d{draw}_{h}.npz")
-        if os.path.exists(path):
-            return np.load(path)["rirs"]
-    out = render_polygon(corners, height, walls, floor, ceil, mic, src, fs=fs, settings=st,
-                         seed=draw * DRAW_SEED)
-    if path:
-        os.makedirs(cache, exist_ok=True)
-        np.savez(path, rirs=out)
-    return out
+    key = (tag, st, fs, np.asarray(mic).tolist(), np.asarray(src).tolist(), draw,
+           pra.__version__)
+    return cached(cache, f"pra_{tag}_{n_rays}_d{draw}", key, render_polygon, corners, height,
+                  walls, floor, ceil, mic, src, fs=fs, settings=st, seed=draw * DRAW_SEED)
 
 
 def compare_rir(ref, est, dist, fs, los):
@@ -247,7 +264,7 @@ def compare_rir(ref, est, dist, fs, los):
 
 def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional",
                                                              "coupled-fitzroy"),
-             pra_rays=None, pra_extra=(), reference_noise=False, cache=None):
+             pra_rays=None, pra_extra=(), reference_noise=False, cache=None, rir_len=None):
     """T30 / DRR / level against a pyroomacoustics reference on ``n_layouts`` homes (mic 0, up
     to 2 spots each: the first in line of sight, the first occluded).
 
@@ -256,20 +273,28 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
     ``(rays, draw)`` of ``pra_extra`` against the reference. ``reference_noise`` adds the
     scene-ray sets of draws 0 and 1 and the row draw 1 vs draw 0 (the reference's own noise
     at its default ray count); a second draw at ``pra_rays`` is ``pra_extra=[(pra_rays, 1)]``,
-    and its row vs the reference is the converged reference's own noise floor.
+    and its row vs the reference is the converged reference's own noise floor. ``rir_len``:
+    RIR length in seconds for both backends (default the scene's ``rir_max_len_s``; Schroeder
+    T30 needs the decay to pass -35 dB well inside the RIR, see tests/acoustics_jax/
+    test_bench_metrics.py). ``cache``: a folder for the RIRs (:func:`cached`).
     Returns ``{row label: [metric dict per RIR]}``.
     """
+    import dataclasses
+
     import shapely
 
     from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
 
     ref_set = None
+    code = _jax_source_hash() if cache else None
     extra = list(pra_extra)
     pairs = []  # (estimate label, reference label)
     rows = {}
     for seed in range(first_seed, first_seed + n_layouts):
         sc, geom, mic, src = home(settings, seed)
         acs = sc.acoustics
+        if rir_len is not None:
+            acs = dataclasses.replace(acs, rir_max_len_s=float(rir_len))
         if ref_set is None:
             scene_rays = int(acs.n_rays)
             ref_set = (int(pra_rays or scene_rays), 0)
@@ -292,9 +317,11 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
         corners, height, walls, floor, ceil = geom
         for name in variants:
             coupled, decay, *level = VARIANTS[name]
-            rirs[name] = jb.render(corners, height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
-                                   settings=acs, rooms=rooms_of_scene(sc) if coupled else None,
-                                   decay=decay, pra_level=level[0] if level else True)
+            key = (f"home{seed}", name, acs, sc.fs, m0.tolist(), src[pick].tolist(), code)
+            rirs[name] = cached(cache, f"jax_home{seed}_{name}", key, jb.render, corners,
+                                height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
+                                settings=acs, rooms=rooms_of_scene(sc) if coupled else None,
+                                decay=decay, pra_level=level[0] if level else True)
         for j, i in enumerate(pick):
             d = float(np.linalg.norm(src[i] - m0[0]))
             for est, refl in pairs:
@@ -323,9 +350,11 @@ def _report(name, rows, n_layouts, acs):
     cells = []
     for i, b in enumerate(("500", "1k", "2k", "4k")):
         e = t30_err[:, i][np.isfinite(t30_err[:, i])]
+        t_ref = np.array([r["t30_ref"][i] for r in rows])
         print(f"  T30 {b:>3} Hz: rel. error median {np.median(e):+.1%}, |err| median "
               f"{np.median(np.abs(e)):.1%}, p90 {np.quantile(np.abs(e), 0.9):.1%}, "
-              f"within 15%: {np.mean(np.abs(e) <= 0.15):.0%} (n={e.size})")
+              f"within 15%: {np.mean(np.abs(e) <= 0.15):.0%} (n={e.size}); reference T30 "
+              f"median {np.nanmedian(t_ref):.2f} s, max {np.nanmax(t_ref):.2f} s")
         cells.append(f"{np.mean(np.abs(e) <= 0.15):.0%} / {np.median(e):+.1%} / "
                      f"{np.quantile(np.abs(e), 0.9):.0%}")
     for label, sel in (("line of sight", [r for r in rows if r["los"]]),
@@ -374,7 +403,10 @@ def main(argv=None):
                     help="add pyroomacoustics at the scene's rays, draws 0 and 1, and the row "
                          "draw 1 vs draw 0 (the reference's own noise)")
     ap.add_argument("--rir-cache", default=None,
-                    help="folder for .npz copies of the pyroomacoustics fidelity RIRs")
+                    help="folder for .npz copies of the fidelity RIRs (pyroomacoustics keyed by "
+                         "its version, JAX by the acoustics package's source)")
+    ap.add_argument("--rir-len", type=float, default=None,
+                    help="fidelity RIR length in s, both backends (default the scene's 0.4 s)")
     args = ap.parse_args(argv)
     variants = tuple(v for v in args.variants.split(",") if v)
     if args.pra_rays is not None and args.pra_rays < 1:
@@ -391,7 +423,7 @@ def main(argv=None):
     if args.fidelity_layouts:
         fidelity(settings, args.fidelity_layouts, variants=variants, pra_rays=args.pra_rays,
                  pra_extra=pra_extra, reference_noise=args.reference_noise,
-                 cache=args.rir_cache)
+                 cache=args.rir_cache, rir_len=args.rir_len)
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 
