@@ -124,7 +124,7 @@ def fill_counts(learner, X, rooms, orders):
 
 def compiled(learner, data, rooms, orders, batch):
     """``orders -> run_orderings(...)`` (the public path: orderings split over the
-    cores by threads, ``jaxssl._parallel``), compiled by one warm-up call on the
+    CPU devices as one SPMD program, ``jaxssl._parallel.over_devices``), compiled by one warm-up call on the
     same shapes."""
     f = lambda o: run_orderings(learner, data, rooms, o, n_rooms=3, batch_size=batch)  # noqa: E731
     jax.block_until_ready(f(orders))

@@ -1,17 +1,23 @@
-"""Split independent work (orderings) over the CPU cores.
+"""Split independent work (orderings, episodes) over the CPU cores.
 
 XLA:CPU runs the learners' small sequential loops (one scan step after another)
 on one core, and one CPU device runs one program at a time. With several CPU
 devices (``XLA_FLAGS=--xla_force_host_platform_device_count=N``, set before JAX
 starts; the ``jaxssl`` command sets N = the number of cores unless XLA_FLAGS
-already chooses, or ``JAXSSL_CPU_DEVICES`` says otherwise), :func:`over_cores`
-splits a batch into equal parts, places part i on device i and runs the same
-compiled program on every part from its own Python thread, so the parts run
-concurrently on different cores. Each part's thread copies its outputs straight
-into one host buffer per output (page-aligned, huge pages where available),
-which the first device then aliases without a copy, so the results are the
-usual arrays on the first device. No cross-device collectives are involved, so a
-busy machine only slows it down. With one device it simply calls the function.
+already chooses, or ``JAXSSL_CPU_DEVICES`` says otherwise), a batch is split into
+equal parts, part i on device i, and the parts run concurrently on different cores:
+
+- :func:`over_devices` (``run_orderings``, ``run_episodes(sequential=True)``): one
+  ``shard_map`` program over the devices (:func:`spmd_program`), compiled once, each
+  part padded to whole ``lax.map`` groups (no remainder body);
+- :func:`over_cores`: the same jitted function called on every part from its own
+  Python thread (one compile per device; any function whose outputs carry the axis).
+
+Either way the outputs are copied into one host buffer per output (aligned, huge
+pages where available), which the first device then aliases without a copy, so the
+results are the usual arrays on the first device. No cross-device collectives are
+involved, so a busy machine only slows it down. With one device the function is
+simply called.
 
 ``JAXSSL_THREADS`` (default: the number of cores) caps the number of parts.
 """

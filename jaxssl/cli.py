@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _cpu_devices() -> None:
     """One XLA CPU device per core, so runners can split orderings over the cores
-    (``jaxssl._parallel.over_cores``). Only before JAX starts, and only when
+    (``jaxssl._parallel.over_devices``). Only before JAX starts, and only when
     ``XLA_FLAGS`` does not already choose a device count; ``JAXSSL_CPU_DEVICES=1``
     keeps one device."""
     flags = os.environ.get("XLA_FLAGS", "")
