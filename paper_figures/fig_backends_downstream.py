@@ -8,6 +8,11 @@ at 20 / 120 samples of each run, the largest |difference| of the curves, and the
 steps at which each run's mean lies inside the other run's 95 % band (the issue's criterion:
 "the difference stays inside the 95 % bands").
 
+Multi-layout runs (twin random-homes specs, e.g. `jaxssl run evals/downstream_homes_pra.toml`
+and `jaxssl run evals/random_homes.toml --layouts 10 --arms HARAM+GCC,random`): the bands are
+the hierarchical bootstrap (homes, then orderings), and a paired table over the common homes
+(per-home differences of layouts.csv's headline columns, bootstrap over homes) is added.
+
 Usage: python paper_figures/fig_backends_downstream.py RUN_A RUN_B [--out DIR]
        (default DIR = RUN_B/figures; files fig_backends_downstream.png, backends_downstream.md)
 """
@@ -41,6 +46,45 @@ def _at(c, t, n):
     return f"{c['mean'][k]:.1%} [{c['boot_low'][k]:.0%}, {c['boot_high'][k]:.0%}]"
 
 
+def _backend(summary, default):
+    """The run's acoustic backend: the scene spec's (single scene) or the overrides'
+    (multi-layout; the random-homes scene file's own default is pyroomacoustics)."""
+    if "scene_spec" in summary:
+        return summary["scene_spec"].get("acoustics", {}).get("backend", default)
+    over = (summary.get("config", {}).get("scene_overrides") or {}).get("acoustics", {})
+    return over.get("backend", "pyroomacoustics")
+
+
+def paired_homes(run_a, run_b, la, lb, level=0.95, n_boot=2000):
+    """Markdown lines: per arm and headline column of layouts.csv, the mean over the
+    homes of both runs of ``b - a`` (the same homes, streams, orders and keys: a paired
+    comparison) with a percentile-bootstrap interval over homes."""
+    import csv
+
+    from jaxssl.eval.stats import bootstrap_ci
+
+    def rows(run):
+        with open(run / "layouts.csv", newline="") as f:
+            return {(r["arm"], r["seed"]): r for r in csv.DictReader(f)}
+
+    ra, rb = rows(run_a), rows(run_b)
+    cols = [c for c in next(iter(ra.values())) if "@" in c]
+    out = [f"Paired over homes ({lb} - {la}, mean over each home's orderings; "
+           f"{level:.0%} bootstrap over homes):", "",
+           "| arm | homes | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
+    for arm in sorted({a for a, _ in ra}):
+        seeds = sorted({s for a, s in ra if a == arm} & {s for a, s in rb if a == arm}, key=int)
+        if not seeds:
+            continue
+        d = np.asarray([[float(rb[arm, s][c]) - float(ra[arm, s][c]) for c in cols]
+                        for s in seeds])
+        ci = bootstrap_ci(d, level=level, n_boot=n_boot)
+        out.append(f"| {arm} | {len(seeds)} | " + " | ".join(
+            f"{m:+.3f} [{lo:+.3f}, {hi:+.3f}]" for m, lo, hi in
+            zip(ci.mean, ci.low, ci.high, strict=True)) + " |")
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run_a")
@@ -48,8 +92,7 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     ra, rb = plots.load_run(args.run_a), plots.load_run(args.run_b)
-    la = ra["summary"]["scene_spec"].get("acoustics", {}).get("backend", args.run_a)
-    lb = rb["summary"]["scene_spec"].get("acoustics", {}).get("backend", args.run_b)
+    la, lb = _backend(ra["summary"], args.run_a), _backend(rb["summary"], args.run_b)
     out = Path(args.out) if args.out else Path(args.run_b) / "figures"
     out.mkdir(parents=True, exist_ok=True)
     lines = ["| arm | metric | " + f"{la} @ 20 | {lb} @ 20 | {la} @ 120 | {lb} @ 120 | "
@@ -78,10 +121,17 @@ def main(argv=None):
                          f"{r['max_abs_diff']:.3f} | "
                          f"{r['a_in_b']:.0%} | {r['b_in_a']:.0%} |")
     sa, sb = ra["summary"], rb["summary"]
-    lines.append(f"\n{sa['orderings']} / {sb['orderings']} orderings; samples in the banks: "
-                 f"{sa['n_samples']} / {sb['n_samples']}; streams identical: "
-                 f"{sa['stream_idx'] == sb['stream_idx']}. first_hit_cum = cumulative "
-                 "(CIESSL-py), first_hit = per step.\n")
+    if sa.get("kind") == "layouts":
+        lines.append(f"\n{sa['orderings']} / {sb['orderings']} orderings; homes: "
+                     f"{sa['n_layouts']} / {sb['n_layouts']} (bands: hierarchical bootstrap, "
+                     "homes then orderings). first_hit_cum = cumulative (CIESSL-py), "
+                     "first_hit = per step.\n")
+        lines += paired_homes(Path(args.run_a), Path(args.run_b), la, lb)
+    else:
+        lines.append(f"\n{sa['orderings']} / {sb['orderings']} orderings; samples in the banks: "
+                     f"{sa['n_samples']} / {sb['n_samples']}; streams identical: "
+                     f"{sa['stream_idx'] == sb['stream_idx']}. first_hit_cum = cumulative "
+                     "(CIESSL-py), first_hit = per step.\n")
     md = out / "backends_downstream.md"
     md.write_text("\n".join(lines) + "\n")
     print(fig_path)
