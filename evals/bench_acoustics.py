@@ -54,12 +54,17 @@ def _bands(h, fs, n_bands=7):
     return np.fft.irfft(g2 * np.fft.rfft(h, n_fft)[..., None, :], n_fft)[..., :n]
 
 
-def t30_np(h, fs):
+def t30_np(h, fs, fit=(-5.0, -35.0)):
+    """Reverberation time (s) of ``h`` ``[n]``: a line fitted to its Schroeder decay curve
+    between ``fit`` dB (default -5 ... -35 dB: T30; ``(-5, -25)``: T20), extrapolated to 60 dB.
+    NaN when fewer than 10 samples lie in the range. ISO 3382-1; Schroeder, JASA 37, 1965.
+    The curve of a truncated RIR bends down at its end (test_bench_metrics.py)."""
+    top, bottom = fit
     e = np.cumsum(h[::-1] ** 2)[::-1]
     edc = 10 * np.log10(e / e[0] + 1e-30)
     t = np.arange(len(h)) / fs
-    sel = (edc <= -5) & (edc >= -35)
-    if sel.sum() < 10 or edc.min() > -35:
+    sel = (edc <= top) & (edc >= bottom)
+    if sel.sum() < 10 or edc.min() > bottom:
         return np.nan
     return -60.0 / np.polyfit(t[sel], edc[sel], 1)[0]
 
@@ -245,17 +250,18 @@ def render_pra(geom, mic, src, fs, acs, n_rays, draw, cache=None, tag=""):
                   walls, floor, ceil, mic, src, fs=fs, settings=st, seed=draw * DRAW_SEED)
 
 
-def compare_rir(ref, est, dist, fs, los):
+def compare_rir(ref, est, dist, fs, los, fit=(-5.0, -35.0)):
     """The fidelity metrics of one RIR ``est`` against ``ref`` (both ``[taps]``, mic 0).
 
-    T30 per band of :data:`BANDS` (:func:`t30_np` of :func:`_bands`), DRR (:func:`drr_db`,
+    T30 (or the decay time of ``fit``) per band of :data:`BANDS` (:func:`t30_np` of
+    :func:`_bands`), DRR (:func:`drr_db`,
     NaN for an occluded pair), total and late (direct + 20 ms on) energy ratios in dB.
     """
     br, be = _bands(ref, fs), _bands(est, fs)
     n_late = int(round(dist / 343.0 * fs)) + 40 + int(0.02 * fs)
     return dict(los=bool(los),
-                t30_ref=np.array([t30_np(br[b], fs) for b in BANDS]),
-                t30_est=np.array([t30_np(be[b], fs) for b in BANDS]),
+                t30_ref=np.array([t30_np(br[b], fs, fit) for b in BANDS]),
+                t30_est=np.array([t30_np(be[b], fs, fit) for b in BANDS]),
                 drr_ref=drr_db(ref, dist, fs) if los else np.nan,
                 drr_est=drr_db(est, dist, fs) if los else np.nan,
                 level_db=10 * np.log10(np.sum(est**2) / np.sum(ref**2)),
@@ -264,7 +270,8 @@ def compare_rir(ref, est, dist, fs, los):
 
 def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional",
                                                              "coupled-fitzroy"),
-             pra_rays=None, pra_extra=(), reference_noise=False, cache=None, rir_len=None):
+             pra_rays=None, pra_extra=(), reference_noise=False, cache=None, rir_len=None,
+             fit=(-5.0, -35.0)):
     """T30 / DRR / level against a pyroomacoustics reference on ``n_layouts`` homes (mic 0, up
     to 2 spots each: the first in line of sight, the first occluded).
 
@@ -276,7 +283,8 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
     and its row vs the reference is the converged reference's own noise floor. ``rir_len``:
     RIR length in seconds for both backends (default the scene's ``rir_max_len_s``; Schroeder
     T30 needs the decay to pass -35 dB well inside the RIR, see tests/acoustics_jax/
-    test_bench_metrics.py). ``cache``: a folder for the RIRs (:func:`cached`).
+    test_bench_metrics.py). ``fit``: the decay range of the "T30" columns (dB; (-5, -25) for
+    T20). ``cache``: a folder for the RIRs (:func:`cached`).
     Returns ``{row label: [metric dict per RIR]}``.
     """
     import dataclasses
@@ -326,10 +334,11 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
             d = float(np.linalg.norm(src[i] - m0[0]))
             for est, refl in pairs:
                 rows[(est, refl)].append(dict(seed=seed, spot=i, **compare_rir(
-                    rirs[refl][j, 0], rirs[est][j, 0], d, sc.fs, los[i])))
+                    rirs[refl][j, 0], rirs[est][j, 0], d, sc.fs, los[i], fit)))
         print(f"  home {seed}: done ({len(rows[pairs[0]]) if pairs else 0} RIRs, load "
               f"{os.getloadavg()[0]:.1f})", flush=True)
-    summary = [_report(f"{est} vs {refl}", rr, n_layouts, acs) for (est, refl), rr in rows.items()]
+    summary = [_report(f"{est} vs {refl}", rr, n_layouts, acs, fit)
+               for (est, refl), rr in rows.items()]
     print("\nsummary (T30: within 15 % / median error / p90 |err| per band 500, 1k, 2k, 4k Hz; "
           "DRR line of sight: within 2 dB / median / p90 |err|):")
     print("| row | T30 500 | T30 1k | T30 2k | T30 4k | DRR (LOS) |\n|---|---|---|---|---|---|")
@@ -338,13 +347,14 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
     return rows
 
 
-def _report(name, rows, n_layouts, acs):
+def _report(name, rows, n_layouts, acs, fit=(-5.0, -35.0)):
     """Print the metrics of ``rows`` (from :func:`compare_rir`); returns a markdown table row."""
     t30_err = np.array([(r["t30_est"] - r["t30_ref"]) / r["t30_ref"] for r in rows])
     los_rows = [r for r in rows if r["los"]]
     drr_err = np.array([r["drr_est"] - r["drr_ref"] for r in los_rows])
     n_occ = len(rows) - len(los_rows)
-    print(f"fidelity, {name}, over {n_layouts} homes ({len(rows)} RIRs: {len(los_rows)} "
+    print(f"fidelity (decay times fitted over {fit[0]:g} ... {fit[1]:g} dB), {name}, over "
+          f"{n_layouts} homes ({len(rows)} RIRs: {len(los_rows)} "
           f"line-of-sight, {n_occ} occluded), mic 0, order {acs.ism_order}, "
           f"{acs.rir_max_len_s} s:")
     cells = []
@@ -405,6 +415,9 @@ def main(argv=None):
     ap.add_argument("--rir-cache", default=None,
                     help="folder for .npz copies of the fidelity RIRs (pyroomacoustics keyed by "
                          "its version, JAX by the acoustics package's source)")
+    ap.add_argument("--decay-range", default="5,35",
+                    help="dB range of the decay-time fit, TOP,BOTTOM below the start (5,35: T30; "
+                         "5,25: T20)")
     ap.add_argument("--rir-len", type=float, default=None,
                     help="fidelity RIR length in s, both backends (default the scene's 0.4 s)")
     args = ap.parse_args(argv)
@@ -412,6 +425,13 @@ def main(argv=None):
     if args.pra_rays is not None and args.pra_rays < 1:
         raise ValueError(f"--pra-rays: expected a positive ray count, got {args.pra_rays}")
     pra_extra = parse_pra_sets(args.pra_extra)
+    try:
+        top, bottom = (float(x) for x in args.decay_range.split(","))
+    except ValueError:
+        raise ValueError(f"--decay-range: expected TOP,BOTTOM in dB, got {args.decay_range!r}"
+                         ) from None
+    if not 0 <= top < bottom:
+        raise ValueError(f"--decay-range: need 0 <= TOP < BOTTOM, got {args.decay_range!r}")
     for v in variants:
         if v not in VARIANTS:
             raise ValueError(f"--variants: expected names from {list(VARIANTS)}, got {v!r}")
@@ -423,7 +443,7 @@ def main(argv=None):
     if args.fidelity_layouts:
         fidelity(settings, args.fidelity_layouts, variants=variants, pra_rays=args.pra_rays,
                  pra_extra=pra_extra, reference_noise=args.reference_noise,
-                 cache=args.rir_cache, rir_len=args.rir_len)
+                 cache=args.rir_cache, rir_len=args.rir_len, fit=(-top, -bottom))
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 

@@ -22,12 +22,15 @@ def _decay(rt, n=6400, seed=0):
 
 @pytest.mark.parametrize("rt", [0.2, 0.35])
 def test_t30_of_exponential_decay_is_its_rt_per_band(rt):
-    """Schroeder T30 (-5 .. -35 dB) of a known exponential decay (white noise, 0.4 s): within
-    3 % broadband (one draw), and the median over 20 draws within 3 % in each octave band
-    500 Hz - 4 kHz after the bench's band filter (one draw scatters by 5-6 % s.d. at 500 Hz)."""
-    assert abs(ba.t30_np(_decay(rt), FS) - rt) / rt < 0.03
-    per_band = np.array([[ba.t30_np(b, FS) for b in ba._bands(_decay(rt, seed=s), FS)[
-        list(ba.BANDS)]] for s in range(20)])
+    """Schroeder T30 (-5 .. -35 dB) and T20 (-5 .. -25 dB) of a known exponential decay (white
+    noise, 0.4 s), median over 20 draws: broadband within 2 %, and T30 within 3 % in each
+    octave band 500 Hz - 4 kHz after the bench's band filter. One draw scatters by ~2 %
+    broadband and 5-6 % s.d. at 500 Hz: the per-RIR floor of the fidelity rows."""
+    draws = [_decay(rt, seed=s) for s in range(20)]
+    for fit in ((-5.0, -35.0), (-5.0, -25.0)):
+        assert abs(np.median([ba.t30_np(h, FS, fit) for h in draws]) - rt) / rt < 0.02, fit
+    per_band = np.array([[ba.t30_np(b, FS) for b in ba._bands(h, FS)[list(ba.BANDS)]]
+                         for h in draws])
     np.testing.assert_allclose(np.median(per_band, axis=0), rt, rtol=0.03)
 
 
