@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxssl._checks import is_traced
+
 __all__ = ["n_workers", "over_cores", "over_devices", "spmd_program"]
 
 _ALIGN = 64  # bytes; XLA:CPU aliases host buffers aligned like this
@@ -166,12 +168,12 @@ def over_devices(make, args, split, group: int, *, spmd: bool = True):
     n = {int(np.shape(a)[0]) for a, s in zip(args, split, strict=True) if s}.pop()
     devices = jax.local_devices()
     k = max(1, min(n_workers(), len(devices), n // 2))
+    if k <= 1 or any(is_traced(a) for a in jax.tree_util.tree_leaves(args)):
+        return make(max(1, min(group, n)))(*args)  # one device, or inside a trace
     per = -(-n // k)
     group = max(1, min(group, per))
     per = -(-per // group) * group
     f = make(group)
-    if k <= 1 or any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
-        return make(max(1, min(group, n)))(*args)
     if k * per != n:
         take = jnp.asarray(np.minimum(np.arange(k * per), n - 1))
         args = tuple(jnp.take(a, take, axis=0) if s else a
@@ -188,7 +190,7 @@ def _on_device(x, n: int, device):
     array on ``device``: the shards are copied into one aligned host buffer (huge pages
     where available, see :func:`_host_buffer`) that ``device`` aliases, so large outputs
     (e.g. 1,000 HARAM states) cost one copy and no 4 KiB page faults."""
-    if not _gatherable(x) or x.ndim == 0:  # e.g. PRNG keys
+    if not _gatherable(x):  # e.g. PRNG keys
         return jax.device_put(x, device)[:n]
     buf = _host_buffer((n,) + x.shape[1:], x.dtype)
     for sh in x.addressable_shards:
