@@ -6,6 +6,7 @@ experiments. The ``jaxssl build-bank`` command is in :mod:`jaxssl.data.cli`.
 """
 
 from jaxssl.data.bank import (
+    DEFAULT_FEATURES,
     FEATURES,
     SampleBank,
     StackedBank,
@@ -19,6 +20,7 @@ from jaxssl.data.bank import (
 )
 
 __all__ = [
+    "DEFAULT_FEATURES",
     "FEATURES",
     "SampleBank",
     "StackedBank",

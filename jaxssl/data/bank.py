@@ -20,6 +20,9 @@ Pipeline per sample ``n`` (key ``keys[n]``, see :mod:`jaxssl.scene.acoustics.rir
    ============  =========  ===================================  =========================
    spectrum      uint8      ``[n, M, 255, 255]``                 ``round(255 * s)``, s =
                                                                  ``jaxssl.signal.log_spectrum``
+   ae            float32    ``[n, M, 256]``                      ``jaxssl.nn.autoencoder.
+                                                                 encode`` of the uint8
+                                                                 spectrum (``encoder=``)
    gcc           float32    ``[n, P, 2 L + 1]``                  ``jaxssl.doa.gcc_features``
    gccfb         float16    ``[n, P, 40, 2 L + 1]``              ``jaxssl.doa.gccfb``
    geometry      float32    ``[n, 132]``                         ``scene.geometry``
@@ -31,6 +34,12 @@ Pipeline per sample ``n`` (key ``keys[n]``, see :mod:`jaxssl.scene.acoustics.rir
    nearest ``8192 * fs / 48000`` samples, hop half of it, 40 mel bands 100 Hz …
    ``min(8 kHz, fs/2)``. :meth:`SampleBank.feature` returns any of them as float32 in
    [0, 1] (spectrum ``/ 255``; the uint8 quantisation error is at most 1/510).
+
+   ``ae`` needs a trained auto-encoder (``encoder=`` :class:`jaxssl.nn.autoencoder.AEParams`;
+   the SHA-256 of its parameters is part of the bank key): the spectra are encoded chunk by
+   chunk as they are computed and only the embeddings are kept (~2 MB per 125-sample home
+   instead of ~144 MB of spectra), which is what lets the auto-encoder arms run over
+   thousands of homes.
 
 The whole bank is one cache entry ``<cache>/banks/<hash>.npz`` (atomic; the uint8 spectra
 stored, every other member deflated, see :data:`COMPRESS_SPECTRA`), ``hash`` over
@@ -58,10 +67,14 @@ import numpy as np
 
 from jaxssl import cache
 
-__all__ = ["SampleBank", "StackedBank", "FEATURES", "build_bank", "build_banks", "stack_banks",
-           "load_bank", "bank_path", "mix_sample", "feature_params"]
+__all__ = ["SampleBank", "StackedBank", "FEATURES", "DEFAULT_FEATURES", "build_bank",
+           "build_banks", "stack_banks", "load_bank", "bank_path", "mix_sample",
+           "feature_params"]
 
-FEATURES = ("spectrum", "gcc", "gccfb", "geometry")
+#: Every bank feature, in the order they are stored and concatenated.
+FEATURES = ("spectrum", "ae", "gcc", "gccfb", "geometry")
+#: The features built when none are named (``ae`` also needs ``encoder=``).
+DEFAULT_FEATURES = ("spectrum", "gcc", "gccfb", "geometry")
 _BANK_VERSION = "bank-v1"
 #: Peak of a recording after the input gain (fraction of full scale), see :func:`mix_sample`.
 AGC_PEAK = 0.5
@@ -151,14 +164,45 @@ def feature_params(mic_xyz, fs: int, c: float = 343.0) -> dict:
                                           "hop": nperseg // 2}}
 
 
-def _check_features(features):
+def _check_features(features, encoder=None):
     if isinstance(features, str):
         features = tuple(f.strip() for f in features.split(",") if f.strip())
     features = tuple(features)
     bad = [f for f in features if f not in FEATURES]
     if bad or not features:
         raise ValueError(f"features: expected a non-empty subset of {FEATURES}, got {features}")
+    if "ae" in features and encoder is None:
+        raise ValueError("features: 'ae' (auto-encoder embeddings) needs encoder= a trained "
+                         "jaxssl.nn.autoencoder.AEParams")
+    if encoder is not None:
+        from jaxssl.nn.autoencoder import AEParams
+
+        if not isinstance(encoder, AEParams):
+            raise TypeError(f"encoder: expected jaxssl.nn.autoencoder.AEParams, got "
+                            f"{type(encoder).__name__}")
     return tuple(f for f in FEATURES if f in features)
+
+
+def _encoder_params(params, features, encoder):
+    """Feature parameters with the auto-encoder's identity (``ae`` only): its config and
+    the SHA-256 of its parameters (:func:`jaxssl.nn.autoencoder.to_bytes`)."""
+    if "ae" not in features:
+        return params
+    import hashlib
+
+    from jaxssl.nn import autoencoder as ae
+
+    return params | {"ae": {"sha256": hashlib.sha256(ae.to_bytes(encoder)).hexdigest(),
+                            "config": repr(encoder.config)}}
+
+
+def _host_encoder(encoder):
+    """``encoder`` with NumPy leaves (pickles cheaply into worker processes)."""
+    if encoder is None:
+        return None
+    import jax
+
+    return jax.tree.map(np.asarray, encoder)
 
 
 def mix_sample(key, rir, mic_xyz, scene, *, mixing=None):
@@ -272,17 +316,22 @@ def _feature_fns(features, fs, n_mics, max_lag, gccfb_items):
     return fns
 
 
-def _compute_features(cuts, features, scene, mic_xyz, params, progress, make_fns=None):
+def _compute_features(cuts, features, scene, mic_xyz, params, progress, make_fns=None,
+                      encoder=None):
     import jax.numpy as jnp
     from tqdm.auto import tqdm
 
     fs = int(scene.fs)
     n, m = cuts.shape[0], cuts.shape[1]
     out = {}
-    fns = (make_fns or _feature_fns)(tuple(features), fs, m, params["max_lag"],
-                                     tuple(sorted(params["gccfb"].items())))
+    need = tuple(features) + (("spectrum",) if "ae" in features else ())
+    fns = (make_fns or _feature_fns)(tuple(f for f in FEATURES if f in need), fs, m,
+                                     params["max_lag"], tuple(sorted(params["gccfb"].items())))
+    if "ae" in features:
+        from jaxssl.nn import autoencoder as ae
     dtypes = {"spectrum": np.uint8, "gcc": np.float32, "gccfb": np.float16}
     parts = {k: [] for k in fns}
+    parts.update({"ae": []} if "ae" in features else {})
     bar = tqdm(total=n, desc="features", unit="sample", disable=not progress, leave=False)
     for s in range(0, n, CHUNK):
         chunk = cuts[s : s + CHUNK]
@@ -292,10 +341,17 @@ def _compute_features(cuts, features, scene, mic_xyz, params, progress, make_fns
         chunk = jnp.asarray(chunk)  # one transfer for every feature
         for k, f in fns.items():
             parts[k].append(np.asarray(f(chunk))[: CHUNK - pad].astype(dtypes[k]))
+        if "ae" in features:  # encode this chunk's spectra; keep them only if asked for
+            parts["ae"].append(np.asarray(ae.encode(encoder, parts["spectrum"][-1]),
+                                          np.float32))
+            if "spectrum" not in features:
+                parts["spectrum"].pop()
         bar.update(CHUNK - pad)
     bar.close()
-    for k in fns:
-        out[k] = np.concatenate(parts[k]) if parts[k] else np.zeros((0,), dtypes[k])
+    for k in parts:
+        if k in features:
+            out[k] = np.concatenate(parts[k]) if parts[k] else np.zeros((0,), dtypes.get(
+                k, np.float32))
     for k in ("gcc", "gccfb"):
         if k in features and k not in out:
             raise ValueError(f"features: {k!r} needs at least 2 microphones")
@@ -305,17 +361,19 @@ def _compute_features(cuts, features, scene, mic_xyz, params, progress, make_fns
     return out
 
 
-def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=None,
-               progress=True) -> SampleBank:
+def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, backend=None,
+               progress=True, encoder=None) -> SampleBank:
     """Build (or load from the cache) the SampleBank of ``scene``.
 
     Args:
       scene: a :class:`jaxssl.scene.Scene`.
-      features: subset of ``('spectrum', 'gcc', 'gccfb', 'geometry')`` (or a comma list).
+      features: subset of :data:`FEATURES` ``('spectrum', 'ae', 'gcc', 'gccfb', 'geometry')``
+        (or a comma list); default :data:`DEFAULT_FEATURES` (all but ``'ae'``).
       jobs: RIR worker processes (default all cores).
       cache_dir: cache root (else ``$JAXSSL_CACHE``, else ``~/.cache/jaxssl``).
       backend: acoustic backend override (default ``scene.acoustics.backend``).
       progress: tqdm bars.
+      encoder: the trained :class:`jaxssl.nn.autoencoder.AEParams` of feature ``'ae'``.
 
     Returns:
       :class:`SampleBank`; ``meta['path']`` is the cache file, ``meta['timings']`` the
@@ -327,8 +385,8 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
     from jaxssl.scene import noise as noise_mod
     from jaxssl.scene.acoustics.rirs import render_rirs
 
-    features = _check_features(features)
-    rplan, params, key, path = _plan_bank(scene, features, backend, cache_dir)
+    features = _check_features(features, encoder)
+    rplan, params, key, path = _plan_bank(scene, features, backend, cache_dir, encoder)
     if path.exists():
         return _cached(path)
     mic_xyz = rplan["mic_xyz"]
@@ -352,7 +410,8 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
     _check_kept(scene, kept, dropped, len(rb.rirs))
     cuts = np.stack(cuts)
     t2, c2 = time.perf_counter(), time.process_time()
-    feats = _compute_features(cuts, features, scene, mic_xyz, params, progress)
+    feats = _compute_features(cuts, features, scene, mic_xyz, params, progress,
+                              encoder=encoder)
     t3, c3 = time.perf_counter(), time.process_time()
     extra = {
         "backend": rplan["backend"],
@@ -370,20 +429,22 @@ def build_bank(scene, features=FEATURES, *, jobs=None, cache_dir=None, backend=N
     return bank
 
 
-def _plan_bank(scene, features, backend, cache_dir):
+def _plan_bank(scene, features, backend, cache_dir, encoder=None):
     """``(rir plan, feature params, bank key, cache path)`` of a scene's bank."""
     from jaxssl.scene.acoustics.rirs import rir_plan
 
     rplan = rir_plan(scene, backend=backend, cache_dir=cache_dir)
-    params = feature_params(rplan["mic_xyz"], int(scene.fs))
+    params = _encoder_params(feature_params(rplan["mic_xyz"], int(scene.fs)), features, encoder)
     key = _bank_key(scene, features, rplan, params)
     return rplan, params, key, cache.entry_path("banks", key, ".npz", cache_dir)
 
 
-def bank_path(scene, features=FEATURES, *, backend=None, cache_dir=None):
+def bank_path(scene, features=DEFAULT_FEATURES, *, backend=None, cache_dir=None,
+              encoder=None):
     """The cache file (``pathlib.Path``) of ``scene``'s bank with ``features``; it exists once
     :func:`build_bank` / :func:`build_banks` has built it."""
-    return _plan_bank(scene, _check_features(features), backend, cache_dir)[3]
+    return _plan_bank(scene, _check_features(features, encoder), backend, cache_dir,
+                      encoder)[3]
 
 
 def _cached(path):
@@ -425,8 +486,8 @@ def _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, 
     )
 
 
-def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, progress=True,
-                jobs=None, layout_batch=None, keep=True) -> list:
+def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=None,
+                progress=True, jobs=None, layout_batch=None, keep=True, encoder=None) -> list:
     """Build (or load from the cache) the SampleBanks of many scenes (e.g. random layouts).
 
     Each scene is its own cache entry, the one :func:`build_bank` reads and writes
@@ -439,7 +500,7 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
 
     Args:
       scenes: iterable of :class:`jaxssl.scene.Scene` (e.g. ``random_home(settings, i)``).
-      features, cache_dir, backend: as in :func:`build_bank`.
+      features, cache_dir, backend, encoder: as in :func:`build_bank`.
       jobs: RIR worker processes of the pyroomacoustics backend; with the JAX backend,
         ``jobs > 1`` builds the layouts in that many worker processes (default 1: XLA
         runs one program at a time, so one process uses about one core).
@@ -457,7 +518,7 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
     """
     from tqdm.auto import tqdm
 
-    features = _check_features(features)
+    features = _check_features(features, encoder)
     scenes = list(scenes)
     if not scenes:
         raise ValueError("scenes: need at least one scene")
@@ -469,14 +530,14 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
     if jobs is not None and int(jobs) > 1 and len(scenes) > 1 and all(
             (backend or s.acoustics.backend) == "jax" for s in scenes):
         return _build_banks_procs(scenes, features, backend, cache_dir, progress, int(jobs),
-                                  layout_batch, keep)
+                                  layout_batch, keep, encoder)
     banks = [None] * len(scenes)
     step = PLAN_CHUNK * layout_batch  # plan (positions, keys, travel) this many, then build
     with tqdm(total=len(scenes), desc="layouts", unit="layout", disable=not progress) as bar:
         for s0 in range(0, len(scenes), step):
             todo = []
             for i in range(s0, min(s0 + step, len(scenes))):
-                plan = _plan_bank(scenes[i], features, backend, cache_dir)
+                plan = _plan_bank(scenes[i], features, backend, cache_dir, encoder)
                 if plan[3].exists():
                     banks[i] = _cached(plan[3]) if keep else str(plan[3])
                     bar.update()
@@ -484,13 +545,13 @@ def build_banks(scenes, features=FEATURES, *, backend=None, cache_dir=None, prog
                     todo.append((i, scenes[i], plan))
                 else:
                     b = build_bank(scenes[i], features, jobs=jobs, cache_dir=cache_dir,
-                                   backend=backend, progress=False)
+                                   backend=backend, progress=False, encoder=encoder)
                     banks[i] = b if keep else b.meta["path"]
                     bar.update()
             if todo:
                 from jaxssl.data.batched import build_batched
 
-                for i, bank in build_batched(todo, features, layout_batch):
+                for i, bank in build_batched(todo, features, layout_batch, encoder=encoder):
                     banks[i] = bank if keep else bank.meta["path"]
                     bar.update()
     return banks
@@ -510,14 +571,14 @@ def _worker_init():
 enable_compile_cache = cache.enable_compile_cache
 
 
-def _banks_worker(scenes, features, backend, cache_dir, layout_batch):
+def _banks_worker(scenes, features, backend, cache_dir, layout_batch, encoder=None):
     enable_compile_cache(cache_dir)
     return build_banks(scenes, features, backend=backend, cache_dir=cache_dir, progress=False,
-                       jobs=1, layout_batch=layout_batch, keep=False)
+                       jobs=1, layout_batch=layout_batch, keep=False, encoder=encoder)
 
 
 def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, layout_batch,
-                       keep):
+                       keep, encoder=None):
     """:func:`build_banks` (JAX backend) split over ``jobs`` worker processes: XLA runs one
     program at a time per process, mostly on one core, so layouts are built side by side
     in separate processes (spawned; each compiles its own programs, once per wall count).
@@ -528,21 +589,22 @@ def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, lay
     out = [None] * len(scenes)
     todo = []  # layouts already in the cache are not sent to a worker
     for i, s in enumerate(scenes):
-        path = bank_path(s, features, backend=backend, cache_dir=cache_dir)
+        path = bank_path(s, features, backend=backend, cache_dir=cache_dir, encoder=encoder)
         if path.exists():
             out[i] = str(path)
         else:
             todo.append(i)
     if todo:
         built = _spawn_builds([scenes[i] for i in todo], features, backend, cache_dir,
-                              progress, jobs, layout_batch, n_cached=len(scenes) - len(todo))
+                              progress, jobs, layout_batch, n_cached=len(scenes) - len(todo),
+                              encoder=encoder)
         for i, path in zip(todo, built, strict=True):
             out[i] = path
     return [_cached(p) for p in out] if keep else out
 
 
 def _spawn_builds(scenes, features, backend, cache_dir, progress, jobs, layout_batch,
-                  n_cached=0):
+                  n_cached=0, encoder=None):
     """Build the (uncached) layouts ``scenes`` in ``jobs`` spawned worker processes;
     returns their bank paths in order."""
     import concurrent.futures as cf
@@ -560,6 +622,7 @@ def _spawn_builds(scenes, features, backend, cache_dir, progress, jobs, layout_b
     ranges = [order[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
     ctx = multiprocessing.get_context("spawn")
     out = [None] * n
+    encoder = _host_encoder(encoder)
     pools = [cf.ProcessPoolExecutor(1, mp_context=ctx, initializer=_worker_init)
              for _ in ranges]
     try:
@@ -569,7 +632,7 @@ def _spawn_builds(scenes, features, backend, cache_dir, progress, jobs, layout_b
             for s0 in range(0, len(idx), block):
                 part = idx[s0 : s0 + block]
                 futs[pool.submit(_banks_worker, [scenes[i] for i in part], features, backend,
-                                 cache_dir, layout_batch)] = part
+                                 cache_dir, layout_batch, encoder)] = part
         with tqdm(total=n + n_cached, initial=n_cached, desc="layouts", unit="layout",
                   disable=not progress) as bar:
             for f in cf.as_completed(futs):

@@ -482,7 +482,7 @@ def _mix_part(part, rirs, mixings):
     return out
 
 
-def _features_part(part, mixed, features, make_fns):
+def _features_part(part, mixed, features, make_fns, encoder=None):
     """Features of a layout batch's cuts: chunks run across layouts with the same feature
     recipe (fs, mics, parameters); per layout a ``{name: array}`` as the bank's
     ``_compute_features`` (geometry per layout)."""
@@ -500,7 +500,8 @@ def _features_part(part, mixed, features, make_fns):
         _, scene, (rplan, params, *_) = part[js[0]]
         cuts = np.concatenate([mixed[j][0] for j in js])
         feats = bank_mod._compute_features(cuts, no_geom, scene, rplan["mic_xyz"], params,
-                                           False, make_fns=make_fns) if no_geom else {}
+                                           False, make_fns=make_fns,
+                                           encoder=encoder) if no_geom else {}
         base = 0
         for j in js:
             n = len(mixed[j][0])
@@ -513,9 +514,9 @@ def _features_part(part, mixed, features, make_fns):
     return out
 
 
-def build_batched(todo, features, layout_batch):
+def build_batched(todo, features, layout_batch, encoder=None):
     """Build the banks of ``todo = [(index, scene, (rir plan, params, key, path)), ...]``
-    (JAX backend), yielding ``(index, SampleBank)`` per layout as it is done; each bank is
+    (JAX backend; ``encoder``: the auto-encoder of feature ``'ae'``), yielding ``(index, SampleBank)`` per layout as it is done; each bank is
     saved to its cache path (atomically, in a background thread; all saves are finished
     when the generator ends)."""
     import concurrent.futures as cf
@@ -560,7 +561,7 @@ def build_batched(todo, features, layout_batch):
                 for (_, scene, _), h, mx in zip(part, rirs, mixed, strict=True):
                     bank_mod._check_kept(scene, mx[1], mx[2], len(h))
                 t2 = _now()
-                feats_all = _features_part(part, mixed, features, feature_fns)
+                feats_all = _features_part(part, mixed, features, feature_fns, encoder)
                 t3 = _now()
                 n_mix = np.array([len(h) for h in rirs], float)
                 n_feat = np.array([len(mx[1]) for mx in mixed], float)

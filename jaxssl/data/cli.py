@@ -1,8 +1,11 @@
-"""``jaxssl build-bank SCENE.toml [--features ...] [--jobs N] [--layouts N] [--backend B]
-[--cache-dir DIR]``: build (or find in the cache) a scene's SampleBank and say where it is.
+"""``jaxssl build-bank SCENE.toml [--features ...] [--autoencoder AE.msgpack] [--jobs N]
+[--layouts N] [--backend B] [--cache-dir DIR]``: build (or find in the cache) a scene's SampleBank and say where it is.
 
 A random-home settings file (``scenes/random_homes.toml``, with a ``[generator]`` table)
 builds ``--layouts`` banks, layouts ``0 .. N-1`` (default: the file's ``n_layouts``).
+Feature ``ae`` (auto-encoder embeddings, spectra not stored) needs ``--autoencoder``: a
+checkpoint written by :func:`jaxssl.nn.autoencoder.save` (or the training cache's
+``<cache>/autoencoder/<hash>.msgpack``).
 """
 
 from __future__ import annotations
@@ -22,7 +25,11 @@ def register(subparsers):
     )
     p.add_argument("scene", help="scene TOML (or a random-home settings TOML)")
     p.add_argument("--features", default="spectrum,gcc,gccfb,geometry",
-                   help="comma-separated subset of spectrum,gcc,gccfb,geometry (default: all)")
+                   help="comma-separated subset of spectrum,ae,gcc,gccfb,geometry (default: "
+                        "spectrum,gcc,gccfb,geometry)")
+    p.add_argument("--autoencoder", default=None, metavar="AE.msgpack",
+                   help="trained auto-encoder checkpoint for feature 'ae' "
+                        "(jaxssl.nn.autoencoder.save)")
     p.add_argument("--jobs", type=int, default=None,
                    help="worker processes: RIR workers (pyroomacoustics), or layout workers "
                         "for many layouts with the JAX backend (default: all cores)")
@@ -62,7 +69,14 @@ def _mb(n_bytes):
 def main(args) -> int:
     from jaxssl.data.bank import _check_features, build_bank, build_banks
 
-    features = _check_features(args.features)
+    encoder = None
+    if args.autoencoder is not None:
+        from jaxssl.nn import autoencoder as ae
+
+        if not Path(args.autoencoder).is_file():
+            raise FileNotFoundError(f"--autoencoder: {args.autoencoder} is not a file")
+        encoder = ae.load(args.autoencoder)
+    features = _check_features(args.features, encoder)
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs: must be >= 1, got {args.jobs}")
     scenes, n = _scenes(Path(args.scene), args.layouts)
@@ -75,7 +89,8 @@ def main(args) -> int:
         enable_compile_cache(args.cache_dir)  # compiles per wall count, kept across runs
         jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
         paths = build_banks(scenes, features, jobs=jobs, cache_dir=args.cache_dir,
-                            backend=args.backend, progress=not args.quiet, keep=False)
+                            backend=args.backend, progress=not args.quiet, keep=False,
+                            encoder=encoder)
         total = sum(os.path.getsize(p) for p in paths)
         print(f"{n} banks, {_mb(total)} in all, {time.perf_counter() - t:.1f} s; "
               f"in {Path(paths[0]).parent}")
@@ -84,7 +99,7 @@ def main(args) -> int:
         return 0
     for scene in scenes:
         bank = build_bank(scene, features, jobs=args.jobs, cache_dir=args.cache_dir,
-                          backend=args.backend, progress=not args.quiet)
+                          backend=args.backend, progress=not args.quiet, encoder=encoder)
         size = os.path.getsize(bank.meta["path"])
         shapes = ", ".join(f"{k} {tuple(v.shape)} {v.dtype}" for k, v in bank.features.items())
         hit = " (cached)" if bank.meta.get("cache_hit") else ""

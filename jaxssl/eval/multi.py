@@ -11,12 +11,14 @@
    at random from ``autoencoder.layouts`` *other* homes (seeds
    ``layout_seed ..``, disjoint from the evaluated ones, checked by the spec)
    train one auto-encoder (cached, ``jaxssl.nn.autoencoder.train``), which then
-   encodes every evaluated home (embeddings cached per home);
+   encodes every evaluated home as its bank is built: the banks store the
+   embeddings (bank feature ``'ae'``), never the evaluated homes' spectra
+   (~2 MB instead of ~144 MB per home);
 3. the missing banks are built first, all in one :func:`jaxssl.data.build_banks`
    call (one cache entry per home; with ``jobs > 1`` one set of worker processes
    for the whole run, layouts grouped by wall count), then loaded a few homes at a
    time; only the arms' feature matrices are kept, so memory does not grow with
-   the spectra;
+   the embeddings;
 4. each home streams ``n_stream`` of its samples (a seeded subset; all of them
    if it has fewer, the missing steps are padding) in ``orderings`` random
    orders; homes are grouped by room count and each group runs as one stacked
@@ -40,7 +42,6 @@ sec. 3.8 (two-stage bootstrap).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import sys
 import time
@@ -51,7 +52,7 @@ import numpy as np
 from jaxssl import cache
 from jaxssl.eval import metrics as M
 
-__all__ = ["run_layouts", "headline_steps", "pretrained_autoencoder", "encode_cached",
+__all__ = ["run_layouts", "headline_steps", "pretrained_autoencoder",
            "stream_orders", "group_inputs"]
 
 
@@ -63,24 +64,6 @@ def _say(msg, progress):
 def headline_steps(n_steps: int) -> list[int]:
     """Steps reported in tables and the room-count figure: 20, 60, 120 (those <= n_steps)."""
     return [t for t in (20, 60, 120) if t <= n_steps] or [int(n_steps)]
-
-
-def encode_cached(params, spectra, *, cache_dir=None, progress=False):
-    """Auto-encoder embeddings ``[n, n_mics, 256]`` of a bank's spectra, cached on disk.
-
-    The key is the parameters' bytes and the spectra (the same scheme as the
-    single-scene runner), so reruns and other specs with the same model reuse it.
-    """
-    from jaxssl.nn import autoencoder as ae
-
-    ekey = cache.hash_key("embeddings-v1", hashlib.sha256(ae.to_bytes(params)).hexdigest(),
-                          np.asarray(spectra))
-    path = cache.entry_path("embeddings", ekey, ".npz", cache_dir)
-    if path.exists():
-        return cache.load_npz(path)["emb"], True
-    emb = np.asarray(ae.encode(params, spectra), np.float32)
-    cache.save_npz(path, emb=emb)
-    return emb, False
 
 
 def pretrained_autoencoder(spec, banks, *, cache_dir=None, progress=True):
@@ -235,7 +218,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         return [layout_scene(settings, s, min_samples=lay.min_samples, overrides=over)
                 for s in seeds]
 
-    feats = _needed_bank_features(spec.arms)
+    feats = _needed_bank_features(spec.arms, encoded=True)
     uses_ae = any("ae" in arm.features for arm in spec.arms)
     a = spec.autoencoder
     jobs = jobs or spec.jobs
@@ -247,7 +230,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         ae_seeds = list(range(a.layout_seed, a.layout_seed + a.layouts))
         _say(f"[jaxssl] auto-encoder: {a.n_train} samples of {a.layouts} held-out homes "
              f"(seeds {ae_seeds[0]}..{ae_seeds[-1]})", progress)
-        ae_banks = build_banks(scenes_of(ae_seeds), feats, cache_dir=cache_dir,
+        ae_banks = build_banks(scenes_of(ae_seeds), ("spectrum",), cache_dir=cache_dir,
                                progress=progress, jobs=jobs)
         params, ae_info = pretrained_autoencoder(spec, ae_banks, cache_dir=cache_dir,
                                                  progress=progress)
@@ -261,12 +244,12 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     seeds = lay.seeds
     _say(f"[jaxssl] banks of {len(seeds)} homes ({', '.join(feats)})", progress)
     scenes = scenes_of(seeds)
-    paths = [str(bank_path(sc, feats, cache_dir=cache_dir)) for sc in scenes]
+    paths = [str(bank_path(sc, feats, cache_dir=cache_dir, encoder=params)) for sc in scenes]
     hits = [os.path.exists(p) for p in paths]
     missing = [i for i, h in enumerate(hits) if not h]
     if missing:  # plan (bank_path) only the missing homes again, not all of them
         built = build_banks([scenes[i] for i in missing], feats, cache_dir=cache_dir,
-                            progress=progress, jobs=jobs, keep=False)
+                            progress=progress, jobs=jobs, keep=False, encoder=params)
         for i, p in zip(missing, built, strict=True):
             paths[i] = p
     t_bank = time.perf_counter() - t
@@ -275,20 +258,14 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         keys.setdefault(_feature_key(arm), arm)
     X = {k: [] for k in keys}
     homes = []
-    t_enc = 0.0
-    n_emb_cached = 0
-    bar = tqdm(total=len(seeds), desc="features" if not prepare_only else "embeddings",
+    n_emb_cached = sum(hits) if uses_ae else 0  # embeddings are the banks' feature 'ae'
+    bar = tqdm(total=len(seeds), desc="features" if not prepare_only else "checks",
                unit="home", disable=not progress, file=sys.stderr)
     for s, sc, path, hit in zip(seeds, scenes, paths, hits, strict=True):
         t0 = time.perf_counter()
         bank = load_bank(path)
         t_bank += time.perf_counter() - t0
-        emb = None
-        if uses_ae:
-            t1 = time.perf_counter()
-            emb, hit = encode_cached(params, bank.features["spectrum"], cache_dir=cache_dir)
-            n_emb_cached += int(hit)
-            t_enc += time.perf_counter() - t1
+        emb = bank.features["ae"] if uses_ae else None
         if not prepare_only:
             for k, arm in keys.items():
                 X[k].append(arm_features(arm, bank, emb))
@@ -303,9 +280,8 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         del bank
         bar.update()
     bar.close()
-    timings["banks_s"] = t_bank
-    timings["encode_s"] = t_enc
-    timings["features_s"] = time.perf_counter() - t - t_bank - t_enc
+    timings["banks_s"] = t_bank  # building (with the encoding) and loading
+    timings["features_s"] = time.perf_counter() - t - t_bank
     if prepare_only:
         timings["total_s"] = time.perf_counter() - t_start
         info = {"name": spec.name, "kind": "layouts-prepare", "n_layouts": len(homes),
@@ -315,7 +291,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
                 "timings": timings, "loadavg": list(os.getloadavg())}
         cache.save_json(out / "prepare.json", _jsonable(info))
         _say(f"[jaxssl] prepared {len(homes)} homes in {timings['total_s']:.1f} s "
-             f"(banks {t_bank:.1f} s, encoding {t_enc:.1f} s)", progress)
+             f"(banks {t_bank:.1f} s)", progress)
         return RunResult(out=out, summary=info, traces={}, timings=timings)
 
     # ---- streams, grouped by room count

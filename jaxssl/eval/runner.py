@@ -82,13 +82,17 @@ def load_experiment_scene(scene_path, overrides=None):
     return scene_from_spec(_deep_merge(raw, overrides), path=scene_path)
 
 
-def _needed_bank_features(arms) -> tuple[str, ...]:
+def _needed_bank_features(arms, encoded: bool = False) -> tuple[str, ...]:
+    """The bank features the arms read: an arm's ``'ae'`` needs the spectra (the auto-encoder
+    is trained on the bank's own samples), or with ``encoded`` the bank's embeddings
+    (feature ``'ae'``, a pretrained auto-encoder)."""
+    from jaxssl.data.bank import FEATURES
+
     need = set()
     for a in arms:
         for f in a.features:
-            need.add("spectrum" if f == "ae" else f)
-    order = ("spectrum", "gcc", "gccfb", "geometry")
-    return tuple(f for f in order if f in need)
+            need.add("spectrum" if f == "ae" and not encoded else f)
+    return tuple(f for f in FEATURES if f in need)
 
 
 def make_orders(stream_idx, n_orderings: int, seed: int) -> np.ndarray:

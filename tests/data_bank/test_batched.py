@@ -200,3 +200,51 @@ def test_feature_fns_equal_reference_chunk_functions():
     assert a.dtype == np.uint8 and a.shape == b.shape == (2, 6, 255, 255)
     d = np.abs(a.astype(int) - b.astype(int))
     assert d.max() <= 1 and np.mean(d > 0) < 1e-3  # a rounding step at most, rarely
+
+
+def test_ae_feature_is_the_encoded_spectrum(pair, tmp_path):
+    """Feature 'ae' (auto-encoder embeddings computed as the bank is built, spectra not
+    kept) equals jaxssl.nn.autoencoder.encode of the same bank's uint8 spectra, on the
+    batched and the per-sample path; the encoder's weights are part of the bank key."""
+    import pickle
+
+    import jax
+
+    from jaxssl.data import bank_path
+    from jaxssl.data.bank import _host_encoder
+    from jaxssl.nn import autoencoder as ae
+
+    scenes, _, new, _ = pair
+    enc = ae.init(jax.random.key(0), "compact")
+    banks = build_banks(scenes, ("ae", "geometry"), cache_dir=tmp_path, progress=False,
+                        layout_batch=2, encoder=enc)
+    for b, ref in zip(banks, new, strict=True):
+        assert set(b.features) == {"ae", "geometry"}  # no spectra stored
+        want = np.asarray(ae.encode(enc, ref.features["spectrum"]))
+        assert b.features["ae"].dtype == np.float32
+        assert b.features["ae"].shape == ref.features["spectrum"].shape[:2] + (ae.EMBED_DIM,)
+        np.testing.assert_allclose(b.features["ae"], want, atol=2e-5)
+        assert b.meta["feature_params"]["ae"]["sha256"]
+        np.testing.assert_array_equal(b.features["geometry"], ref.features["geometry"])
+    one = build_bank(scenes[0], ("ae",), cache_dir=tmp_path, progress=False, encoder=enc)
+    np.testing.assert_allclose(one.features["ae"], banks[0].features["ae"], atol=2e-5)
+    # reloaded from the cache: the same arrays
+    again = build_banks(scenes, ("ae", "geometry"), cache_dir=tmp_path, progress=False,
+                        encoder=enc)
+    assert all(a.meta["cache_hit"] for a in again)
+    np.testing.assert_array_equal(again[1].features["ae"], banks[1].features["ae"])
+    # another auto-encoder is another bank; the worker copy (NumPy leaves) is the same one
+    other = ae.init(jax.random.key(1), "compact")
+    p0 = bank_path(scenes[0], ("ae", "geometry"), cache_dir=tmp_path, encoder=enc)
+    assert p0 != bank_path(scenes[0], ("ae", "geometry"), cache_dir=tmp_path, encoder=other)
+    host = pickle.loads(pickle.dumps(_host_encoder(enc)))
+    assert p0 == bank_path(scenes[0], ("ae", "geometry"), cache_dir=tmp_path, encoder=host)
+    assert p0.exists()
+
+
+def test_ae_feature_needs_an_encoder(pair, tmp_path):
+    scenes = pair[0]
+    with pytest.raises(ValueError, match="'ae' .* needs encoder="):
+        build_bank(scenes[0], ("ae", "gcc"), cache_dir=tmp_path, progress=False)
+    with pytest.raises(TypeError, match="encoder: expected jaxssl.nn.autoencoder.AEParams"):
+        build_banks(scenes, ("ae",), cache_dir=tmp_path, progress=False, encoder={"w": 1})

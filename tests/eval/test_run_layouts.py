@@ -58,7 +58,8 @@ def tiny_layouts_run(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setenv("JAXSSL_CACHE", str(cache_dir))
     try:
-        # --prepare builds and caches banks, auto-encoder and embeddings; the run reuses them
+        # --prepare builds and caches the auto-encoder and the banks with their embeddings
+        # (feature 'ae'); the run reuses them
         assert main(["run", str(TINY), "--out", str(out), "--quiet", "--prepare"]) == 0
         rc = main(["run", str(TINY), "--out", str(out), "--quiet"])
     finally:
