@@ -150,7 +150,7 @@ def layouts_main(args):
                 ep._SPMD = spmd  # the previous path then reuses its traces (fairer to it)
                 run = functools.partial(run_episodes, jax.random.fold_in(key, r), learner, xs,
                                         rooms, orders, travel, detector=det,
-                                        sequential=arm.learner == "haram")
+                                        **runner.episode_mode(arm))
                 tr, c1, w1 = timed(run)
                 best = (np.inf, np.inf)
                 for _ in range(args.repeats):

@@ -199,6 +199,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         _needed_bank_features,
         _write_csv,
         arm_features,
+        episode_mode,
         episode_setup,
         make_learner,
         prepare_run,
@@ -318,7 +319,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
             xs, rooms, orders, travel = group_inputs(homes, X[k], idx)
             learner = make_learner(arm, orders.shape[-1])
             tr = run_episodes(jax.random.fold_in(key, r), learner, xs, rooms, orders, travel,
-                              detector=det, sequential=arm.learner == "haram")
+                              detector=det, **episode_mode(arm))
             tr = jax.device_get(tr)
             metrics[arm.name][r] = {m: _pad_steps(v, t_all)
                                     for m, v in M.per_ordering_metrics(tr).items()}

@@ -158,6 +158,20 @@ def arm_features(arm: ArmSpec, bank, embeddings=None) -> np.ndarray:
     return X
 
 
+def episode_mode(arm: ArmSpec) -> dict:
+    """How :func:`jaxssl.explore.run_episodes` runs an arm's orderings on CPU (identical
+    results either way, only the speed differs): HARAM one group of 16 orderings after
+    another (``lax.map``; its step cost follows the group's largest fill: 1.8x on the
+    thesis arm), the MLP two at a time (each ordering's Adam state, 3 x 1.7 MB at D = 4228,
+    stays in the cache across its steps instead of streaming all orderings' states through
+    memory at every step: 2.1x, BENCHMARKS "MLP episodes"), the others one vmap."""
+    if arm.learner == "haram":
+        return {"sequential": True}
+    if arm.learner == "mlp":
+        return {"sequential": True, "batch_size": 2}
+    return {"sequential": False}
+
+
 def make_learner(arm: ArmSpec, n_steps: int):
     """The ``jaxssl.learn`` learner of an arm (HARAM capacity defaults to ``n_steps``)."""
     from jaxssl import learn
@@ -398,10 +412,8 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
         t = time.perf_counter()
         X = arm_features(arm, bank, emb)
         learner = make_learner(arm, n_steps)
-        # HARAM's step cost depends on its fill: one ordering at a time (lax.map) beats
-        # vmap there (1.8x on the thesis arm, identical results); others vmap.
         tr = run_episodes(key, learner, X, rooms, orders, travel, detector=det,
-                          sequential=arm.learner == "haram")
+                          **episode_mode(arm))
         tr = jax.device_get(tr)
         dt = time.perf_counter() - t
         traces[arm.name] = tr

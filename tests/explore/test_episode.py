@@ -229,6 +229,32 @@ def test_chunked_orderings_equal_one_batch(nearest_learner):
                                       np.asarray(getattr(seq, name)), err_msg=name)
 
 
+def test_mlp_two_orderings_at_a_time_equals_one_vmap():
+    """The runner's MLP mode (jaxssl.eval.runner.episode_mode: sequential groups of 2
+    orderings) gives the one-vmap results; noisy inputs so the rankings vary."""
+    from jaxssl.eval.runner import episode_mode
+    from jaxssl.eval.spec import ArmSpec
+    from jaxssl.learn import online_mlp
+
+    X, rooms = _bank(n_per_room=8, dim=96, seed=4)
+    X = np.clip(X + np.random.default_rng(1).normal(0, 0.2, X.shape), 0, 1).astype(np.float32)
+    orders = _orders(9, len(rooms), seed=6)
+    lrn = online_mlp(hidden=16, learning_rate=1e-2, key=jax.random.key(0))
+    key = jax.random.key(4)
+    mode = episode_mode(ArmSpec(name="MLP", features=("ae",), mics=None, learner="mlp",
+                                params=(), groups=()))
+    assert mode == {"sequential": True, "batch_size": 2}
+    full = run_episodes(key, lrn, X, rooms, orders, TRAVEL3)
+    two = run_episodes(key, lrn, X, rooms, orders, TRAVEL3, **mode)
+    assert len(np.unique(np.asarray(full.visits)[:, -1, 0])) > 1  # not one fixed ranking
+    for name in full._fields:
+        if name != "scores":
+            np.testing.assert_array_equal(np.asarray(getattr(full, name)),
+                                          np.asarray(getattr(two, name)), err_msg=name)
+    np.testing.assert_allclose(np.asarray(full.scores), np.asarray(two.scores), rtol=1e-5,
+                               atol=1e-6)
+
+
 def test_room_mask_and_stacked_layouts(nearest_learner):
     # Layout A: 3 rooms; layout B: 2 rooms (room 2 masked, padded travel).
     Xa, ra = _bank(n_per_room=4, dim=4, seed=0)
