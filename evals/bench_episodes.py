@@ -118,7 +118,7 @@ def layouts_main(args):
     """The ``--layouts`` benchmark (module docstring): old vs current episode path."""
     import jaxssl.explore.episode  # noqa: F401
     from jaxssl.eval.multi import group_inputs
-    from jaxssl.eval.runner import episode_setup, make_learner
+    from jaxssl.eval.runner import episode_mode, episode_setup, make_learner
     from jaxssl.explore import run_episodes
 
     ep = sys.modules["jaxssl.explore.episode"]
@@ -150,7 +150,7 @@ def layouts_main(args):
                 ep._SPMD = spmd  # the previous path then reuses its traces (fairer to it)
                 run = functools.partial(run_episodes, jax.random.fold_in(key, r), learner, xs,
                                         rooms, orders, travel, detector=det,
-                                        **runner.episode_mode(arm))
+                                        **episode_mode(arm))
                 tr, c1, w1 = timed(run)
                 best = (np.inf, np.inf)
                 for _ in range(args.repeats):
