@@ -30,6 +30,14 @@ Run it with one CPU device per core, as the ``jaxssl`` command does
 Usage: python evals/bench_episodes.py [--orderings 10000] [--loop 100] [--mlaram 3]
        [--replicate] [--cold]
        python evals/bench_episodes.py --layouts 10 [--arms HARAM+GCC,random]
+       python evals/bench_episodes.py --mlp --orderings 1000 [--sklearn 5]
+
+``--mlp``: the thesis bank's MLP+AE arm (16-mic AE embeddings + geometry, D = 4228): one vmap
+over the orderings (the previous path) vs ``jaxssl.eval.runner.episode_mode`` (2 orderings at a
+time, ``sequential``), first and warm calls, every EpisodeTrace field compared; and the
+thesis's own learner, scikit-learn's ``MLPClassifier`` with ``partial_fit`` per sample, on
+``--sklearn`` orderings (CPU ms per ordering; its first-hit rate beside jaxssl's on the same
+orderings: different initial weights, so they agree only in distribution).
 """
 
 from __future__ import annotations
@@ -54,8 +62,9 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def thesis_inputs():
-    """X (HARAM+AE 16 mics), rooms, stream indices, travel of the thesis spec (from the cache)."""
+def thesis_inputs(arm_name=None):
+    """X (of ``arm_name``, default the first arm: HARAM+AE 16 mics), rooms, stream indices,
+    travel of the thesis spec (from the cache)."""
     from jaxssl.data import build_bank
     from jaxssl.eval import runner
     from jaxssl.eval.spec import load_spec
@@ -71,7 +80,7 @@ def thesis_inputs():
         pick = np.random.default_rng(spec.seed).permutation(len(stream_idx))[:spec.n_stream]
         stream_idx = np.sort(stream_idx[pick])
     emb, _ = runner._embeddings(spec, bank, train_idx, cache_dir=None, progress=False)
-    arm = spec.arms[0]
+    arm = spec.arms[0] if arm_name is None else next(a for a in spec.arms if a.name == arm_name)
     X = runner.arm_features(arm, bank, emb)
     return spec, arm, X, np.asarray(bank.room, np.int32), stream_idx, np.asarray(bank.travel)
 
@@ -219,6 +228,87 @@ def layouts_main(args):
     return 0 if all_same else 1
 
 
+def sklearn_mlp_loop(X, rooms, orders, n_rooms, hidden, lr):
+    """The thesis's own MLP: per ordering a fresh scikit-learn ``MLPClassifier`` (adam), per
+    sample ``predict_proba`` -> rank (before the first fit: room order) -> ``partial_fit`` on
+    that sample. Returns the 1-based rank of the true room ``[O, T]``."""
+    import warnings
+
+    from sklearn.neural_network import MLPClassifier
+
+    ranks = np.zeros(orders.shape, np.int32)
+    classes = np.arange(n_rooms)
+    for o, order in enumerate(orders):
+        clf = MLPClassifier(hidden_layer_sizes=(hidden,), solver="adam", learning_rate_init=lr,
+                            random_state=o)
+        fitted = False
+        for t, i in enumerate(order):
+            x = X[i][None]
+            p = clf.predict_proba(x)[0] if fitted else np.zeros(n_rooms)
+            rank = np.argsort(-p, kind="stable")
+            ranks[o, t] = int(np.nonzero(rank == rooms[i])[0][0]) + 1
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                clf.partial_fit(x, [rooms[i]], classes=classes)
+            fitted = True
+    return ranks
+
+
+def mlp_main(args):
+    """``--mlp``: the thesis bank's MLP+AE arm, one vmap over the orderings (the previous
+    path) vs the runner's :func:`jaxssl.eval.runner.episode_mode` (2 orderings at a time),
+    and scikit-learn's MLPClassifier loop (the thesis's learner) on a few orderings."""
+    from jaxssl.eval.runner import episode_mode, make_learner, make_orders
+    from jaxssl.explore import run_episodes
+
+    spec, arm, X, rooms, stream_idx, travel = thesis_inputs("MLP+AE")
+    n_rooms = travel.shape[0] - 1
+    orders = make_orders(stream_idx, args.orderings, spec.seed)
+    key = jax.random.key(spec.seed)
+    learner = make_learner(arm, len(stream_idx))
+    print(f"MLP+AE on the thesis bank: X {X.shape}, {orders.shape[1]} steps, {n_rooms} rooms, "
+          f"{args.orderings} orderings, params {arm.param_dict}; jax {jax.__version__}, "
+          f"{jax.local_device_count()} CPU devices; load average "
+          f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}", flush=True)
+    res, rows = {}, []
+    for path, kw in (("current", episode_mode(arm)), ("previous", {"sequential": False})):
+        times = []
+        for _ in range(1 + args.repeats):
+            t, c = time.perf_counter(), time.process_time()
+            tr = jax.device_get(run_episodes(key, learner, X, rooms, orders, travel, **kw))
+            times.append((time.process_time() - c, time.perf_counter() - t))
+        res[path] = tr
+        best = min(times[1:])
+        rows.append((path, kw, times[0], best))
+        print(f"{path} {kw}: first call {times[0][0]:.1f} CPU s / {times[0][1]:.1f} s, warm "
+              f"{best[0]:.2f} CPU s / {best[1]:.2f} s = {best[0] / args.orderings * 1e3:.1f} CPU "
+              f"ms/ordering; first hit {np.mean(np.asarray(tr.hit_visit) == 1):.3f}", flush=True)
+    same = all(np.array_equal(np.asarray(a), np.asarray(b))
+               for a, b in zip(res["current"], res["previous"], strict=True))
+    p = arm.param_dict
+    o = orders[: args.sklearn]
+    c = time.process_time()
+    ranks = sklearn_mlp_loop(X, rooms, o, n_rooms, int(p["hidden"]), float(p["learning_rate"]))
+    c_sk = (time.process_time() - c) / len(o)
+    ours = np.asarray(res["current"].hit_visit)[: len(o)]
+    cur = rows[0][3][0] / args.orderings
+    print(f"scikit-learn MLPClassifier loop, {len(o)} orderings: {c_sk * 1e3:.0f} CPU ms/ordering"
+          f"; first hit {np.mean(ranks == 1):.3f} (jaxssl on the same orderings "
+          f"{np.mean(ours == 1):.3f}; different initial weights, so not equal draw for draw)")
+    print("\n| path | first call CPU s (wall s) | warm CPU s (wall s) | CPU ms/ordering | x "
+          "scikit-learn (CPU) |")
+    print("|---|---|---|---|---|")
+    print(f"| scikit-learn MLPClassifier loop ({len(o)} orderings) | - | - | {c_sk * 1e3:.0f} | 1 |")
+    for path, kw, first, best in rows:
+        print(f"| {path}: run_episodes({', '.join(f'{k}={v}' for k, v in kw.items())}) | "
+              f"{first[0]:.1f} ({first[1]:.1f}) | {best[0]:.2f} ({best[1]:.2f}) | "
+              f"{best[0] / args.orderings * 1e3:.1f} | {c_sk / (best[0] / args.orderings):.0f} |")
+    print(f"EpisodeTrace identical (every field, current vs previous): {same}; current "
+          f"{rows[1][3][0] / args.orderings / cur:.2f}x fewer CPU s than previous; load average "
+          f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    return 0 if same else 1
+
+
 def mlaram_loop(X, rooms, orders, keys, vigilance, threshold, n_rooms):
     """Episodes with skmultilearn-ng MLARAM; returns (seconds, hit_visit [O, T])."""
     from skmultilearn.adapt import MLARAM
@@ -259,9 +349,15 @@ def main(argv=None):
     p.add_argument("--reference", type=int, default=0,
                    help="--layouts mode: also time the HARAM bench's path (run_orderings) on "
                         "this many orderings of home 0")
+    p.add_argument("--mlp", action="store_true",
+                   help="MLP+AE mode: the MLP episode paths and scikit-learn's MLPClassifier")
+    p.add_argument("--sklearn", type=int, default=5,
+                   help="--mlp mode: orderings timed with scikit-learn's MLPClassifier")
     args = p.parse_args(argv)
     if args.layouts:
         return layouts_main(args)
+    if args.mlp:
+        return mlp_main(args)
 
     from jaxssl.eval.runner import make_learner, make_orders
     from jaxssl.explore import episode, run_episodes
