@@ -90,6 +90,58 @@ def load_run(run_dir) -> dict:
                                                                   key=lambda kv: int(kv[0]))}}
 
 
+#: What two multi-layout runs must share to be merged by :func:`merge_runs`.
+_SAME = ("orderings", "n_stream", "headline_steps")
+
+
+def merge_runs(runs) -> dict:
+    """One multi-layout run of the arms of several (:func:`load_run` dicts), for a figure and
+    a table of arms run separately (e.g. the AE arms, whose banks differ, and HARAM+GCC).
+
+    The runs must be of the same homes (seeds), orderings, stream length and spec seed, so the
+    arms are paired; an arm in several runs (e.g. ``random``) must have the same numbers in
+    each (a check that they are the same experiment) and is kept once.
+    """
+    runs = list(runs)
+    if not runs:
+        raise ValueError("runs: need at least one run")
+    base = runs[0]["summary"]
+    for run in runs:
+        s = run["summary"]
+        if s.get("kind") != "layouts":
+            raise ValueError(f"{run['dir']}: not a multi-layout run (kind {s.get('kind')!r})")
+        seeds = [h["seed"] for h in s["layouts"]]
+        if seeds != [h["seed"] for h in base["layouts"]]:
+            raise ValueError(f"{run['dir']}: other homes than {runs[0]['dir']} (layout seeds "
+                             f"differ)")
+        for k in _SAME:
+            if s[k] != base[k]:
+                raise ValueError(f"{run['dir']}: {k} = {s[k]!r}, {runs[0]['dir']} has {base[k]!r}")
+        if s["config"].get("seed") != base["config"].get("seed"):
+            raise ValueError(f"{run['dir']}: spec seed {s['config'].get('seed')!r} differs from "
+                             f"{runs[0]['dir']}'s {base['config'].get('seed')!r}")
+    arms, headline, steps, by_rooms = [], {}, {}, defaultdict(dict)
+    for run in runs:
+        s = run["summary"]
+        for a in s["config"]["arms"]:
+            name = a["name"]
+            if name in headline:
+                if s["headline"][name] != headline[name]:
+                    raise ValueError(f"{run['dir']}: arm {name!r} has other numbers than in an "
+                                     "earlier run (not the same experiment)")
+                continue
+            arms.append(a)
+            headline[name] = s["headline"][name]
+            steps[name] = run["steps"][name]
+            for g, per in run["steps_by_rooms"].items():
+                if name in per:
+                    by_rooms[g][name] = per[name]
+    summary = dict(base) | {"headline": headline, "config": dict(base["config"]) | {"arms": arms},
+                            "merged_from": [str(r["dir"]) for r in runs]}
+    return {"dir": runs[0]["dir"], "summary": summary, "steps": steps, "blocks": {},
+            "visits": [], "steps_by_rooms": dict(sorted(by_rooms.items()))}
+
+
 def _arms_in(run, group):
     arms = run["summary"]["config"]["arms"]
     sel = [a["name"] for a in arms if group in a.get("groups", [])]

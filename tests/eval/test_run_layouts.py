@@ -140,3 +140,47 @@ def test_figures_command_on_layouts_run(tiny_layouts_run, tmp_path):
     figs = tmp_path / "figs"
     assert main(["figures", str(out), "--out", str(figs)]) == 0
     assert (figs / "fig_rooms_first_hit.png").is_file() and (figs / "table.md").is_file()
+
+
+def test_merge_runs_of_other_arms_on_the_same_homes(tiny_layouts_run, tmp_path, monkeypatch):
+    """Runs of other arms on the same homes merge into one figure/table (merge_runs); the arm
+    both runs have (random) must agree, and runs of other homes or orderings are refused."""
+    import shutil
+
+    from jaxssl.eval import plots
+
+    _, out = tiny_layouts_run
+    other = tmp_path / "random_only"
+    monkeypatch.setenv("JAXSSL_CACHE", str(tmp_path / "cache"))
+    assert main(["run", str(TINY), "--out", str(other), "--quiet", "--arms", "random",
+                 "--no-figures"]) == 0
+    a, b = plots.load_run(out), plots.load_run(other)
+    m = plots.merge_runs([b, a])
+    assert [x["name"] for x in m["summary"]["config"]["arms"]] == ["random", "HARAM+AE"]
+    assert m["summary"]["headline"]["HARAM+AE"] == a["summary"]["headline"]["HARAM+AE"]
+    assert set(m["steps_by_rooms"]) == {2, 5} and set(m["steps_by_rooms"][5]) == {"random",
+                                                                                   "HARAM+AE"}
+    fig = tmp_path / "fig.png"
+    table = tmp_path / "table.md"
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "fig_rooms_first_hit", ROOT / "paper_figures" / "fig_rooms_first_hit.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main([str(out), str(other), "--out", str(fig), "--table", str(table)])
+    assert fig.stat().st_size > 10_000 and "| HARAM+AE | all |" in table.read_text()
+    # another ordering count: refused, naming the field
+    bad = tmp_path / "bad"
+    shutil.copytree(other, bad)
+    s = json.loads((bad / "summary.json").read_text())
+    s["orderings"] = 7
+    (bad / "summary.json").write_text(json.dumps(s))
+    with pytest.raises(ValueError, match="orderings = 7"):
+        plots.merge_runs([a, plots.load_run(bad)])
+    # the shared arm with other numbers: not the same experiment
+    s["orderings"] = 6
+    s["headline"]["random"]["all"]["n_layouts"] = 99
+    (bad / "summary.json").write_text(json.dumps(s))
+    with pytest.raises(ValueError, match="arm 'random' has other numbers"):
+        plots.merge_runs([a, plots.load_run(bad)])
