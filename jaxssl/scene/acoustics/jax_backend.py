@@ -160,12 +160,13 @@ class RenderConfig(NamedTuple):
     n_arrivals: int | None = None
     tail_frame: int = 0
     pra_level: bool = True
+    pra_hybrid: bool = False
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
                 hybrid=None, c=C_SOUND, diffraction=False, decay=DEFAULT_DECAY,
                 exact_sinc=False, src_caps=None, n_early=None, n_arrivals=None,
-                tail_frame=None, pra_level=True) -> RenderConfig:
+                tail_frame=None, pra_level=True, pra_hybrid=False) -> RenderConfig:
     """A :class:`RenderConfig`.
 
     ``caps``: slots per horizontal order for candidate images passing the hit
@@ -185,6 +186,17 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     :func:`jax_rooms.plane_modes`); the rendered orders are left out image by image;
     with ``pra_level`` (default) its energy carries pyroomacoustics' tail-synthesis gain
     (:func:`jax_synth.pra_sequence_gain`: +1.3 dB at 16 kHz), off for the plain physics.
+    ``pra_hybrid`` (opt-in, any decay): the tail follows pyroomacoustics 0.10.1's hybrid
+    bookkeeping instead of leaving out exactly the rendered orders: (a) its ray tracer logs
+    a specular ray from its ``K``-th reflection on (``libroom_src/room.cpp``
+    ``Room::simul_ray``: only ``specular_counter < ism_order`` is skipped), so order ``K``
+    is in both parts and the tail counts paths with ``>= K`` reflections (Poisson weight
+    ``P(N > K - 1)``; '2.5d': ``order = K - 1``); (b) its synthesis gain
+    :func:`jax_synth.pra_sequence_gain` evaluated at its own rate argument ``t + t0``
+    (``simulation/rt.py`` ``poisson_sequence``; ``t0`` = source to array centre / c),
+    for every decay (with '2.5d' it replaces ``pra_level``'s gain at ``t``). Not modelled:
+    its diffuse rain adds ``scattering x`` the energy of each wall hit without removing it
+    from the specular ray (``Room::scat_ray``), a few tenths of a dB at these scatterings.
     ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
@@ -225,7 +237,7 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
                         bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
                         float(c), bool(diffraction), str(decay), bool(exact_sinc), src_caps,
                         n_early, None if n_arrivals is None else int(n_arrivals),
-                        int(tail_frame), bool(pra_level))
+                        int(tail_frame), bool(pra_level), bool(pra_hybrid))
 
 
 # ----------------------------------------------------------------------------- materials
@@ -566,7 +578,7 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         volume, surface, delta, *groups = _room_stats(layout, cfg)
         coupled = layout.rooms is not None
         layered = cfg.decay == LAYERED
-        per_source = coupled or layered  # the envelope depends on the source
+        per_source = coupled or layered or cfg.pra_hybrid  # the envelope depends on the source
         step = max(cfg.fs // 1000, 1)
         if layered:  # in-plane response on a 1 mm-of-sound (1 ms) grid of horizontal distance
             d_rho = cfg.c / 1000.0
@@ -604,6 +616,15 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 t_c = t_axis[coarse]
                 dir_dens = jax_rooms.directional_response(rd, phid, r_fix, t_c)  # [Tc, B, R]
 
+        # pra_hybrid: pyroomacoustics' ray tracer logs paths from the K-th reflection on
+        t_ord = cfg.order - 1 if cfg.pra_hybrid else cfg.order
+        mic_c = jnp.mean(mic_xyz, axis=0)
+
+        def pra_gain(s):
+            """pyroomacoustics' synthesis gain ``[T, 1]`` at its own rate argument ``t + t0``."""
+            t0 = jnp.linalg.norm(s - mic_c) / cfg.c
+            return jax_synth.pra_sequence_gain(t_axis, volume, cfg.fs, cfg.c, t0=t0)[:, None]
+
         def envelope(s):
             density = None
             if layered:
@@ -614,14 +635,16 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 dens_c = jax_synth.layered_density(
                     t_c, s[2], jnp.mean(mic_xyz[:, 2]), layout.height, g, d_rho,
                     layout.floor_alpha, layout.ceil_alpha, layout.air, cfg.c, n_vert,
-                    order=cfg.order, nu_plane=nu_plane)
+                    order=t_ord, nu_plane=nu_plane)
                 density = jax.vmap(lambda col: jnp.interp(t_axis, t_c, col), 1, 1)(dens_c)
                 density = jnp.clip(density, 0.0, None)  # interp can round 0 to -1e-15
-                if cfg.pra_level:
+                if cfg.pra_hybrid:
+                    density = density * pra_gain(s)
+                elif cfg.pra_level:
                     density = density * jax_synth.pra_sequence_gain(t_axis, volume, cfg.fs,
                                                                     cfg.c)[:, None]
                 return jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
-                                               cfg.order, cfg.c, _DELAY, density, weighted=True)
+                                               t_ord, cfg.c, _DELAY, density, weighted=True)
             if coupled:
                 src_room = jax_rooms.room_of(s[:2], layout.rooms)
                 rr = jnp.where(rcv_room >= 0, rcv_room, jnp.maximum(src_room, 0))
@@ -634,8 +657,9 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
             elif cfg.decay == "directional":
                 density = jax_synth.directional_density(t_axis, volume, surface, *groups[0],
                                                  layout.air, cfg.c)
-            return jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
-                                           cfg.order, cfg.c, _DELAY, density)
+            env = jax_synth.tail_envelope(cfg.n_taps, cfg.fs, volume, surface, delta,
+                                          t_ord, cfg.c, _DELAY, density)
+            return env * jnp.sqrt(pra_gain(s)) if cfg.pra_hybrid else env
 
         env_plan = None if per_source else envelope(None)  # one volume: same for all sources
         if not per_source and cfg.tail_frame > 0:
@@ -727,7 +751,8 @@ def tail_decay(settings) -> str:
 
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
-           diffraction=None, decay=None, prune=True, rooms=None, pra_level=True):
+           diffraction=None, decay=None, prune=True, rooms=None, pra_level=True,
+           pra_hybrid=False):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -760,6 +785,9 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         (source room to array room through the doors) instead of one volume.
       pra_level: with ``decay='2.5d'``, apply pyroomacoustics' tail-synthesis gain
         (:func:`jax_synth.pra_sequence_gain`; default) or not (the image-source level).
+      pra_hybrid: opt-in tail bookkeeping of pyroomacoustics' hybrid simulator (paths from
+        the ``K``-th reflection on, its synthesis gain at ``t + t0``; :func:`make_config`).
+        Off by default (the jax-3 RIRs and cache keys are unchanged).
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -819,7 +847,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
                           n_bands=layout.wall_alpha.shape[1], n_taps=max_taps, caps=caps,
                           tail=use_tail, highpass=hpf, diffraction=diffraction, decay=decay,
                           src_caps=src_caps, n_arrivals=n_arr, n_early=n_early,
-                          pra_level=pra_level)
+                          pra_level=pra_level, pra_hybrid=pra_hybrid)
         rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
         if not bool(jnp.any(overflow)):
             break

@@ -527,7 +527,7 @@ def layered_density(t, src_z, rcv_z, height, g_plane, d_rho, floor_alpha, ceil_a
     return dens * jnp.exp(-air[None] * d[:, None])
 
 
-def pra_sequence_gain(t, volume, fs: float, c: float, max_rate: float = 10000.0):
+def pra_sequence_gain(t, volume, fs: float, c: float, max_rate: float = 10000.0, t0=0.0):
     """Energy gain ``[T]`` of pyroomacoustics' ray-tracing tail over its own histogram:
     ``mu / (1 - exp(-mu))``, ``mu = min(4 pi c^3 t^2 / V, max_rate) / fs`` pulses per sample.
 
@@ -541,11 +541,23 @@ def pra_sequence_gain(t, volume, fs: float, c: float, max_rate: float = 10000.0)
     above their own deep image sources in a box; the ``'2.5d'`` tail applies the same gain so
     that the two backends' direct-to-reverberant ratios agree.
 
+    ``t0``: pyroomacoustics' ``poisson_sequence`` starts its pulses at the direct sound
+    ``t0`` and evaluates the rate at ``t0 + times``, ``times`` being already measured from
+    emission, i.e. at ``t + t0`` (``simulation/rt.py``, 0.10.1); ``t0 = |src - mic| / c``
+    reproduces that (the sequence, and so the gain, starts only at ``t = t0``; default 0:
+    the rate at ``t``).
+
     Args:
       t: ``[T]`` seconds since emission (gain 1 for ``t <= 0``); volume: m^3 (the plan's, as
         pyroomacoustics' ``room.get_volume()``); fs: sample rate; c: speed of sound.
     """
-    rate = jnp.minimum(4.0 * jnp.pi * c**3 * jnp.clip(t, 0.0, None) ** 2 / volume, max_rate)
+    if isinstance(t0, float) and t0 == 0.0:  # (the historic expression, bit for bit)
+        rate = jnp.minimum(4.0 * jnp.pi * c**3 * jnp.clip(t, 0.0, None) ** 2 / volume,
+                           max_rate)
+    else:
+        tp = jnp.clip(t, 0.0, None)
+        rate = jnp.where(tp > 0.0, jnp.minimum(4.0 * jnp.pi * c**3 * (tp + t0) ** 2 / volume,
+                                               max_rate), 0.0)
     mu = jnp.maximum(rate / fs, 1e-6)
     return mu / -jnp.expm1(-mu)
 
