@@ -360,7 +360,7 @@ def fig_rooms(run, out) -> str:
     counts = ", ".join(f"{r}: {s['n_layouts_by_rooms'][str(r)]}" for r in rooms)
     fig.suptitle(f"First hit vs number of rooms: {s['n_layouts']} random homes ({counts}) x "
                  f"{s['orderings']} orderings; 95 % hierarchical bootstrap", fontsize=9)
-    axes[0][-1].legend(fontsize=7, loc="upper right")
+    axes[0][0].legend(fontsize=7, loc="upper right")  # first panel: its right side is lowest
     return _save(fig, out)
 
 
