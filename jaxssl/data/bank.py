@@ -188,12 +188,18 @@ def _encoder_params(params, features, encoder):
     the SHA-256 of its parameters (:func:`jaxssl.nn.autoencoder.to_bytes`)."""
     if "ae" not in features:
         return params
-    import hashlib
+    if _ENCODER_ID[0] is not encoder:  # planned once per layout: hash each encoder once
+        import hashlib
 
-    from jaxssl.nn import autoencoder as ae
+        from jaxssl.nn import autoencoder as ae
 
-    return params | {"ae": {"sha256": hashlib.sha256(ae.to_bytes(encoder)).hexdigest(),
-                            "config": repr(encoder.config)}}
+        _ENCODER_ID[:] = [encoder, {"sha256": hashlib.sha256(ae.to_bytes(encoder)).hexdigest(),
+                                    "config": repr(encoder.config)}]
+    return params | {"ae": dict(_ENCODER_ID[1])}
+
+
+#: The last encoder :func:`_encoder_params` hashed and its identity (``[AEParams, dict]``).
+_ENCODER_ID = [None, None]
 
 
 def _host_encoder(encoder):
