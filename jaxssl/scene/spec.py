@@ -230,6 +230,11 @@ class AcousticsSpec:
         ``"2.5d"`` (exact floor/ceiling image sum x in-plane direction-resolved coupled
         rooms, ``jax_synth.layered_density``; closer to pyroomacoustics' DRR and T30,
         BENCHMARKS.md). Part of the JAX RIR / bank cache keys; ignored by pyroomacoustics.
+      jax_pra_hybrid: ``"jax"`` backend only: the tail follows pyroomacoustics 0.10.1's hybrid
+        bookkeeping (ray-traced paths from the ``ism_order``-th reflection on, its synthesis
+        gain at ``t + t0``; ``jax_backend.make_config``). Opt-in: closer line-of-sight DRR
+        (73 % vs 27 % within 2 dB of converged pyroomacoustics, BENCHMARKS.md), +1.3 dB late
+        level for occluded sources. Part of the JAX RIR / bank cache keys only when on.
     """
 
     backend: str = "pyroomacoustics"
@@ -240,11 +245,15 @@ class AcousticsSpec:
     max_walls: int = 40
     rir_max_len_s: float = 0.5
     jax_decay: str = "directional"
+    jax_pra_hybrid: bool = False
 
     def __post_init__(self):
         if self.jax_decay not in JAX_DECAYS:
             raise ValueError(f"acoustics.jax_decay: expected one of {list(JAX_DECAYS)}, "
                              f"got {self.jax_decay!r}")
+        if not isinstance(self.jax_pra_hybrid, bool):
+            raise ValueError(f"acoustics.jax_pra_hybrid: expected true or false, got "
+                             f"{self.jax_pra_hybrid!r}")
 
 
 #: Decay models of the JAX backend's tail (``AcousticsSpec.jax_decay``; the first is the

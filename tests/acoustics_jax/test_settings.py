@@ -1,4 +1,5 @@
-"""AcousticsSpec.jax_decay: parsing, validation, and its place in the RIR cache keys."""
+"""AcousticsSpec.jax_decay and jax_pra_hybrid: parsing, validation, their place in the RIR cache
+keys, and the setting reaching the renderer."""
 
 import dataclasses
 
@@ -41,3 +42,46 @@ def test_cache_key_follows_jax_decay_not_pyroomacoustics():
     assert kj["version"].startswith(jb.VERSION)
     kp, kp2 = (rir_plan(s, backend="pyroomacoustics")["key"] for s in (sc, other))
     assert kp == kp2  # pyroomacoustics' RIRs do not depend on it: cache entries stay valid
+
+
+def test_jax_pra_hybrid_parsed_validated_and_keyed_only_when_on(tmp_path):
+    from jaxssl.scene.acoustics.rirs import _settings_canon, pra_hybrid
+
+    assert AcousticsSpec().jax_pra_hybrid is False
+    sc = load_scene(_write(tmp_path, "jax_pra_hybrid = true"))
+    assert sc.acoustics.jax_pra_hybrid is True
+    with pytest.raises(ValueError, match="acoustics.jax_pra_hybrid"):
+        load_scene(_write(tmp_path, 'jax_pra_hybrid = "yes"'))
+    with pytest.raises(ValueError, match="settings.jax_pra_hybrid"):
+        pra_hybrid({"jax_pra_hybrid": 1})
+    assert pra_hybrid(None) is False and pra_hybrid({}) is False
+    base = load_scene("scenes/test_home.toml")
+    # off: the canonical settings (hence every existing RIR / bank key) are those of before
+    canon = _settings_canon(base.acoustics, "jax", base)
+    assert "jax_pra_hybrid" not in canon
+    assert canon == _settings_canon(dataclasses.replace(base.acoustics, jax_pra_hybrid=False),
+                                    "jax", base)
+    on = dataclasses.replace(base, acoustics=dataclasses.replace(base.acoustics,
+                                                                 jax_pra_hybrid=True))
+    assert rir_plan(on, backend="jax")["key"] != rir_plan(base, backend="jax")["key"]
+    assert rir_plan(on, backend="pyroomacoustics")["key"] == \
+        rir_plan(base, backend="pyroomacoustics")["key"]
+
+
+def test_jax_pra_hybrid_setting_renders_as_the_argument():
+    import numpy as np
+
+    sc = load_scene("scenes/test_home.toml")
+    from jaxssl.scene.acoustics.rirs import scene_geometry
+
+    corners, walls, floor, ceiling, height, _ = scene_geometry(sc)
+    mic = np.asarray(sc.mic_xyz())[:2]
+    src = np.asarray([[float(corners[:, 0].mean()), float(corners[:, 1].mean()), 1.5]])
+    st = dataclasses.replace(sc.acoustics, backend="jax", rir_max_len_s=0.15)
+    on = dataclasses.replace(st, jax_pra_hybrid=True)
+    args = (corners, height, walls, floor, ceiling, mic, src)
+    a = np.asarray(jb.render(*args, fs=sc.fs, settings=on))
+    b = np.asarray(jb.render(*args, fs=sc.fs, settings=st, pra_hybrid=True))
+    c = np.asarray(jb.render(*args, fs=sc.fs, settings=st))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)

@@ -248,3 +248,17 @@ def test_ae_feature_needs_an_encoder(pair, tmp_path):
         build_bank(scenes[0], ("ae", "gcc"), cache_dir=tmp_path, progress=False)
     with pytest.raises(TypeError, match="encoder: expected jaxssl.nn.autoencoder.AEParams"):
         build_banks(scenes, ("ae",), cache_dir=tmp_path, progress=False, encoder={"w": 1})
+
+
+def test_pra_hybrid_setting_reaches_the_batched_path(make_scene, pair, tmp_path):
+    """``acoustics.jax_pra_hybrid`` renders the same RIRs on both paths (GCC to float32
+    round-off), under another bank key than the default's."""
+    s0 = pair[0][0]
+    s = dataclasses.replace(s0, acoustics=dataclasses.replace(s0.acoustics,
+                                                              jax_pra_hybrid=True))
+    feats = ("gcc", "geometry")
+    a = build_bank(s, feats, cache_dir=tmp_path / "a", progress=False)
+    (b,) = build_banks([s], feats, cache_dir=tmp_path / "b", progress=False, layout_batch=1)
+    assert a.meta["bank_key"] == b.meta["bank_key"] != pair[1][0].meta["bank_key"]
+    np.testing.assert_allclose(b.feature("gcc"), a.feature("gcc"), atol=1e-3)
+    assert np.max(np.abs(a.feature("gcc") - pair[1][0].feature("gcc"))) > 1e-2

@@ -752,7 +752,7 @@ def tail_decay(settings) -> str:
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
            diffraction=None, decay=None, prune=True, rooms=None, pra_level=True,
-           pra_hybrid=False):
+           pra_hybrid=None):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -787,7 +787,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         (:func:`jax_synth.pra_sequence_gain`; default) or not (the image-source level).
       pra_hybrid: opt-in tail bookkeeping of pyroomacoustics' hybrid simulator (paths from
         the ``K``-th reflection on, its synthesis gain at ``t + t0``; :func:`make_config`).
-        Off by default (the jax-3 RIRs and cache keys are unchanged).
+        Default ``settings.jax_pra_hybrid`` if present, else off (the jax-3 RIRs and cache
+        keys are unchanged).
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -831,6 +832,10 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
     if decay is None:
         decay = tail_decay(settings)
+    if pra_hybrid is None:
+        from jaxssl.scene.acoustics.rirs import pra_hybrid as _pra_hybrid
+
+        pra_hybrid = _pra_hybrid(settings)
     if decay == LAYERED and use_tail and float(height) < LAYERED_MIN_HEIGHT:
         raise ValueError(f"height: decay '2.5d' needs a ceiling of at least "
                          f"{LAYERED_MIN_HEIGHT} m, got {float(height)}")
