@@ -145,14 +145,18 @@ def test_scene_spec_rejects_layout_only_keys():
 
 
 def test_downstream_specs_differ_only_in_backend():
-    pra, jx = (load_spec(ROOT / "evals" / f"downstream_{n}.toml") for n in ("pra", "jax"))
+    pra, jx, jp = (load_spec(ROOT / "evals" / f"downstream_{n}.toml")
+                   for n in ("pra", "jax", "jax_pra"))
     assert pra.scene_overrides == {"acoustics": {"backend": "pyroomacoustics"}}
     assert jx.scene_overrides == {"acoustics": {"backend": "jax"}}
-    assert pra.arms == jx.arms and pra.scene == jx.scene
-    keep = ("name", "scene_overrides", "out", "description", "config")
-    a, b = pra.resolved(), jx.resolved()
-    assert {k: v for k, v in a.items() if k not in keep + ("spec_file",)} == \
-        {k: v for k, v in b.items() if k not in keep + ("spec_file",)}
+    assert jp.scene_overrides == {"acoustics": {"backend": "jax", "jax_pra_hybrid": True}}
+    keep = ("name", "scene_overrides", "out", "description", "config", "spec_file")
+    a = pra.resolved()
+    for other in (jx, jp):
+        assert pra.arms == other.arms and pra.scene == other.scene
+        b = other.resolved()
+        assert {k: v for k, v in a.items() if k not in keep} == \
+            {k: v for k, v in b.items() if k not in keep}
 
 
 def test_cli_layouts_flag_errors(capsys):
