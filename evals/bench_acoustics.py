@@ -165,18 +165,23 @@ def bench_speed(settings, seed, n_layouts, n_pra, reps=5, decays=("directional",
 
 
 #: Fidelity variants: name -> (coupled rooms?, tail decay[, pyroomacoustics' tail level[,
-#: pyroomacoustics' hybrid bookkeeping]]).
+#: pyroomacoustics' hybrid bookkeeping[, door coupling]]]).
 #: 'coupled-fitzroy' is what VERSION jax-2 rendered for polygon plans, 'coupled-directional'
 #: the jax-3 default, 'coupled-2.5d' the session-4 option (exact floor/ceiling images,
 #: pyroomacoustics' tail-synthesis gain), '-phys' without that gain; '-pra': ``pra_hybrid``
 #: (session 7: the tail counts paths from the K-th reflection on and carries pyroomacoustics'
-#: synthesis gain at its own rate argument, ``jax_backend.make_config``).
+#: synthesis gain at its own rate argument, ``jax_backend.make_config``); '-door': with
+#: ``door_coupling`` too (session 8: the array hears the rooms it sees through the doors, the
+#: source emits into the rooms it sees, ``jax_rooms.door_views``).
 VARIANTS = {"coupled-directional": (True, "directional"), "coupled-fitzroy": (True, "fitzroy"),
             "single-directional": (False, "directional"), "single-fitzroy": (False, "fitzroy"),
             "coupled-2.5d": (True, "2.5d"), "single-2.5d": (False, "2.5d"),
             "coupled-2.5d-phys": (True, "2.5d", False),
             "coupled-directional-pra": (True, "directional", True, True),
-            "coupled-2.5d-pra": (True, "2.5d", True, True)}
+            "coupled-2.5d-pra": (True, "2.5d", True, True),
+            "coupled-directional-door": (True, "directional", True, False, True),
+            "coupled-directional-pra-door": (True, "directional", True, True, True),
+            "coupled-2.5d-pra-door": (True, "2.5d", True, True, True)}
 
 
 #: Seed stride between pyroomacoustics draws: draw ``d`` seeds ``render_polygon(seed=d * DRAW_SEED)``
@@ -335,7 +340,8 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
                                 height, walls, floor, ceil, m0, src[pick], fs=sc.fs,
                                 settings=acs, rooms=rooms_of_scene(sc) if coupled else None,
                                 decay=decay, pra_level=level[0] if level else True,
-                                **({"pra_hybrid": True} if level[1:] and level[1] else {}))
+                                **({"pra_hybrid": True} if level[1:] and level[1] else {}),
+                                **({"door_coupling": True} if level[2:] and level[2] else {}))
         for j, i in enumerate(pick):
             d = float(np.linalg.norm(src[i] - m0[0]))
             for est, refl in pairs:

@@ -235,6 +235,11 @@ class AcousticsSpec:
         gain at ``t + t0``; ``jax_backend.make_config``). Opt-in: closer line-of-sight DRR
         (73 % vs 27 % within 2 dB of converged pyroomacoustics, BENCHMARKS.md), +1.3 dB late
         level for occluded sources. Part of the JAX RIR / bank cache keys only when on.
+      jax_door_coupling: ``"jax"`` backend, polygon plans only: the coupled-room tail also
+        lets the array hear the rooms it sees through the doors and the source emit straight
+        into the rooms it sees (door solid angles, ``jax_rooms.door_views``). Opt-in,
+        meant with ``jax_pra_hybrid`` (BENCHMARKS.md). Part of the JAX RIR / bank cache
+        keys only when on.
     """
 
     backend: str = "pyroomacoustics"
@@ -246,6 +251,7 @@ class AcousticsSpec:
     rir_max_len_s: float = 0.5
     jax_decay: str = "directional"
     jax_pra_hybrid: bool = False
+    jax_door_coupling: bool = False
 
     def __post_init__(self):
         if self.jax_decay not in JAX_DECAYS:
@@ -254,6 +260,9 @@ class AcousticsSpec:
         if not isinstance(self.jax_pra_hybrid, bool):
             raise ValueError(f"acoustics.jax_pra_hybrid: expected true or false, got "
                              f"{self.jax_pra_hybrid!r}")
+        if not isinstance(self.jax_door_coupling, bool):
+            raise ValueError(f"acoustics.jax_door_coupling: expected true or false, got "
+                             f"{self.jax_door_coupling!r}")
 
 
 #: Decay models of the JAX backend's tail (``AcousticsSpec.jax_decay``; the first is the

@@ -161,12 +161,14 @@ class RenderConfig(NamedTuple):
     tail_frame: int = 0
     pra_level: bool = True
     pra_hybrid: bool = False
+    door_coupling: bool = False
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
                 hybrid=None, c=C_SOUND, diffraction=False, decay=DEFAULT_DECAY,
                 exact_sinc=False, src_caps=None, n_early=None, n_arrivals=None,
-                tail_frame=None, pra_level=True, pra_hybrid=False) -> RenderConfig:
+                tail_frame=None, pra_level=True, pra_hybrid=False,
+                door_coupling=False) -> RenderConfig:
     """A :class:`RenderConfig`.
 
     ``caps``: slots per horizontal order for candidate images passing the hit
@@ -197,6 +199,15 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     for every decay (with '2.5d' it replaces ``pra_level``'s gain at ``t``). Not modelled:
     its diffuse rain adds ``scattering x`` the energy of each wall hit without removing it
     from the specular ray (``Room::scat_ray``), a few tenths of a dB at these scatterings.
+    ``door_coupling`` (opt-in; coupled rooms only, no effect without ``rooms``): the
+    receiver also hears the rooms it sees through the doors, and the source emits part of
+    its energy straight into the rooms it sees: per band the room weights of
+    :func:`jax_rooms.door_views` (the doors' solid angles, with their floor/ceiling images,
+    over ``4 pi``; '2.5d': their plan angles over ``2 pi``) at the array centre and at the
+    source, ``E = sum_ij w_rcv[i] G_ij w_src[j]`` instead of ``G_RS`` (reciprocal). A
+    line-of-sight pair through a door (source in a room, array in the hallway) then gets
+    the source room's reverberation through the aperture from the start, instead of only
+    what has leaked into the array room's diffuse field.
     ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
@@ -237,7 +248,8 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
                         bool(tail), bool(tail if hybrid is None else hybrid), bool(highpass),
                         float(c), bool(diffraction), str(decay), bool(exact_sinc), src_caps,
                         n_early, None if n_arrivals is None else int(n_arrivals),
-                        int(tail_frame), bool(pra_level), bool(pra_hybrid))
+                        int(tail_frame), bool(pra_level), bool(pra_hybrid),
+                        bool(door_coupling))
 
 
 # ----------------------------------------------------------------------------- materials
@@ -348,7 +360,23 @@ def as_arrays(layout: Layout) -> Layout:
 
 
 def stack_layouts(layouts) -> Layout:
-    """Stack layouts (same ``W`` and ``B``) along a new leading axis for ``vmap``."""
+    """Stack layouts (same ``W`` and ``B``) along a new leading axis for ``vmap``.
+
+    Door geometries of coupled rooms (``Rooms.door_seg`` / ``door_rooms``) are padded to the
+    largest door count first (padding doors join no room)."""
+    layouts = list(layouts)
+    segs = [None if lay.rooms is None else lay.rooms.door_seg for lay in layouts]
+    if all(x is not None for x in segs) and len({x.shape[0] for x in segs}) > 1:
+        n = max(x.shape[0] for x in segs)
+
+        def pad(lay):
+            r = lay.rooms
+            k = n - r.door_seg.shape[0]
+            return lay._replace(rooms=r._replace(
+                door_seg=np.concatenate([r.door_seg, np.zeros((k, 2, 2))]),
+                door_rooms=np.concatenate([r.door_rooms, np.full((k, 2), -1, np.int32)])))
+
+        layouts = [pad(lay) for lay in layouts]
     return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *layouts)
 
 
@@ -579,6 +607,14 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         coupled = layout.rooms is not None
         layered = cfg.decay == LAYERED
         per_source = coupled or layered or cfg.pra_hybrid  # the envelope depends on the source
+        door = cfg.door_coupling and coupled
+        rcv_c = jnp.mean(mic_xyz, axis=0)
+
+        def views(p, room):
+            """Room weights ``[B, R]`` of a point seeing through the doors (door_coupling)."""
+            return jax_rooms.door_views(layout.rooms, layout.walls, layout.height,
+                                        layout.floor_alpha, layout.ceil_alpha, p, room,
+                                        plane=layered)
         step = max(cfg.fs // 1000, 1)
         if layered:  # in-plane response on a 1 mm-of-sound (1 ms) grid of horizontal distance
             d_rho = cfg.c / 1000.0
@@ -597,7 +633,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                               jnp.argmax(jnp.where(layout.rooms.mask, layout.rooms.area, 0.0)))
             pr, pphi = jax_rooms.plane_modes(layout.rooms, layout.walls, layout.height,
                                              layout.wall_alpha)
-            g_table = jax_rooms.directional_response(pr, pphi, r_fix, rho_grid)  # [N, B, S]
+            g_table = jax_rooms.directional_response(pr, pphi, views(rcv_c, r_fix) if door
+                                                     else r_fix, rho_grid)  # [N, B, S]
         elif coupled:
             rp = jax_rooms.room_params(layout.rooms, layout.walls, layout.height,
                                        layout.wall_alpha, layout.floor_alpha, layout.ceil_alpha,
@@ -614,7 +651,8 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                     layout.floor_alpha, layout.ceil_alpha, layout.air, c=cfg.c)
                 coarse = np.unique(np.r_[np.arange(0, cfg.n_taps, step), cfg.n_taps - 1])
                 t_c = t_axis[coarse]
-                dir_dens = jax_rooms.directional_response(rd, phid, r_fix, t_c)  # [Tc, B, R]
+                dir_dens = jax_rooms.directional_response(
+                    rd, phid, views(rcv_c, r_fix) if door else r_fix, t_c)  # [Tc, B, R]
 
         # pra_hybrid: pyroomacoustics' ray tracer logs paths from the K-th reflection on
         t_ord = cfg.order - 1 if cfg.pra_hybrid else cfg.order
@@ -631,7 +669,11 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 g = g_table
                 if coupled:
                     src_room = jax_rooms.room_of(s[:2], layout.rooms)
-                    g = g_table[:, :, jnp.where(src_room >= 0, src_room, r_fix)]
+                    if door:
+                        g = jnp.einsum("nbs,bs->nb", g_table,
+                                       views(s, jnp.where(src_room >= 0, src_room, r_fix)))
+                    else:
+                        g = g_table[:, :, jnp.where(src_room >= 0, src_room, r_fix)]
                 dens_c = jax_synth.layered_density(
                     t_c, s[2], jnp.mean(mic_xyz[:, 2]), layout.height, g, d_rho,
                     layout.floor_alpha, layout.ceil_alpha, layout.air, cfg.c, n_vert,
@@ -650,10 +692,13 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
                 rr = jnp.where(rcv_room >= 0, rcv_room, jnp.maximum(src_room, 0))
                 sr = jnp.where(src_room >= 0, src_room, rr)
                 if dir_dens is None:
-                    density = jax_rooms.coupled_response(rates, phi, sr, rr, t_axis)
+                    density = jax_rooms.coupled_response(
+                        rates, phi, views(s, sr) if door else sr,
+                        views(rcv_c, rr) if door else rr, t_axis)
                 else:  # linear in time between the 1 ms grid points
-                    density = jax.vmap(lambda col: jnp.interp(t_axis, t_c, col), 1, 1)(
-                        dir_dens[:, :, sr])
+                    d_s = (jnp.einsum("tbs,bs->tb", dir_dens, views(s, sr)) if door
+                           else dir_dens[:, :, sr])
+                    density = jax.vmap(lambda col: jnp.interp(t_axis, t_c, col), 1, 1)(d_s)
             elif cfg.decay == "directional":
                 density = jax_synth.directional_density(t_axis, volume, surface, *groups[0],
                                                  layout.air, cfg.c)
@@ -752,7 +797,7 @@ def tail_decay(settings) -> str:
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
            diffraction=None, decay=None, prune=True, rooms=None, pra_level=True,
-           pra_hybrid=None):
+           pra_hybrid=None, door_coupling=None):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -789,6 +834,9 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         the ``K``-th reflection on, its synthesis gain at ``t + t0``; :func:`make_config`).
         Default ``settings.jax_pra_hybrid`` if present, else off (the jax-3 RIRs and cache
         keys are unchanged).
+      door_coupling: opt-in door view factors of the coupled-room tail (needs ``rooms`` with
+        door jambs, e.g. :func:`jax_rooms.rooms_of_scene`; :func:`make_config`). Default
+        ``settings.jax_door_coupling`` if present, else off.
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -836,6 +884,13 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         from jaxssl.scene.acoustics.rirs import pra_hybrid as _pra_hybrid
 
         pra_hybrid = _pra_hybrid(settings)
+    if door_coupling is None:
+        from jaxssl.scene.acoustics.rirs import door_coupling as _door_coupling
+
+        door_coupling = _door_coupling(settings)
+    if door_coupling and rooms is not None and getattr(rooms, "door_seg", None) is None:
+        raise ValueError("rooms: door_coupling needs the doors' jambs (Rooms.door_seg; "
+                         "jax_rooms.rooms_of_scene or make_rooms(door_segments=...))")
     if decay == LAYERED and use_tail and float(height) < LAYERED_MIN_HEIGHT:
         raise ValueError(f"height: decay '2.5d' needs a ceiling of at least "
                          f"{LAYERED_MIN_HEIGHT} m, got {float(height)}")
@@ -852,7 +907,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
                           n_bands=layout.wall_alpha.shape[1], n_taps=max_taps, caps=caps,
                           tail=use_tail, highpass=hpf, diffraction=diffraction, decay=decay,
                           src_caps=src_caps, n_arrivals=n_arr, n_early=n_early,
-                          pra_level=pra_level, pra_hybrid=pra_hybrid)
+                          pra_level=pra_level, pra_hybrid=pra_hybrid,
+                          door_coupling=door_coupling)
         rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
         if not bool(jnp.any(overflow)):
             break

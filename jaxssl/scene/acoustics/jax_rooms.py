@@ -38,7 +38,7 @@ import numpy as np
 
 __all__ = ["Rooms", "make_rooms", "rooms_of_scene", "room_of", "room_groups", "room_params",
            "directional_modes", "directional_response", "plane_modes",
-           "coupled_modes", "coupled_response"]
+           "coupled_modes", "coupled_response", "door_solid_angle", "door_views"]
 
 
 class Rooms(NamedTuple):
@@ -50,6 +50,9 @@ class Rooms(NamedTuple):
       wall_room: ``[W]`` int32, the room each acoustic-polygon wall bounds (-1: padding).
       door_width: ``[R, R]`` metres of opening between rooms (symmetric, 0 on the diagonal).
       mask: ``[R]`` bool, False for padding rooms.
+      door_seg: optional ``[N, 2, 2]`` metres, each door's jamb endpoints ``p0, p1`` on the
+        wall centre-line (padding: zeros), for the door view factors of :func:`door_views`.
+      door_rooms: optional ``[N, 2]`` int32, the two rooms each door joins (-1: padding).
     """
 
     poly: jax.Array
@@ -57,10 +60,12 @@ class Rooms(NamedTuple):
     wall_room: jax.Array
     door_width: jax.Array
     mask: jax.Array
+    door_seg: jax.Array | None = None
+    door_rooms: jax.Array | None = None
 
 
 def make_rooms(polygons, areas, wall_room, doors, *, n_rooms=None, n_vertices=None,
-               n_walls=None) -> Rooms:
+               n_walls=None, door_segments=None, n_doors=None) -> Rooms:
     """A :class:`Rooms` (NumPy) from room outlines, areas, wall labels and doors.
 
     Args:
@@ -69,6 +74,11 @@ def make_rooms(polygons, areas, wall_room, doors, *, n_rooms=None, n_vertices=No
       wall_room: ``[k]`` room index of each acoustic-polygon wall.
       doors: list of ``(room_a, room_b, width_m)``.
       n_rooms, n_vertices, n_walls: pad to these sizes (defaults: the actual ones).
+      door_segments: optional list of ``(p0, p1)`` jamb endpoints (metres), one per door
+        (``Rooms.door_seg``; needed by :func:`door_views`); None: no door geometry.
+      n_doors: pad the door geometry to this many doors (default: the number of doors, or
+        ``n_rooms (n_rooms - 1) / 2`` if that is larger and ``n_rooms`` is given, so that
+        the plans of one padded batch stack).
     """
     n = len(polygons)
     if n == 0:
@@ -99,15 +109,31 @@ def make_rooms(polygons, areas, wall_room, doors, *, n_rooms=None, n_vertices=No
     area[:n] = np.asarray(areas, np.float64)
     if np.any(area[:n] <= 0):
         raise ValueError("areas: every room needs a positive floor area")
+    seg, d_rooms = None, None
+    if door_segments is not None:
+        if len(door_segments) != len(doors):
+            raise ValueError(f"door_segments: expected one (p0, p1) per door ({len(doors)}), "
+                             f"got {len(door_segments)}")
+        n_d = max(len(doors), r * (r - 1) // 2 if n_rooms is not None else 0) \
+            if n_doors is None else int(n_doors)
+        if n_d < len(doors):
+            raise ValueError(f"n_doors: {n_d} is fewer than the plan's {len(doors)} doors")
+        seg = np.zeros((n_d, 2, 2))
+        d_rooms = np.full((n_d, 2), -1, np.int32)
+        for i, ((a, b, _), (p0, p1)) in enumerate(zip(doors, door_segments, strict=True)):
+            seg[i] = np.asarray([p0, p1], np.float64).reshape(2, 2)
+            d_rooms[i] = (a, b)
     return Rooms(poly, area, np.concatenate([wr, np.full(w - len(wr), -1, np.int32)]), dw,
-                 np.arange(r) < n)
+                 np.arange(r) < n, seg, d_rooms)
 
 
-def rooms_of_scene(scene, *, n_rooms=None, n_vertices=None, n_walls=None) -> Rooms:
-    """The :class:`Rooms` of a polygon-plan scene (rooms, doors, the acoustic polygon's labels).
+def rooms_of_scene(scene, *, n_rooms=None, n_vertices=None, n_walls=None,
+                   n_doors=None) -> Rooms:
+    """The :class:`Rooms` of a polygon-plan scene (rooms, doors with their jambs, the
+    acoustic polygon's labels).
 
     Floor areas are those of the room interiors (wall centre-lines shrunk by half the
-    wall thickness).
+    wall thickness). ``n_doors``: see :func:`make_rooms`.
     """
     from jaxssl.scene.acoustics.rirs import scene_geometry
 
@@ -118,8 +144,9 @@ def rooms_of_scene(scene, *, n_rooms=None, n_vertices=None, n_walls=None) -> Roo
     polys = [np.asarray(r.polygon, np.float64) for r in plan.rooms]
     areas = [float(g.area) for g in plan._interior_geoms]
     doors = [(int(d.rooms[0]), int(d.rooms[1]), float(d.width)) for d in plan.doors]
+    segs = [(tuple(d.p0), tuple(d.p1)) for d in plan.doors]
     return make_rooms(polys, areas, wall_room, doors, n_rooms=n_rooms, n_vertices=n_vertices,
-                      n_walls=n_walls)
+                      n_walls=n_walls, door_segments=segs, n_doors=n_doors)
 
 
 def room_of(xy, rooms: Rooms):
@@ -242,8 +269,14 @@ def plane_modes(rooms: Rooms, walls, height, wall_alpha, *, n_phi: int = 64):
 def directional_response(rates, phi, rcv_room, t):
     """Energy density ``[T, B, R]`` in ``rcv_room`` at times ``t [T]`` (s) after unit energy
     in each room ``S`` (last axis) at ``t = 0``, averaged over the directions of
-    :func:`directional_modes` (J/m^3 per J)."""
-    w = phi[:, :, rcv_room, None, :] * phi  # [D, B, S, K]
+    :func:`directional_modes` (J/m^3 per J).
+
+    ``rcv_room``: a room index, or per band the weights ``[B, R]`` of the rooms the receiver
+    hears (:func:`door_views`): the response is then ``sum_i w[b, i] G_iS``."""
+    if jnp.ndim(rcv_room) == 0:
+        w = phi[:, :, rcv_room, None, :] * phi  # [D, B, S, K]
+    else:
+        w = jnp.einsum("br,dbrk->dbk", rcv_room, phi)[:, :, None, :] * phi
     tp = jnp.clip(t, 0.0, None)
     out = jnp.zeros((t.shape[0], rates.shape[1], phi.shape[2]), rates.dtype)
     n_dir = rates.shape[0]
@@ -269,7 +302,100 @@ def coupled_modes(volume, a_eq, s_open, c: float):
 
 def coupled_response(rates, phi, src_room, rcv_room, t):
     """Energy density ``[T, B]`` in ``rcv_room`` at times ``t [T]`` (s) after unit energy in
-    ``src_room`` at ``t = 0`` (J/m^3 per J)."""
-    w = phi[:, rcv_room, :] * phi[:, src_room, :]  # [B, R]
+    ``src_room`` at ``t = 0`` (J/m^3 per J). Either room may instead be per-band weights
+    ``[B, R]`` over the rooms (:func:`door_views`): ``sum_ij w_rcv[b, i] G_ij w_src[b, j]``."""
+    def row(r):
+        return phi[:, r, :] if jnp.ndim(r) == 0 else jnp.einsum("br,brk->bk", r, phi)
+
+    w = row(rcv_room) * row(src_room)  # [B, K]
     tp = jnp.clip(t, 0.0, None)
     return jnp.einsum("bk,tbk->tb", w, jnp.exp(-rates[None] * tp[:, None, None]))
+
+
+def door_solid_angle(p0, p1, z0, z1, point):
+    """Solid angle (sr) of the vertical rectangle over the plan segment ``p0 -> p1`` ``[2]``
+    between heights ``z0 < z1`` (m), seen from ``point [3]``: the sum of the four
+    corner-rectangle terms ``atan(a b / (d sqrt(d^2 + a^2 + b^2)))`` (signed offsets ``a``
+    along the segment, ``b`` in height, ``d`` the distance to its plane; exact)."""
+    seg = p1 - p0
+    e = seg / jnp.maximum(jnp.linalg.norm(seg), 1e-12)
+    rel = point[:2] - p0
+    u = rel @ e
+    d = jnp.maximum(jnp.abs(rel[0] * e[1] - rel[1] * e[0]), 1e-9)
+    w = jnp.linalg.norm(seg)
+
+    def corner(a, b):
+        return jnp.arctan(a * b / (d * jnp.sqrt(d**2 + a**2 + b**2)))
+
+    a1, a2 = -u, w - u
+    b1, b2 = z0 - point[2], z1 - point[2]
+    return corner(a2, b2) - corner(a1, b2) - corner(a2, b1) + corner(a1, b1)
+
+
+def door_views(rooms: Rooms, walls, height, floor_alpha, ceil_alpha, point, room,
+               n_images: int = 16, plane: bool = False):
+    """Per band the share ``[B, R]`` of the directions around ``point [3]`` (in ``room``)
+    that look into each room: the room-coupling weights of a receiver (or, reciprocally,
+    of a source's emission) for the coupled-room tail (``door_coupling``).
+
+    A diffuse field of energy density ``E_j`` has the radiance ``c E_j / (4 pi)``, so a
+    receiver that sees room ``j`` through a door of solid angle ``Omega`` receives
+    ``E_j Omega / (4 pi)`` from it, and the directions it covers no longer see ``room``
+    (Kuttruff, "Room Acoustics", 5th ed., 2009, sec. 5.1 (radiance of the diffuse field)
+    and 5.7 (coupled rooms); the view factors of acoustic radiosity). A full-height door
+    seen through the floor and ceiling of ``room`` (vertical walls, one floor and ceiling)
+    is an infinite vertical strip: its images ``m`` (``|m|`` alternating floor / ceiling
+    reflections, ``m < 0`` starting with the floor) count with the product ``rho_m`` of
+    their ``1 - alpha``: ``w[j] = sum_{doors to j} sum_m rho_m Omega_m / (4 pi)`` (``|m| <=
+    n_images``), ``w[room] = 1 - sum_{j != room} w[j]``. Only doors of ``room`` whose
+    midpoint ``point`` sees past the walls count (a door partly hidden by a corner counts
+    whole or not at all); the doors' depth (wall thickness) is ignored. For a source the
+    same weights split its emitted energy between the rooms, so
+    ``E = sum_ij w_rcv[i] G_ij w_src[j]`` stays reciprocal (``G`` is symmetric).
+    ``plane=True`` (the in-plane response of the ``'2.5d'`` tail, whose floor/ceiling
+    reflections are summed image by image elsewhere): the door's plan angle ``theta``
+    instead, ``theta / (2 pi)`` in every band (the strip's limit ``sum_m Omega_m / (4 pi)``
+    with ``rho_m = 1``).
+
+    Args:
+      rooms: :class:`Rooms` with ``door_seg`` / ``door_rooms`` (:func:`rooms_of_scene`).
+      walls: the layout's ``jax_ism.Walls``; height: room height (m).
+      floor_alpha, ceil_alpha: ``[B]`` energy absorption (clipped to 0.999).
+      point: ``[3]`` metres; room: its room index (int, may be traced).
+      n_images: floor/ceiling images of the door on each side (static).
+    """
+    from jaxssl.scene.acoustics.jax_paths import _segment_clear
+
+    if rooms.door_seg is None or rooms.door_rooms is None:
+        raise ValueError("rooms: door views need the doors' jambs (Rooms.door_seg, e.g. from "
+                         "rooms_of_scene or make_rooms(door_segments=...))")
+    n_r = rooms.area.shape[0]
+    seg = rooms.door_seg
+    ra, rb = rooms.door_rooms[:, 0], rooms.door_rooms[:, 1]
+    m = np.arange(-int(n_images), int(n_images) + 1)
+    n_floor = np.where(m < 0, (-m + 1) // 2, m // 2)
+    n_ceil = np.abs(m) - n_floor
+    lf = jnp.log1p(-jnp.clip(floor_alpha, 0.0, 0.999))
+    lc = jnp.log1p(-jnp.clip(ceil_alpha, 0.0, 0.999))
+    rho = jnp.exp(jnp.asarray(n_floor)[:, None] * lf[None]
+                  + jnp.asarray(n_ceil)[:, None] * lc[None])  # [I, B]
+    z0 = jnp.asarray(m) * height  # image m spans [m h, (m + 1) h]
+
+    def one_door(p):
+        if plane:
+            a, b = p[0] - point[:2], p[1] - point[:2]
+            theta = jnp.abs(jnp.arctan2(a[0] * b[1] - a[1] * b[0], a @ b))
+            return jnp.broadcast_to(theta / (2.0 * jnp.pi), rho.shape[1:])
+        omega = jax.vmap(lambda a: door_solid_angle(p[0], p[1], a, a + height, point))(z0)
+        return omega @ rho / (4.0 * jnp.pi)  # [B]
+
+    share = jax.vmap(one_door)(seg)  # [N, B]
+    mid = 0.5 * (seg[:, 0] + seg[:, 1])
+    seen = _segment_clear(jnp.broadcast_to(point[:2], mid.shape), mid, walls)
+    mine = (ra >= 0) & ((ra == room) | (rb == room)) & seen
+    share = jnp.where(mine[:, None], share, 0.0)
+    other = jnp.where(ra == room, rb, ra)
+    to = (other[:, None] == jnp.arange(n_r)[None]).astype(share.dtype)  # [N, R]
+    here = (jnp.arange(n_r) == room).astype(share.dtype)  # [R]
+    w = share.T @ to  # [B, R], 0 at ``room`` (a door joins two different rooms)
+    return w + (1.0 - jnp.sum(w, axis=1, keepdims=True)) * here[None]

@@ -191,7 +191,8 @@ def _mat_canon(m):
 def _settings_canon(settings, backend="pyroomacoustics", scene=None):
     """The simulator settings the RIRs depend on: pyroomacoustics' :data:`DEFAULTS` fields,
     plus for the JAX backend its tail decay model (``jax_decay``) and ``jax_diffraction``
-    (pyroomacoustics keys stay as they were), and ``jax_pra_hybrid`` when it is on; polygon plans (coupled-room tail) also carry
+    (pyroomacoustics keys stay as they were), and ``jax_pra_hybrid`` / ``jax_door_coupling``
+    when they are on; polygon plans (coupled-room tail) also carry
     the coupled tail's revision (2: direction-resolved rooms for 'directional', 21:58 UTC
     2026-12-15; 1: the first jax-3 commit 368d9df)."""
     from jaxssl.scene.acoustics.pyroom import DEFAULTS, get_setting
@@ -213,6 +214,8 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
         out.update(jax_decay=decay, jax_diffraction=bool(d))
         if pra_hybrid(settings):  # only when on: every earlier key stays as it was
             out["jax_pra_hybrid"] = True
+        if door_coupling(settings):  # only when on, likewise
+            out["jax_door_coupling"] = True
         if scene is not None and _polygon_plan(scene):
             out["coupled_tail"] = 2
     return out
@@ -226,6 +229,17 @@ def pra_hybrid(settings) -> bool:
         return False
     if not isinstance(v, (bool, np.bool_)):
         raise ValueError(f"settings.jax_pra_hybrid: expected true or false, got {v!r}")
+    return bool(v)
+
+
+def door_coupling(settings) -> bool:
+    """``settings.jax_door_coupling`` (``AcousticsSpec`` or dict; absent = off), checked."""
+    v = settings.get("jax_door_coupling") if isinstance(settings, dict) else \
+        getattr(settings, "jax_door_coupling", None)
+    if v is None:
+        return False
+    if not isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"settings.jax_door_coupling: expected true or false, got {v!r}")
     return bool(v)
 
 
