@@ -70,7 +70,8 @@ def over_draws(runs, level=0.95):
     """Pool acoustic draws: ``{'summary', 'steps': {arm: {metric: cols}}, 'per_draw'}``;
     ``cols['mean']`` is the mean over draws of each draw's mean curve and
     ``boot_low``/``boot_high`` the Student-t ``level`` interval over draws (``D - 1``
-    degrees of freedom; a single draw keeps its own ordering-bootstrap band)."""
+    degrees of freedom; hit rates clipped to [0, 1]; a single draw keeps its own
+    ordering-bootstrap band)."""
     from scipy import stats
 
     loaded = [plots.load_run(r) for r in runs]
@@ -85,8 +86,11 @@ def over_draws(runs, level=0.95):
             v = np.stack([x["steps"][arm][metric]["mean"][:n] for x in loaded])  # [D, n]
             m, se = v.mean(0), v.std(0, ddof=1) / np.sqrt(len(v))
             h = stats.t.ppf(0.5 + level / 2, len(v) - 1) * se
+            lo, hi = m - h, m + h
+            if "hit" in metric:  # rates: the band stays in [0, 1]
+                lo, hi = np.clip(lo, 0.0, 1.0), np.clip(hi, 0.0, 1.0)
             steps[arm][metric] = {"step": loaded[0]["steps"][arm][metric]["step"][:n],
-                                  "mean": m, "boot_low": m - h, "boot_high": m + h}
+                                  "mean": m, "boot_low": lo, "boot_high": hi}
             per_draw[arm][metric] = v
     return {"summary": loaded[0]["summary"], "steps": steps, "per_draw": per_draw}
 
