@@ -86,7 +86,7 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
 
     from jaxssl.scene.acoustics import jax_backend as jb
     from jaxssl.scene.acoustics.jax_backend import _DELAY, _setting, _setting_opt
-    from jaxssl.scene.acoustics.rirs import door_coupling, pra_hybrid
+    from jaxssl.scene.acoustics.rirs import door_coupling, pra_hybrid, tail_coherence
 
     plans = list(plans)
     p0 = plans[0]
@@ -133,7 +133,8 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
                              tail=use_tail, highpass=hpf, diffraction=diffraction,
                              decay=jb.tail_decay(settings), src_caps=src_caps, n_arrivals=n_arr,
                              n_early=n_early, pra_hybrid=pra_hybrid(settings),
-                             door_coupling=door_coupling(settings))
+                             door_coupling=door_coupling(settings),
+                             tail_coherence=tail_coherence(settings))
         rirs, t_max, overflow = _render_fn(cfg)(arr, mics, src, keys)
         if not bool(jnp.any(overflow)):
             break

@@ -240,6 +240,11 @@ class AcousticsSpec:
         into the rooms it sees (door solid angles, ``jax_rooms.door_views``). Opt-in,
         meant with ``jax_pra_hybrid`` (BENCHMARKS.md). Part of the JAX RIR / bank cache
         keys only when on.
+      jax_tail_coherence: ``"jax"`` backend: inter-mic coherence of the diffuse tail,
+        ``"diffuse"`` (default: the diffuse-field ``sinc(k d)``, physical) or
+        ``"independent"`` (independent noise per mic, as pyroomacoustics draws each (mic,
+        source) tail; its GCC-PHAT features and first-hit rates, BENCHMARKS.md "Downstream").
+        Part of the JAX RIR / bank cache keys only when not ``"diffuse"``.
     """
 
     backend: str = "pyroomacoustics"
@@ -252,6 +257,7 @@ class AcousticsSpec:
     jax_decay: str = "directional"
     jax_pra_hybrid: bool = False
     jax_door_coupling: bool = False
+    jax_tail_coherence: str = "diffuse"
 
     def __post_init__(self):
         if self.jax_decay not in JAX_DECAYS:
@@ -263,11 +269,18 @@ class AcousticsSpec:
         if not isinstance(self.jax_door_coupling, bool):
             raise ValueError(f"acoustics.jax_door_coupling: expected true or false, got "
                              f"{self.jax_door_coupling!r}")
+        if self.jax_tail_coherence not in JAX_TAIL_COHERENCES:
+            raise ValueError(f"acoustics.jax_tail_coherence: expected one of "
+                             f"{list(JAX_TAIL_COHERENCES)}, got {self.jax_tail_coherence!r}")
 
 
 #: Decay models of the JAX backend's tail (``AcousticsSpec.jax_decay``; the first is the
 #: default).
 JAX_DECAYS = ("directional", "fitzroy", "eyring", "2.5d")
+
+#: Inter-mic coherences of the JAX backend's tail (``AcousticsSpec.jax_tail_coherence``; the
+#: first is the default).
+JAX_TAIL_COHERENCES = ("diffuse", "independent")
 
 
 @dataclasses.dataclass(frozen=True)

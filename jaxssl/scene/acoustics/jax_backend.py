@@ -162,13 +162,14 @@ class RenderConfig(NamedTuple):
     pra_level: bool = True
     pra_hybrid: bool = False
     door_coupling: bool = False
+    tail_coherence: str = "diffuse"
 
 
 def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, highpass=True,
                 hybrid=None, c=C_SOUND, diffraction=False, decay=DEFAULT_DECAY,
                 exact_sinc=False, src_caps=None, n_early=None, n_arrivals=None,
                 tail_frame=None, pra_level=True, pra_hybrid=False,
-                door_coupling=False) -> RenderConfig:
+                door_coupling=False, tail_coherence="diffuse") -> RenderConfig:
     """A :class:`RenderConfig`.
 
     ``caps``: slots per horizontal order for candidate images passing the hit
@@ -208,6 +209,11 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     line-of-sight pair through a door (source in a room, array in the hallway) then gets
     the source room's reverberation through the aperture from the start, instead of only
     what has leaked into the array room's diffuse field.
+    ``tail_coherence``: ``'diffuse'`` (default) gives the tail noise the diffuse-field
+    coherence ``sinc(k d_ij)`` between mics (:func:`jax_synth.coherence_mixing`);
+    ``'independent'`` draws it independently per mic, as pyroomacoustics 0.10.1 does
+    (``room.py`` ``compute_rir`` synthesises every (mic, source) tail with its own
+    ``simulation/rt.py`` sequence): same envelopes, no inter-mic coherence.
     ``exact_sinc``: evaluate the
     fractional-delay sinc exactly instead of from pyroomacoustics' table (values
     differ by ~1e-3 of a tap; gradients are the exact sinc's either way).
@@ -224,6 +230,11 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
     """
     if decay not in DECAYS:
         raise ValueError(f"decay: expected one of {list(DECAYS)}, got {decay!r}")
+    from jaxssl.scene.spec import JAX_TAIL_COHERENCES
+
+    if tail_coherence not in JAX_TAIL_COHERENCES:
+        raise ValueError(f"tail_coherence: expected one of {list(JAX_TAIL_COHERENCES)}, "
+                         f"got {tail_coherence!r}")
     _, length = jax_ism.sequence_table(int(n_walls), int(order))
     n_per = [b - a for a, b in jax_ism.order_ranges(length)]
     if isinstance(caps, int):
@@ -249,7 +260,7 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
                         float(c), bool(diffraction), str(decay), bool(exact_sinc), src_caps,
                         n_early, None if n_arrivals is None else int(n_arrivals),
                         int(tail_frame), bool(pra_level), bool(pra_hybrid),
-                        bool(door_coupling))
+                        bool(door_coupling), str(tail_coherence))
 
 
 # ----------------------------------------------------------------------------- materials
@@ -709,10 +720,13 @@ def render_layout(layout: Layout, mic_xyz, src_xyz, key, cfg: RenderConfig):
         env_plan = None if per_source else envelope(None)  # one volume: same for all sources
         if not per_source and cfg.tail_frame > 0:
             ola_plan = jax_synth.ola_envelope(env_plan, cfg.fs, cfg.tail_frame, _DELAY)
-        if cfg.tail_frame > 0:
-            mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, cfg.tail_frame, cfg.c)
+        n_mix = cfg.tail_frame if cfg.tail_frame > 0 else n_fft
+        if cfg.tail_coherence == "independent":  # pyroomacoustics: one draw per mic
+            n_m = mic_xyz.shape[0]
+            mix = jnp.broadcast_to(jnp.eye(n_m, dtype=mic_xyz.dtype),
+                                   (n_mix // 2 + 1, n_m, n_m))
         else:
-            mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, n_fft, cfg.c)
+            mix = jax_synth.coherence_mixing(mic_xyz, cfg.fs, n_mix, cfg.c)
     if cfg.tail or cfg.diffraction:
         dcorner = jax_paths.corner_distances(layout.walls)
 
@@ -797,7 +811,7 @@ def tail_decay(settings) -> str:
 def render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz, src_xyz,
            *, fs, settings=None, key=None, caps=None, tail=None, highpass=None,
            diffraction=None, decay=None, prune=True, rooms=None, pra_level=True,
-           pra_hybrid=None, door_coupling=None):
+           pra_hybrid=None, door_coupling=None, tail_coherence=None):
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
@@ -837,6 +851,9 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       door_coupling: opt-in door view factors of the coupled-room tail (needs ``rooms`` with
         door jambs, e.g. :func:`jax_rooms.rooms_of_scene`; :func:`make_config`). Default
         ``settings.jax_door_coupling`` if present, else off.
+      tail_coherence: ``'diffuse'`` or ``'independent'`` (per mic, as pyroomacoustics;
+        :func:`make_config`). Default ``settings.jax_tail_coherence`` if present, else
+        ``'diffuse'``.
       highpass: apply pyroomacoustics' 10 Hz RIR high-pass (default: follow
         ``pyroomacoustics.constants.get('rir_hpf_enable')``, as ``compute_rir`` does).
 
@@ -884,6 +901,10 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
         from jaxssl.scene.acoustics.rirs import pra_hybrid as _pra_hybrid
 
         pra_hybrid = _pra_hybrid(settings)
+    if tail_coherence is None:
+        from jaxssl.scene.acoustics.rirs import tail_coherence as _tail_coherence
+
+        tail_coherence = _tail_coherence(settings)
     if door_coupling is None:
         from jaxssl.scene.acoustics.rirs import door_coupling as _door_coupling
 
@@ -908,7 +929,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
                           tail=use_tail, highpass=hpf, diffraction=diffraction, decay=decay,
                           src_caps=src_caps, n_arrivals=n_arr, n_early=n_early,
                           pra_level=pra_level, pra_hybrid=pra_hybrid,
-                          door_coupling=door_coupling)
+                          door_coupling=door_coupling, tail_coherence=tail_coherence)
         rirs, t_max, overflow = _jitted(cfg)(arr, mic_j, src_j, key)
         if not bool(jnp.any(overflow)):
             break

@@ -192,7 +192,8 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
     """The simulator settings the RIRs depend on: pyroomacoustics' :data:`DEFAULTS` fields,
     plus for the JAX backend its tail decay model (``jax_decay``) and ``jax_diffraction``
     (pyroomacoustics keys stay as they were), and ``jax_pra_hybrid`` / ``jax_door_coupling``
-    when they are on; polygon plans (coupled-room tail) also carry
+    / ``jax_tail_coherence`` when not at their defaults; polygon plans (coupled-room tail)
+    also carry
     the coupled tail's revision (2: direction-resolved rooms for 'directional', 21:58 UTC
     2026-12-15; 1: the first jax-3 commit 368d9df)."""
     from jaxssl.scene.acoustics.pyroom import DEFAULTS, get_setting
@@ -216,31 +217,47 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
             out["jax_pra_hybrid"] = True
         if door_coupling(settings):  # only when on, likewise
             out["jax_door_coupling"] = True
+        if tail_coherence(settings) != "diffuse":  # only when not the default, likewise
+            out["jax_tail_coherence"] = tail_coherence(settings)
         if scene is not None and _polygon_plan(scene):
             out["coupled_tail"] = 2
     return out
 
 
-def pra_hybrid(settings) -> bool:
-    """``settings.jax_pra_hybrid`` (``AcousticsSpec`` or dict; absent = off), checked."""
-    v = settings.get("jax_pra_hybrid") if isinstance(settings, dict) else \
-        getattr(settings, "jax_pra_hybrid", None)
+def _setting_value(settings, name):
+    return settings.get(name) if isinstance(settings, dict) else getattr(settings, name, None)
+
+
+def _flag(settings, name) -> bool:
+    """``settings.<name>`` (``AcousticsSpec`` or dict; absent = off), checked to be a bool."""
+    v = _setting_value(settings, name)
     if v is None:
         return False
     if not isinstance(v, (bool, np.bool_)):
-        raise ValueError(f"settings.jax_pra_hybrid: expected true or false, got {v!r}")
+        raise ValueError(f"settings.{name}: expected true or false, got {v!r}")
     return bool(v)
+
+
+def pra_hybrid(settings) -> bool:
+    """``settings.jax_pra_hybrid`` (absent = off), checked."""
+    return _flag(settings, "jax_pra_hybrid")
 
 
 def door_coupling(settings) -> bool:
-    """``settings.jax_door_coupling`` (``AcousticsSpec`` or dict; absent = off), checked."""
-    v = settings.get("jax_door_coupling") if isinstance(settings, dict) else \
-        getattr(settings, "jax_door_coupling", None)
-    if v is None:
-        return False
-    if not isinstance(v, (bool, np.bool_)):
-        raise ValueError(f"settings.jax_door_coupling: expected true or false, got {v!r}")
-    return bool(v)
+    """``settings.jax_door_coupling`` (absent = off), checked."""
+    return _flag(settings, "jax_door_coupling")
+
+
+def tail_coherence(settings) -> str:
+    """``settings.jax_tail_coherence`` (absent = ``'diffuse'``), checked."""
+    from jaxssl.scene.spec import JAX_TAIL_COHERENCES
+
+    v = _setting_value(settings, "jax_tail_coherence")
+    v = JAX_TAIL_COHERENCES[0] if v is None else v
+    if v not in JAX_TAIL_COHERENCES:
+        raise ValueError(f"settings.jax_tail_coherence: expected one of "
+                         f"{list(JAX_TAIL_COHERENCES)}, got {v!r}")
+    return str(v)
 
 
 def _render_one(args):
