@@ -213,8 +213,7 @@ def test_door_coupling_gradients_finite():
 
 def test_jax_door_coupling_setting_parsed_keyed_only_when_on_and_rendered(tmp_path):
     from jaxssl.scene import load_scene
-    from jaxssl.scene.acoustics.rirs import _settings_canon, door_coupling, rir_plan, \
-        scene_geometry
+    from jaxssl.scene.acoustics.rirs import _settings_canon, door_coupling, rir_plan, scene_geometry
     from jaxssl.scene.spec import AcousticsSpec
 
     assert AcousticsSpec().jax_door_coupling is False
