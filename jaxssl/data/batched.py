@@ -86,7 +86,12 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
 
     from jaxssl.scene.acoustics import jax_backend as jb
     from jaxssl.scene.acoustics.jax_backend import _DELAY, _setting, _setting_opt
-    from jaxssl.scene.acoustics.rirs import door_coupling, pra_hybrid, tail_coherence
+    from jaxssl.scene.acoustics.rirs import (
+        acoustic_draw,
+        door_coupling,
+        pra_hybrid,
+        tail_coherence,
+    )
 
     plans = list(plans)
     p0 = plans[0]
@@ -117,7 +122,7 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
     dtype = jnp.zeros(()).dtype
     mics = jnp.asarray(np.stack([p["mic_xyz"] for p in plans]), dtype)
     src = jnp.asarray(np.stack(srcs), dtype)
-    keys = jnp.broadcast_to(jax.random.PRNGKey(0), (len(plans), 2))
+    keys = jnp.broadcast_to(jax.random.PRNGKey(acoustic_draw(settings)), (len(plans), 2))
     # render()'s slot policy: default slots, no sizing pass; on overflow the counting
     # passes size the slots and the early window / arrival count double. Slots found in
     # earlier calls of this wall count are reused (they do not change the RIRs); the early

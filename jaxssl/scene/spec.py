@@ -245,6 +245,12 @@ class AcousticsSpec:
         ``"independent"`` (independent noise per mic, as pyroomacoustics draws each (mic,
         source) tail; its GCC-PHAT features and first-hit rates, BENCHMARKS.md "Downstream").
         Part of the JAX RIR / bank cache keys only when not ``"diffuse"``.
+      draw: acoustic realisation (both backends; default 0): draw ``d`` re-seeds
+        pyroomacoustics' ray tracer and tail (``seed + d * rirs.DRAW_STRIDE``) and the JAX
+        tail noise (``PRNGKey(d)``); geometry, positions, speech and noise stay the same.
+        Several draws give the recording-to-recording spread that an ordering bootstrap
+        on one set of recordings cannot see (paper_figures/fig_backends_downstream.py).
+        Part of the RIR / bank cache keys only when not 0.
     """
 
     backend: str = "pyroomacoustics"
@@ -258,6 +264,7 @@ class AcousticsSpec:
     jax_pra_hybrid: bool = False
     jax_door_coupling: bool = False
     jax_tail_coherence: str = "diffuse"
+    draw: int = 0
 
     def __post_init__(self):
         if self.jax_decay not in JAX_DECAYS:
@@ -272,6 +279,8 @@ class AcousticsSpec:
         if self.jax_tail_coherence not in JAX_TAIL_COHERENCES:
             raise ValueError(f"acoustics.jax_tail_coherence: expected one of "
                              f"{list(JAX_TAIL_COHERENCES)}, got {self.jax_tail_coherence!r}")
+        if isinstance(self.draw, bool) or not isinstance(self.draw, int) or self.draw < 0:
+            raise ValueError(f"acoustics.draw: expected an integer >= 0, got {self.draw!r}")
 
 
 #: Decay models of the JAX backend's tail (``AcousticsSpec.jax_decay``; the first is the

@@ -85,3 +85,45 @@ def test_jax_pra_hybrid_setting_renders_as_the_argument():
     c = np.asarray(jb.render(*args, fs=sc.fs, settings=st))
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_acoustic_draw_parsed_keyed_only_when_set_and_reseeds_both_backends(tmp_path):
+    import numpy as np
+
+    from jaxssl.scene.acoustics.rirs import DRAW_STRIDE, _settings_canon, acoustic_draw
+
+    assert AcousticsSpec().draw == 0
+    assert load_scene(_write(tmp_path, "draw = 2")).acoustics.draw == 2
+    for bad in ("-1", "true", "1.5"):
+        with pytest.raises(ValueError, match="acoustics.draw"):
+            load_scene(_write(tmp_path, f"draw = {bad}"))
+    with pytest.raises(ValueError, match="settings.draw"):
+        acoustic_draw({"draw": -3})
+    base = load_scene("scenes/test_home.toml")
+    other = dataclasses.replace(base, acoustics=dataclasses.replace(base.acoustics, draw=2))
+    for backend in ("pyroomacoustics", "jax"):
+        assert "draw" not in _settings_canon(base.acoustics, backend, base)
+        a, b = rir_plan(base, backend=backend), rir_plan(other, backend=backend)
+        assert a["key"] != b["key"]
+        np.testing.assert_array_equal(b["positions"], a["positions"])  # same geometry
+        assert [s - t for s, t in zip(b["seeds"], a["seeds"], strict=True)] == \
+            [2 * DRAW_STRIDE] * len(a["seeds"])
+
+
+def test_acoustic_draw_is_the_jax_tail_key():
+    import jax
+    import numpy as np
+
+    from jaxssl.scene.acoustics.rirs import scene_geometry
+
+    sc = load_scene("scenes/test_home.toml")
+    corners, walls, floor, ceiling, height, _ = scene_geometry(sc)
+    mic = np.asarray(sc.mic_xyz())[:2]
+    src = np.asarray([[float(corners[:, 0].mean()), float(corners[:, 1].mean()), 1.5]])
+    st = dataclasses.replace(sc.acoustics, backend="jax", rir_max_len_s=0.15)
+    args = (corners, height, walls, floor, ceiling, mic, src)
+    d1 = np.asarray(jb.render(*args, fs=sc.fs, settings=dataclasses.replace(st, draw=1)))
+    k1 = np.asarray(jb.render(*args, fs=sc.fs, settings=st, key=jax.random.PRNGKey(1)))
+    d0 = np.asarray(jb.render(*args, fs=sc.fs, settings=st))
+    np.testing.assert_array_equal(d1, k1)
+    assert not np.array_equal(d1, d0)

@@ -827,7 +827,8 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       settings: ``AcousticsSpec``-like (``ism_order``, ``ray_tracing`` → the
         diffuse tail, ``air_absorption``, ``rir_max_len_s``); missing fields
         take ``pyroom.DEFAULTS``.
-      key: PRNG key of the tail noise (default ``PRNGKey(0)``).
+      key: PRNG key of the tail noise (default ``PRNGKey(settings.draw)``, i.e.
+        ``PRNGKey(0)`` unless an acoustic draw is set).
       caps: slots per horizontal order for candidate images passing the hit
         test (default: :func:`suggest_caps` from a cheap counting pass).
       tail: override ``settings.ray_tracing``.
@@ -881,7 +882,10 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
                             fs=fs, air_absorption=air, rooms=rooms)
     _check_inside(layout, mic_xyz, "mic_xyz")
     _check_inside(layout, src_xyz, "src_xyz")
-    key = jax.random.PRNGKey(0) if key is None else key
+    if key is None:
+        from jaxssl.scene.acoustics.rirs import acoustic_draw
+
+        key = jax.random.PRNGKey(acoustic_draw(settings))
     if highpass is None:
         import pyroomacoustics as pra
 

@@ -199,6 +199,8 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
     from jaxssl.scene.acoustics.pyroom import DEFAULTS, get_setting
 
     out = {k: get_setting(settings, k) for k in DEFAULTS}
+    if acoustic_draw(settings):  # only when not 0: every earlier key stays as it was
+        out["draw"] = acoustic_draw(settings)
     if backend == "jax":
         from jaxssl.scene.spec import JAX_DECAYS as DECAYS  # the first is the default
 
@@ -246,6 +248,22 @@ def pra_hybrid(settings) -> bool:
 def door_coupling(settings) -> bool:
     """``settings.jax_door_coupling`` (absent = off), checked."""
     return _flag(settings, "jax_door_coupling")
+
+
+#: Seed offset between acoustic draws (``settings.draw``) of the pyroomacoustics renders.
+DRAW_STRIDE = 100003
+
+
+def acoustic_draw(settings) -> int:
+    """``settings.draw`` (absent = 0), checked: the acoustic realisation. Draw ``d`` seeds
+    pyroomacoustics with ``seed + d * DRAW_STRIDE`` and the JAX tail noise with
+    ``PRNGKey(d)``; the geometry, sources, speech and noise stay the same."""
+    v = _setting_value(settings, "draw")
+    if v is None:
+        return 0
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+        raise ValueError(f"settings.draw: expected an integer >= 0, got {v!r}")
+    return int(v)
 
 
 def tail_coherence(settings) -> str:
@@ -403,7 +421,8 @@ def rir_plan(scene, *, backend=None, cache_dir=None) -> dict:
         _mat_canon(ceiling), height, mic_xyz, fs, _settings_canon(settings, backend, scene),
         backend, version, "guard",
     )
-    seeds = [int(sample_rng(k, TAG_RT).integers(2**31 - 1)) for k in keys]
+    draw = acoustic_draw(settings) * DRAW_STRIDE
+    seeds = [int(sample_rng(k, TAG_RT).integers(2**31 - 1)) + draw for k in keys]
     paths = [cache.entry_path("rirs", cache.hash_key(base, p, sd), ".npz", cache_dir)
              for p, sd in zip(positions, seeds, strict=True)]
     return {"key": base, "paths": paths, "positions": positions, "spot": spot, "room": room,
