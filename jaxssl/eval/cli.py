@@ -28,6 +28,9 @@ def _common(p):
     p.add_argument("--arms", default=None,
                    help="comma-separated arm names: run only these arms of the spec (their "
                         "results equal the full run's)")
+    p.add_argument("--draw", type=int, default=None,
+                   help="acoustic realisation (scene acoustics.draw): re-seed the ray tracer / "
+                        "tail noise, same homes, samples and orderings (default: the spec's)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -40,6 +43,14 @@ def _run(args, spec_path) -> int:
     spec = load_spec(spec_path)
     if args.arms is not None:
         spec = select_arms(spec, args.arms.split(","))
+    if args.draw is not None:
+        if args.draw < 0:
+            raise ValueError(f"--draw: expected an integer >= 0, got {args.draw}")
+        import dataclasses
+
+        over = dict(spec.scene_overrides or {})
+        over["acoustics"] = {**over.get("acoustics", {}), "draw": int(args.draw)}
+        spec = dataclasses.replace(spec, scene_overrides=over)
     if args.layouts is not None:
         if spec.layouts is None:
             raise ValueError(f"--layouts: {spec_path} has a single scene, not random 'layouts'")

@@ -147,12 +147,15 @@ def test_scene_spec_rejects_layout_only_keys():
 def test_downstream_specs_differ_only_in_backend():
     pra, jx, jp = (load_spec(ROOT / "evals" / f"downstream_{n}.toml")
                    for n in ("pra", "jax", "jax_pra"))
+    ji = load_spec(ROOT / "evals" / "downstream_jax_indep.toml")
     assert pra.scene_overrides == {"acoustics": {"backend": "pyroomacoustics"}}
     assert jx.scene_overrides == {"acoustics": {"backend": "jax"}}
     assert jp.scene_overrides == {"acoustics": {"backend": "jax", "jax_pra_hybrid": True}}
+    assert ji.scene_overrides == {"acoustics": {"backend": "jax",
+                                                "jax_tail_coherence": "independent"}}
     keep = ("name", "scene_overrides", "out", "description", "config", "spec_file")
     a = pra.resolved()
-    for other in (jx, jp):
+    for other in (jx, jp, ji):
         assert pra.arms == other.arms and pra.scene == other.scene
         b = other.resolved()
         assert {k: v for k, v in a.items() if k not in keep} == \
@@ -168,6 +171,19 @@ def test_cli_layouts_flag_errors(capsys):
     assert "--layouts: expected a positive integer" in capsys.readouterr().err
     assert main(["run", str(TINY), "--layouts", "3"]) == 2
     assert "has a single scene" in capsys.readouterr().err
+
+
+def test_cli_draw_flag_sets_the_acoustic_draw(capsys, monkeypatch):
+    import jaxssl.eval.runner as runner
+
+    seen = []
+    monkeypatch.setattr(runner, "run_experiment", lambda spec, **kw: seen.append(spec))
+    spec = str(ROOT / "evals" / "downstream_jax.toml")
+    assert main(["run", spec, "--draw", "2"]) == 0
+    assert seen[0].scene_overrides == {"acoustics": {"backend": "jax", "draw": 2}}
+    assert load_spec(spec).scene_overrides == {"acoustics": {"backend": "jax"}}
+    assert main(["run", spec, "--draw", "-1"]) == 2
+    assert "--draw: expected an integer >= 0, got -1" in capsys.readouterr().err
 
 
 def test_select_arms_keeps_order_and_moves_keyframes(capsys):
