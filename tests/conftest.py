@@ -3,6 +3,13 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The suite is dominated by XLA compile time (small inputs, many programs): LLVM at -O0
+# compiles the same programs about twice as fast on CPU and every test checks results, not
+# speed (evals/bench_*.py measure speed at the default level). JAXSSL_TEST_XLA_OPT=1 keeps
+# XLA's default optimisation, e.g. to check that both levels pass.
+if os.environ.get("JAXSSL_TEST_XLA_OPT", "") in ("", "0"):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_backend_optimization_level=0").strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -87,7 +87,8 @@ def test_over_cores_on_several_devices(threads):
     import sys
 
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAXSSL_THREADS=threads,
-               XLA_FLAGS="--xla_force_host_platform_device_count=3")
+               XLA_FLAGS=os.environ.get("XLA_FLAGS", "")
+               + " --xla_force_host_platform_device_count=3")
     r = subprocess.run([sys.executable, "-c", _MULTI_DEVICE], env=env, capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]
@@ -155,7 +156,8 @@ def test_over_devices_and_run_orderings_on_two_devices():
     import sys
 
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAXSSL_THREADS="2",
-               XLA_FLAGS="--xla_force_host_platform_device_count=2")
+               XLA_FLAGS=os.environ.get("XLA_FLAGS", "")
+               + " --xla_force_host_platform_device_count=2")
     r = subprocess.run([sys.executable, "-c", _OVER_DEVICES], env=env, capture_output=True,
                        text=True, timeout=600)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]

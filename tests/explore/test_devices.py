@@ -133,7 +133,8 @@ def test_split_over_two_devices_equals_previous_path():
     device 0."""
     pytest.importorskip("jaxssl.learn")
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAXSSL_THREADS="2",
-               XLA_FLAGS="--xla_force_host_platform_device_count=2")
+               XLA_FLAGS=os.environ.get("XLA_FLAGS", "")
+               + " --xla_force_host_platform_device_count=2")
     r = subprocess.run([sys.executable, "-c", _MULTI_DEVICE, os.path.dirname(__file__)],
                        env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]
