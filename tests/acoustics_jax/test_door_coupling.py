@@ -253,3 +253,18 @@ def test_stack_layouts_pads_door_geometry():
     assert st.rooms.door_seg.shape == (2, 2, 2, 2)
     np.testing.assert_array_equal(st.rooms.door_rooms[0], [[0, 1], [-1, -1]])
     np.testing.assert_array_equal(st.rooms.door_seg[1], two.door_seg)
+
+
+def test_door_coupling_on_a_single_volume_scene_warns_and_keeps_the_key():
+    """thesis_lab (a segmented ROS map) is one acoustic volume for the JAX backend: the
+    setting cannot act there, says so, and does not split the cache."""
+    from jaxssl.scene import load_scene
+    from jaxssl.scene.acoustics.rirs import _polygon_plan, rir_plan
+
+    lab = load_scene("scenes/thesis_lab.toml")
+    assert not _polygon_plan(lab)
+    on = dataclasses.replace(lab, acoustics=dataclasses.replace(lab.acoustics,
+                                                                jax_door_coupling=True))
+    with pytest.warns(UserWarning, match="jax_door_coupling has no effect here"):
+        k_on = rir_plan(on, backend="jax")["key"]
+    assert k_on == rir_plan(lab, backend="jax")["key"]

@@ -217,8 +217,8 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
         out.update(jax_decay=decay, jax_diffraction=bool(d))
         if pra_hybrid(settings):  # only when on: every earlier key stays as it was
             out["jax_pra_hybrid"] = True
-        if door_coupling(settings):  # only when on, likewise
-            out["jax_door_coupling"] = True
+        if door_coupling(settings) and (scene is None or _polygon_plan(scene)):
+            out["jax_door_coupling"] = True  # only when on and it can act, likewise
         if tail_coherence(settings) != "diffuse":  # only when not the default, likewise
             out["jax_tail_coherence"] = tail_coherence(settings)
         if scene is not None and _polygon_plan(scene):
@@ -423,6 +423,12 @@ def rir_plan(scene, *, backend=None, cache_dir=None) -> dict:
     )
     draw = acoustic_draw(settings) * DRAW_STRIDE
     seeds = [int(sample_rng(k, TAG_RT).integers(2**31 - 1)) + draw for k in keys]
+    if backend == "jax" and door_coupling(settings) and not _polygon_plan(scene):
+        import warnings
+
+        warnings.warn(f"{scene.path}: acoustics.jax_door_coupling has no effect here: the "
+                      "JAX backend models this scene as one acoustic volume (no coupled "
+                      "rooms, no doors)", stacklevel=2)
     paths = [cache.entry_path("rirs", cache.hash_key(base, p, sd), ".npz", cache_dir)
              for p, sd in zip(positions, seeds, strict=True)]
     return {"key": base, "paths": paths, "positions": positions, "spot": spot, "room": room,
