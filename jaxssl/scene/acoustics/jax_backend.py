@@ -882,10 +882,10 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
                             fs=fs, air_absorption=air, rooms=rooms)
     _check_inside(layout, mic_xyz, "mic_xyz")
     _check_inside(layout, src_xyz, "src_xyz")
-    if key is None:
-        from jaxssl.scene.acoustics.rirs import acoustic_draw
+    from jaxssl.scene.acoustics import rirs as _rirs  # the checked scene-setting readers
 
-        key = jax.random.PRNGKey(acoustic_draw(settings))
+    if key is None:
+        key = jax.random.PRNGKey(_rirs.acoustic_draw(settings))
     if highpass is None:
         import pyroomacoustics as pra
 
@@ -902,17 +902,11 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     if decay is None:
         decay = tail_decay(settings)
     if pra_hybrid is None:
-        from jaxssl.scene.acoustics.rirs import pra_hybrid as _pra_hybrid
-
-        pra_hybrid = _pra_hybrid(settings)
+        pra_hybrid = _rirs.pra_hybrid(settings)
     if tail_coherence is None:
-        from jaxssl.scene.acoustics.rirs import tail_coherence as _tail_coherence
-
-        tail_coherence = _tail_coherence(settings)
+        tail_coherence = _rirs.tail_coherence(settings)
     if door_coupling is None:
-        from jaxssl.scene.acoustics.rirs import door_coupling as _door_coupling
-
-        door_coupling = _door_coupling(settings)
+        door_coupling = _rirs.door_coupling(settings)
     if door_coupling and rooms is not None and getattr(rooms, "door_seg", None) is None:
         raise ValueError("rooms: door_coupling needs the doors' jambs (Rooms.door_seg; "
                          "jax_rooms.rooms_of_scene or make_rooms(door_segments=...))")
