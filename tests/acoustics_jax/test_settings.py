@@ -68,18 +68,26 @@ def test_jax_pra_hybrid_parsed_validated_and_keyed_only_when_on(tmp_path):
         rir_plan(base, backend="pyroomacoustics")["key"]
 
 
-def test_jax_pra_hybrid_setting_renders_as_the_argument():
+def _home_render():
+    """test_home's geometry, 2 mics and one central source (``render``'s positional
+    arguments), its fs and its acoustics with the JAX backend and 0.15 s RIRs."""
     import numpy as np
 
-    sc = load_scene("scenes/test_home.toml")
     from jaxssl.scene.acoustics.rirs import scene_geometry
 
+    sc = load_scene("scenes/test_home.toml")
     corners, walls, floor, ceiling, height, _ = scene_geometry(sc)
     mic = np.asarray(sc.mic_xyz())[:2]
     src = np.asarray([[float(corners[:, 0].mean()), float(corners[:, 1].mean()), 1.5]])
     st = dataclasses.replace(sc.acoustics, backend="jax", rir_max_len_s=0.15)
+    return (corners, height, walls, floor, ceiling, mic, src), sc, st
+
+
+def test_jax_pra_hybrid_setting_renders_as_the_argument():
+    import numpy as np
+
+    args, sc, st = _home_render()
     on = dataclasses.replace(st, jax_pra_hybrid=True)
-    args = (corners, height, walls, floor, ceiling, mic, src)
     a = np.asarray(jb.render(*args, fs=sc.fs, settings=on))
     b = np.asarray(jb.render(*args, fs=sc.fs, settings=st, pra_hybrid=True))
     c = np.asarray(jb.render(*args, fs=sc.fs, settings=st))
@@ -114,14 +122,7 @@ def test_acoustic_draw_is_the_jax_tail_key():
     import jax
     import numpy as np
 
-    from jaxssl.scene.acoustics.rirs import scene_geometry
-
-    sc = load_scene("scenes/test_home.toml")
-    corners, walls, floor, ceiling, height, _ = scene_geometry(sc)
-    mic = np.asarray(sc.mic_xyz())[:2]
-    src = np.asarray([[float(corners[:, 0].mean()), float(corners[:, 1].mean()), 1.5]])
-    st = dataclasses.replace(sc.acoustics, backend="jax", rir_max_len_s=0.15)
-    args = (corners, height, walls, floor, ceiling, mic, src)
+    args, sc, st = _home_render()
     d1 = np.asarray(jb.render(*args, fs=sc.fs, settings=dataclasses.replace(st, draw=1)))
     k1 = np.asarray(jb.render(*args, fs=sc.fs, settings=st, key=jax.random.PRNGKey(1)))
     d0 = np.asarray(jb.render(*args, fs=sc.fs, settings=st))
