@@ -1,0 +1,49 @@
+"""evals/stream_prior.py: the most-seen-room ranker against a plain loop and known answers."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PATH = Path(__file__).resolve().parents[2] / "evals" / "stream_prior.py"
+_spec = importlib.util.spec_from_file_location("stream_prior", _PATH)
+sp = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(sp)
+
+
+def _loop(rng, n_rooms, pool, n_stream, orderings):
+    """Plain per-ordering loop of the same ranker (independent of the vectorised one)."""
+    labels = np.repeat(np.arange(n_rooms), pool // n_rooms)
+    hits = np.zeros(n_stream)
+    for _ in range(orderings):
+        s = rng.permutation(labels)[:n_stream]
+        counts = np.zeros(n_rooms)
+        for t, room in enumerate(s):
+            top = np.flatnonzero(counts == counts.max())
+            hits[t] += (room in top) / len(top)
+            counts[room] += 1
+    return hits / orderings
+
+
+@pytest.mark.parametrize("n_rooms,pool", [(2, 12), (3, 9)])
+def test_count_ranker_equals_loop_in_expectation(n_rooms, pool):
+    got = sp.count_ranker_hits(np.random.default_rng(0), n_rooms, pool, pool, 40000)
+    ref = _loop(np.random.default_rng(1), n_rooms, pool, pool, 20000)
+    np.testing.assert_allclose(got, ref, atol=0.015)  # two Monte Carlo estimates
+    assert got[0] == pytest.approx(1 / n_rooms)  # nothing seen yet: a uniform tie
+    # known answers: step 2 ranks the one room seen first, hit iff the next shares it
+    per = pool // n_rooms
+    assert got[1] == pytest.approx((per - 1) / (pool - 1), abs=0.01)
+    # the last sample of a full pass is the room seen least: never the most-seen one
+    assert got[-1] == 0.0
+
+
+def test_bad_arguments_are_named():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="pool"):
+        sp.count_ranker_hits(rng, 4, 10, 5, 10)
+    with pytest.raises(ValueError, match="n_stream"):
+        sp.count_ranker_hits(rng, 2, 10, 11, 10)
+    with pytest.raises(SystemExit):
+        sp.main(["--steps", "0"])
