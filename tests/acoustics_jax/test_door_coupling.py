@@ -167,8 +167,9 @@ def test_door_coupling_off_is_bit_identical_and_on_raises_the_cross_room_tail():
     assert jb.VERSION == "jax-3"
     rooms = _rooms()
     bare = jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 1, 0.9)])
-    for decay, hyb in (("directional", False), ("directional", True), ("2.5d", True),
-                       ("fitzroy", False)):
+    # the three tail paths door_coupling enters (directional, 2.5-D, coupled Fitzroy); the
+    # pra_hybrid bookkeeping is orthogonal to the door weights and rides on the 2.5-D one
+    for decay, hyb in (("directional", False), ("2.5d", True), ("fitzroy", False)):
         kw = dict(fs=FS, settings=ST, decay=decay, pra_hybrid=hyb)
         base = jb.render(TWO_ROOMS, 2.7, *MATS, MIC, SRC, rooms=bare, **kw)
         off = jb.render(TWO_ROOMS, 2.7, *MATS, MIC, SRC, rooms=rooms, door_coupling=False, **kw)

@@ -910,6 +910,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     if door_coupling and rooms is not None and getattr(rooms, "door_seg", None) is None:
         raise ValueError("rooms: door_coupling needs the doors' jambs (Rooms.door_seg; "
                          "jax_rooms.rooms_of_scene or make_rooms(door_segments=...))")
+    door_coupling = bool(door_coupling) and rooms is not None  # one volume: no door, same program
     if decay == LAYERED and use_tail and float(height) < LAYERED_MIN_HEIGHT:
         raise ValueError(f"height: decay '2.5d' needs a ceiling of at least "
                          f"{LAYERED_MIN_HEIGHT} m, got {float(height)}")
