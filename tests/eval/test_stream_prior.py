@@ -39,7 +39,9 @@ def test_count_ranker_equals_loop_in_expectation(n_rooms, pool):
     assert got[-1] == 0.0
 
 
-def test_bad_arguments_are_named():
+def test_bad_arguments_are_named(tmp_path):
+    with pytest.raises(SystemExit, match="--mlp-bank: .*nope.npz: expected a jaxssl bank"):
+        sp._bank_feature_stats(str(tmp_path / "nope.npz"))
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="pool"):
         sp.count_ranker_hits(rng, 4, 10, 5, 10)
@@ -47,3 +49,26 @@ def test_bad_arguments_are_named():
         sp.count_ranker_hits(rng, 2, 10, 11, 10)
     with pytest.raises(SystemExit):
         sp.main(["--steps", "0"])
+
+
+def test_mlp_hits_equal_a_python_loop_of_the_learner():
+    """The scanned, vmapped ablation equals stepping ``online_mlp`` by hand (same features)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxssl.learn import online_mlp
+
+    mean_x, sd, r = np.linspace(0.0, 1.0, 8), 0.3, 3
+    labels = np.array([[0, 1, 2, 1, 0], [2, 2, 0, 1, 1]])
+    got = sp.mlp_hits(jax.random.PRNGKey(3), mean_x, sd, labels, r, hidden=4,
+                      learning_rate=0.05)
+    k_init, k_x = jax.random.split(jax.random.PRNGKey(3))
+    learner = online_mlp(hidden=4, learning_rate=0.05, key=k_init)
+    for o, k in enumerate(jax.random.split(k_x, 2)):
+        state = learner.init(8, r)
+        for t, y in enumerate(labels[o]):
+            x = jnp.asarray(mean_x, jnp.float32) + sd * jax.random.normal(
+                jax.random.fold_in(k, t), (8,))
+            assert got[o, t] == (int(np.argmax(learner.scores(state, x))) == y)
+            state = learner.update(state, x, int(y))
+    assert got.shape == (2, 5) and got.dtype == bool
