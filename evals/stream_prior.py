@@ -31,14 +31,20 @@ import numpy as np
 POOLS = {2: 126, 3: 126, 4: 132, 5: 135, 6: 126}
 
 
+def balanced_streams(rng, n_rooms, pool, n_stream, orderings):
+    """Room labels ``[orderings, n_stream]``: the first ``n_stream`` of a permuted pool of
+    ``pool`` samples, ``pool / n_rooms`` per room (the experiment's without-replacement stream)."""
+    labels = np.repeat(np.arange(n_rooms), pool // n_rooms)
+    return rng.permuted(np.broadcast_to(labels, (orderings, pool)), axis=1)[:, :n_stream]
+
+
 def count_ranker_hits(rng, n_rooms, pool, n_stream, orderings):
     """Per-step first-hit rate ``[n_stream]`` of the most-seen-room ranker (ties uniform)."""
     if pool % n_rooms:
         raise ValueError(f"pool: {pool} samples do not split equally over {n_rooms} rooms")
     if not 1 <= n_stream <= pool:
         raise ValueError(f"n_stream: expected 1..{pool}, got {n_stream}")
-    labels = np.repeat(np.arange(n_rooms), pool // n_rooms)
-    streams = rng.permuted(np.broadcast_to(labels, (orderings, pool)), axis=1)[:, :n_stream]
+    streams = balanced_streams(rng, n_rooms, pool, n_stream, orderings)
     onehot = np.eye(n_rooms)[streams]  # [O, T, R]
     seen = np.cumsum(onehot, axis=1) - onehot  # counts before each step
     top = seen == seen.max(axis=2, keepdims=True)
@@ -80,16 +86,24 @@ def mlp_hits(key, mean_x, sd, labels, n_rooms, *, hidden=100, learning_rate=1e-4
 
 
 def _bank_feature_stats(path):
-    """Mean ``[D]`` of a bank's AE + geometry feature and the AE embeddings' per-dim spread."""
+    """Mean ``[D]`` of the MLP+AE arm's input on a bank (``jaxssl.eval.runner.arm_features``:
+    16-mic AE embeddings, then geometry) and the embeddings' per-dimension spread."""
+    from jaxssl.data.bank import load_bank
+    from jaxssl.eval.runner import arm_features
+    from jaxssl.eval.spec import ArmSpec
+
     try:
-        z = np.load(path)
-        ae, geo = z["feature_ae"], z["feature_geometry"]
+        bank = load_bank(path)
+        emb = bank.features["ae"]
     except (OSError, KeyError, ValueError) as e:
-        raise SystemExit(f"--mlp-bank: {path}: expected a jaxssl bank with feature_ae and "
-                         f"feature_geometry ({e})") from e
-    ae = ae.reshape(ae.shape[0], -1)
-    rms = np.sqrt(np.mean(np.sum((ae - ae.mean(0)) ** 2, axis=1)))
-    return np.r_[ae.mean(0), geo.mean(0)], float(rms / np.sqrt(ae.shape[1]))
+        raise SystemExit(f"--mlp-bank: {path}: expected a jaxssl bank with the 'ae' feature "
+                         f"({e!r})") from e
+    arm = ArmSpec(name="MLP+AE", features=("ae", "geometry"), mics=16, learner="mlp",
+                  params=(), groups=())
+    x = arm_features(arm, bank, embeddings=emb)
+    n_ae = int(np.prod(emb.shape[1:]))
+    dev = x[:, :n_ae] - x[:, :n_ae].mean(0)
+    return x.mean(0), float(np.sqrt(np.mean(np.sum(dev**2, axis=1)) / n_ae))
 
 
 def main(argv=None):
@@ -107,6 +121,10 @@ def main(argv=None):
         ap.error(f"--orderings: expected >= 1, got {a.orderings}")
     if any(not 1 <= s <= a.stream for s in a.steps):
         ap.error(f"--steps: expected values in 1..{a.stream}, got {a.steps}")
+    if a.mlp_bank and a.mlp_rooms not in POOLS:
+        ap.error(f"--mlp-rooms: expected one of {sorted(POOLS)}, got {a.mlp_rooms}")
+    if a.mlp_orderings < 1:
+        ap.error(f"--mlp-orderings: expected >= 1, got {a.mlp_orderings}")
     rng = np.random.default_rng(a.seed)
     out = {}
     print("rooms pool chance " + " ".join(f"@{s:<5d}" for s in a.steps) + " cum")
@@ -118,14 +136,11 @@ def main(argv=None):
               + f" {h.mean():.3f}")
     if a.mlp_bank:
         r = a.mlp_rooms
-        if r not in POOLS:
-            ap.error(f"--mlp-rooms: expected one of {sorted(POOLS)}, got {r}")
         import jax
 
         mean_x, sd = _bank_feature_stats(a.mlp_bank)
-        labels = np.repeat(np.arange(r), POOLS[r] // r)
-        streams = {"without replacement": rng.permuted(np.broadcast_to(
-                       labels, (a.mlp_orderings, POOLS[r])), axis=1)[:, :a.stream],
+        streams = {"without replacement": balanced_streams(rng, r, POOLS[r], a.stream,
+                                                           a.mlp_orderings),
                    "iid uniform": rng.integers(0, r, (a.mlp_orderings, a.stream))}
         print(f"MLP on room-free features (|mean| {np.linalg.norm(mean_x):.1f}, sd {sd:.3f}), "
               f"{r} rooms, chance {1 / r:.3f}")
