@@ -64,7 +64,12 @@ def _cpu_devices() -> None:
 def main(argv=None) -> int:
     _cpu_devices()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    args, rest = parser.parse_known_args(argv)
+    if rest and getattr(args, "command", None) != "run":
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    args.argv_rest = rest  # `jaxssl run` checks them, or hands them to an experiment
+    args.argv = argv
     if not getattr(args, "func", None):
         parser.print_help()
         return 0

@@ -73,6 +73,18 @@ def _run(args, spec_path) -> int:
 
 
 def _cmd_run(args) -> int:
+    from jaxssl.experiments import experiment_of, run_experiment_spec
+
+    if not Path(args.spec).is_file():
+        raise FileNotFoundError(f"{args.spec}: no such spec file")
+    name = experiment_of(args.spec)
+    if name is not None:  # an experiment of jaxssl.experiments parses its own options
+        argv = list(args.argv)
+        del argv[argv.index("run")]
+        del argv[argv.index(args.spec)]  # everything but the command and the spec
+        return run_experiment_spec(name, args.spec, argv)
+    if args.argv_rest:
+        raise ValueError(f"run: unrecognized arguments: {' '.join(args.argv_rest)}")
     return _run(args, args.spec)
 
 
