@@ -38,11 +38,11 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from jaxssl.acoustics import jax_backend as jb  # noqa: E402
+from jaxssl.acoustics.jax_synth import antoni_windows  # noqa: E402
+from jaxssl.acoustics.pyroom import render_polygon  # noqa: E402
+from jaxssl.acoustics.rirs import scene_geometry  # noqa: E402
 from jaxssl.scene import load_random_homes, random_home  # noqa: E402
-from jaxssl.scene.acoustics import jax_backend as jb  # noqa: E402
-from jaxssl.scene.acoustics.jax_synth import antoni_windows  # noqa: E402
-from jaxssl.scene.acoustics.pyroom import render_polygon  # noqa: E402
-from jaxssl.scene.acoustics.rirs import scene_geometry  # noqa: E402
 
 BANDS = (2, 3, 4, 5)  # 500, 1k, 2k, 4k
 
@@ -104,7 +104,7 @@ def bench_speed(settings, seed, n_layouts, n_pra, reps=5, decays=("directional",
 
     # JAX, one layout, all 13 spots (first call compiles); the coupled-room tail as
     # render_rirs / build_banks use it for these polygon plans
-    from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
+    from jaxssl.acoustics.jax_rooms import rooms_of_scene
 
     rooms = rooms_of_scene(sc)
     for decay in decays:  # tail models back to back (CPU seconds: robust to the load)
@@ -230,7 +230,7 @@ def _jax_source_hash():
     import glob
     import hashlib
 
-    import jaxssl.scene.acoustics as pkg
+    import jaxssl.acoustics as pkg
 
     files = sorted(glob.glob(os.path.join(os.path.dirname(pkg.__file__), "*.py")))
     return hashlib.sha1(b"".join(open(f, "rb").read() for f in files)).hexdigest()
@@ -301,7 +301,7 @@ def fidelity(settings, n_layouts, first_seed=100, variants=("coupled-directional
 
     import shapely
 
-    from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
+    from jaxssl.acoustics.jax_rooms import rooms_of_scene
 
     ref_set = None
     code = _jax_source_hash() if cache else None

@@ -76,9 +76,9 @@ def one_source(order: int, rt: bool) -> dict:
     import numpy as np
     import pyroomacoustics as pra
 
-    from jaxssl.scene.acoustics import render_polygon
-    from jaxssl.scene.acoustics.pyroom import _apply_guard, get_setting, to_pra_material
-    from jaxssl.scene.acoustics.rirs import sample_positions, scene_geometry
+    from jaxssl.acoustics import render_polygon
+    from jaxssl.acoustics.pyroom import _apply_guard, get_setting, to_pra_material
+    from jaxssl.acoustics.rirs import sample_positions, scene_geometry
 
     s = _scene(ism_order=order, ray_tracing=rt)
     corners, walls, floor, ceiling, height, _ = scene_geometry(s)
@@ -119,8 +119,8 @@ def one_source(order: int, rt: bool) -> dict:
 
 
 def sources_at_once(n: int) -> dict:
-    from jaxssl.scene.acoustics import render_polygon
-    from jaxssl.scene.acoustics.rirs import sample_positions, scene_geometry
+    from jaxssl.acoustics import render_polygon
+    from jaxssl.acoustics.rirs import sample_positions, scene_geometry
 
     s = _scene()
     corners, walls, floor, ceiling, height, _ = scene_geometry(s)
@@ -171,9 +171,9 @@ def vad_share(scene, n=16):
     import jax
     import numpy as np
 
+    from jaxssl.acoustics.rirs import TAG_SPEECH, rir_plan, sample_rng
     from jaxssl.data import batched
     from jaxssl.scene import noise as noise_mod
-    from jaxssl.scene.acoustics.rirs import TAG_SPEECH, rir_plan, sample_rng
     from jaxssl.scene.sources import draw_speech
 
     plan = rir_plan(scene)

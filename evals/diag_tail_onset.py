@@ -65,9 +65,9 @@ def main(argv=None):
     from diag_backends import _gcc_lags, _los, _onset
 
     from jaxssl import cache
-    from jaxssl.scene.acoustics import jax_backend as jb
-    from jaxssl.scene.acoustics import rirs as R
-    from jaxssl.scene.acoustics.pyroom import render_polygon
+    from jaxssl.acoustics import jax_backend as jb
+    from jaxssl.acoustics import rirs as R
+    from jaxssl.acoustics.pyroom import render_polygon
     from jaxssl.scene.scene import load_scene
 
     print(f"load average {os.getloadavg()[0]:.2f}")

@@ -1,6 +1,6 @@
 """The SampleBank: a scene's labelled recordings turned into features, cached on disk.
 
-Pipeline per sample ``n`` (key ``keys[n]``, see :mod:`jaxssl.scene.acoustics.rirs`):
+Pipeline per sample ``n`` (key ``keys[n]``, see :mod:`jaxssl.acoustics.rirs`):
 
 1. source signal (:func:`jaxssl.scene.sources.draw_speech`): ``LEAD_S`` silence + a
    speech excerpt at a drawn level;
@@ -228,8 +228,8 @@ def mix_sample(key, rir, mic_xyz, scene, *, mixing=None):
     """
     from scipy.signal import fftconvolve
 
+    from jaxssl.acoustics.rirs import TAG_NOISE, TAG_SPEECH, sample_rng
     from jaxssl.scene import noise as noise_mod
-    from jaxssl.scene.acoustics.rirs import TAG_NOISE, TAG_SPEECH, sample_rng
     from jaxssl.scene.sources import draw_speech
     from jaxssl.signal.vad import NoSpeechError, vad_segment
 
@@ -388,8 +388,8 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
 
     References: seeds/000 (thesis) data pipeline; DESIGN.md "data flow".
     """
+    from jaxssl.acoustics.rirs import render_rirs
     from jaxssl.scene import noise as noise_mod
-    from jaxssl.scene.acoustics.rirs import render_rirs
 
     features = _check_features(features, encoder)
     rplan, params, key, path = _plan_bank(scene, features, backend, cache_dir, encoder)
@@ -437,7 +437,7 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
 
 def _plan_bank(scene, features, backend, cache_dir, encoder=None):
     """``(rir plan, feature params, bank key, cache path)`` of a scene's bank."""
-    from jaxssl.scene.acoustics.rirs import rir_plan
+    from jaxssl.acoustics.rirs import rir_plan
 
     rplan = rir_plan(scene, backend=backend, cache_dir=cache_dir)
     params = _encoder_params(feature_params(rplan["mic_xyz"], int(scene.fs)), features, encoder)
@@ -618,7 +618,7 @@ def _spawn_builds(scenes, features, backend, cache_dir, progress, jobs, layout_b
 
     from tqdm.auto import tqdm
 
-    from jaxssl.scene.acoustics.rirs import scene_geometry
+    from jaxssl.acoustics.rirs import scene_geometry
 
     n = len(scenes)
     walls = [len(scene_geometry(s)[0]) for s in scenes]

@@ -5,7 +5,7 @@ It computes the same bank as :func:`jaxssl.data.build_bank` (same cache key, sam
 per-sample recipe, see :mod:`jaxssl.data.bank`), but
 
 * RIRs of several layouts in one ``vmap`` of
-  :func:`jaxssl.scene.acoustics.jax_backend.render_layout` (layouts grouped by wall and
+  :func:`jaxssl.acoustics.jax_backend.render_layout` (layouts grouped by wall and
   source count, so shapes are fixed and each group compiles once; the sources of a
   layout are padded by repeating its last one); the per-position RIR cache of
   :func:`render_rirs` is not written (16 mics x 0.4 s RIRs are ~0.4 MB per position:
@@ -56,7 +56,7 @@ def _bucket(plan):
 def _render_fn(cfg):
     import jax
 
-    from jaxssl.scene.acoustics import jax_backend as jb
+    from jaxssl.acoustics import jax_backend as jb
 
     return jax.jit(jax.vmap(lambda lay, m, s, k: jb.render_layout(lay, m, s, k, cfg)))
 
@@ -65,11 +65,11 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
     """RIRs of several layouts with the same wall count, one jitted ``vmap`` call.
 
     Args:
-      plans: :func:`jaxssl.scene.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
+      plans: :func:`jaxssl.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
         with the same number of walls, mic array, fs and acoustic settings.
       n_sources: pad every layout's sources to this count (default: the largest).
       rooms: per layout a ``jax_rooms.Rooms`` (coupled-room tail; all padded to one shape,
-        see :func:`jaxssl.scene.acoustics.rirs.jax_rooms`) or None (one volume).
+        see :func:`jaxssl.acoustics.rirs.jax_rooms`) or None (one volume).
       caps_state: optional dict kept between calls of one wall count: candidate slots
         and arrival counts of earlier calls are reused (grown only on overflow), so the
         calls share one compile.
@@ -84,9 +84,9 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
     import jax
     import jax.numpy as jnp
 
-    from jaxssl.scene.acoustics import jax_backend as jb
-    from jaxssl.scene.acoustics.jax_backend import _DELAY, _setting, _setting_opt
-    from jaxssl.scene.acoustics.rirs import (
+    from jaxssl.acoustics import jax_backend as jb
+    from jaxssl.acoustics.jax_backend import _DELAY, _setting, _setting_opt
+    from jaxssl.acoustics.rirs import (
         acoustic_draw,
         door_coupling,
         pra_hybrid,
@@ -350,8 +350,8 @@ def host_draws(keys, scene, n_mics, n_rev, *, out=None):
       scene has no diffuse / sensor noise), the NumPy draws of ``sample_rng(key,
       TAG_NOISE)`` in the per-sample path's order.
     """
+    from jaxssl.acoustics.rirs import TAG_NOISE, sample_rng
     from jaxssl.scene import noise as noise_mod
-    from jaxssl.scene.acoustics.rirs import TAG_NOISE, sample_rng
 
     nspec = scene.noise
     diffuse = getattr(nspec, "kind", "diffuse") == "diffuse"
@@ -392,7 +392,7 @@ def _mix_layouts(layouts, mixing, chunk):
     """
     import jax.numpy as jnp
 
-    from jaxssl.scene.acoustics.rirs import TAG_SPEECH, sample_rng
+    from jaxssl.acoustics.rirs import TAG_SPEECH, sample_rng
     from jaxssl.scene.sources import draw_speech
 
     scene = layouts[0][0]
@@ -529,9 +529,9 @@ def build_batched(todo, features, layout_batch, encoder=None):
     when the generator ends)."""
     import concurrent.futures as cf
 
+    from jaxssl.acoustics.rirs import jax_rooms
     from jaxssl.data import bank as bank_mod
     from jaxssl.data.features import feature_fns
-    from jaxssl.scene.acoustics.rirs import jax_rooms
 
     groups = {}
     for item in todo:

@@ -1,7 +1,7 @@
 """Scenes and geometry: floor plans (TOML polygon plans and ROS maps), occupancy grids,
 room segmentation, the geometry feature, travel distances, random homes and plots.
 
-Acoustic rendering lives in ``jaxssl.scene.acoustics`` (not imported here)."""
+Acoustic rendering lives in ``jaxssl.acoustics`` (not imported here)."""
 
 from jaxssl.scene.grid import (
     Occupancy,

@@ -70,7 +70,7 @@ def diffuse_noise(rng: np.random.Generator, mic_xyz, n_samples: int, fs: int, *,
     """Spatially diffuse noise at the mics, ``[M, n_samples]`` float64, unit power per mic.
 
     Args:
-      rng: NumPy generator (host-side randomness, e.g. :func:`jaxssl.scene.acoustics.sample_rng`).
+      rng: NumPy generator (host-side randomness, e.g. :func:`jaxssl.acoustics.sample_rng`).
       mic_xyz: ``[M, 3]`` metres.
       n_samples: length.
       fs: sample rate (Hz).

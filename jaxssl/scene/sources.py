@@ -2,7 +2,7 @@
 
 Each sample draws, from its key (host-side: ``numpy.random.default_rng``
 seeded by the key words and a consumer tag, see
-:func:`jaxssl.scene.acoustics.sample_rng`), a clip, a speech-bearing excerpt
+:func:`jaxssl.acoustics.sample_rng`), a clip, a speech-bearing excerpt
 and a level. The source signal is ``LEAD_S`` seconds of silence followed by
 the excerpt, so the recording has a speech onset for the VAD to find (as a
 wake word said in a quiet home would).

@@ -4,8 +4,8 @@ import numpy as np
 import pyroomacoustics as pra
 import pytest
 
-from jaxssl.scene.acoustics import RIR_DELAY_SAMPLES, render_polygon, to_pra_material
-from jaxssl.scene.acoustics.pyroom import render_shoebox_reference
+from jaxssl.acoustics import RIR_DELAY_SAMPLES, render_polygon, to_pra_material
+from jaxssl.acoustics.pyroom import render_shoebox_reference
 
 ISM = {"ism_order": 3, "ray_tracing": False, "air_absorption": True, "rir_max_len_s": 0.5}
 FS = 16000
@@ -170,8 +170,8 @@ def test_bad_inputs_name_the_argument():
 def test_jax_backend_missing_gives_clear_error(monkeypatch):
     import sys
 
-    monkeypatch.setitem(sys.modules, "jaxssl.scene.acoustics.jax_backend", None)
-    import jaxssl.scene.acoustics as ac
+    monkeypatch.setitem(sys.modules, "jaxssl.acoustics.jax_backend", None)
+    import jaxssl.acoustics as ac
 
     monkeypatch.delattr(ac, "jax_backend", raising=False)
     with pytest.raises(ValueError, match="jax_backend"):

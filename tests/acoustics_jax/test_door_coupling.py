@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from jaxssl.scene.acoustics import jax_backend as jb
-from jaxssl.scene.acoustics import jax_rooms
+from jaxssl.acoustics import jax_backend as jb
+from jaxssl.acoustics import jax_rooms
 
 FS = 8000
 # two 4 x 4 m rooms, 0.2 m wall at x = 4..4.2 with a 0.9 m door (y = 1.0 .. 1.9)
@@ -213,8 +213,8 @@ def test_door_coupling_gradients_finite():
 
 
 def test_jax_door_coupling_setting_parsed_keyed_only_when_on_and_rendered(tmp_path):
+    from jaxssl.acoustics.rirs import _settings_canon, door_coupling, rir_plan, scene_geometry
     from jaxssl.scene import load_scene
-    from jaxssl.scene.acoustics.rirs import _settings_canon, door_coupling, rir_plan, scene_geometry
     from jaxssl.scene.spec import AcousticsSpec
 
     assert AcousticsSpec().jax_door_coupling is False
@@ -259,8 +259,8 @@ def test_stack_layouts_pads_door_geometry():
 def test_door_coupling_on_a_single_volume_scene_warns_and_keeps_the_key():
     """thesis_lab (a segmented ROS map) is one acoustic volume for the JAX backend: the
     setting cannot act there, says so, and does not split the cache."""
+    from jaxssl.acoustics.rirs import _polygon_plan, rir_plan
     from jaxssl.scene import load_scene
-    from jaxssl.scene.acoustics.rirs import _polygon_plan, rir_plan
 
     lab = load_scene("scenes/thesis_lab.toml")
     assert not _polygon_plan(lab)

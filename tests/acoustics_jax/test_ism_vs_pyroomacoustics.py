@@ -9,7 +9,7 @@ import numpy as np
 import pyroomacoustics as pra
 import pytest
 
-from jaxssl.scene.acoustics import jax_backend as jb
+from jaxssl.acoustics import jax_backend as jb
 
 FS = 8000
 

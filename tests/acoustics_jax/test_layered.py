@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from jaxssl.scene.acoustics import jax_backend as jb
-from jaxssl.scene.acoustics import jax_ism, jax_rooms, jax_synth
+from jaxssl.acoustics import jax_backend as jb
+from jaxssl.acoustics import jax_ism, jax_rooms, jax_synth
 
 C = 343.0
 FS = 16000
@@ -70,7 +70,7 @@ def _layered_box(alpha_w, alpha_f, alpha_c, src, mic, t, **kw):
 
 
 def _bands(name):
-    from jaxssl.scene.acoustics.pyroom import to_pra_material
+    from jaxssl.acoustics.pyroom import to_pra_material
     from jaxssl.scene.spec import Material
 
     pm = to_pra_material(Material(name=name))
@@ -232,7 +232,7 @@ def test_layered_decay_in_cache_keys_and_settings():
     """'2.5d' is a decay of its own: accepted by ``tail_decay`` / ``make_config``, a cache
     key of its own (dict settings; ``AcousticsSpec`` accepts it once ``JAX_DECAYS`` lists
     it), and the jax-3 keys of the other modes are unchanged."""
-    from jaxssl.scene.acoustics.rirs import _settings_canon
+    from jaxssl.acoustics.rirs import _settings_canon
 
     assert jb.LAYERED in jb.DECAYS and jb.DEFAULT_DECAY == "directional"
     assert jb.tail_decay({"jax_decay": "2.5d"}) == "2.5d"

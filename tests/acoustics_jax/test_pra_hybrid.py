@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.stats
 
-from jaxssl.scene.acoustics import jax_backend as jb
-from jaxssl.scene.acoustics import jax_synth
+from jaxssl.acoustics import jax_backend as jb
+from jaxssl.acoustics import jax_synth
 
 C = 343.0
 FS = 16000
@@ -85,7 +85,7 @@ def test_pra_hybrid_layered_and_coupled_raise_the_tail_and_leave_defaults():
     """'2.5d' and 'directional' with coupled rooms: ``pra_hybrid`` adds late energy (orders
     from K on, the gain at ``t + t0``), the '2.5d' default is unchanged, and ``make_config``
     keeps ``pra_hybrid`` off unless asked (so no existing config or key changes)."""
-    from jaxssl.scene.acoustics import jax_rooms
+    from jaxssl.acoustics import jax_rooms
 
     assert jb.make_config(fs=FS, n_walls=4, n_bands=1, n_taps=100).pra_hybrid is False
     assert jb.VERSION == "jax-3"

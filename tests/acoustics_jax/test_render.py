@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from pyroomacoustics.experimental import measure_rt60
 
-from jaxssl.scene.acoustics import jax_backend as jb
-from jaxssl.scene.acoustics import jax_paths
+from jaxssl.acoustics import jax_backend as jb
+from jaxssl.acoustics import jax_paths
 
 FS = 8000
 BOX = np.array([[0, 0], [5, 0], [5, 4], [0, 4]], float)
@@ -104,7 +104,7 @@ def test_gradients_finite_coupled_rooms_default_synthesis(decay):
     absorption gradient was NaN here before (the band-share quotient's derivative squared a
     ~1e-30 denominator, which underflows in float32); more absorption, less energy, and the
     derivative agrees with a central finite difference."""
-    from jaxssl.scene.acoustics import jax_rooms
+    from jaxssl.acoustics import jax_rooms
 
     outlines = [np.array([[0, 0], [4.1, 0], [4.1, 4], [0, 4]], float),
                 np.array([[4.1, 0], [8, 0], [8, 4], [4.1, 4]], float)]
@@ -136,7 +136,7 @@ def test_gradients_finite_coupled_rooms_default_synthesis(decay):
 def test_ola_envelope_gradient_is_the_quotient_rule_and_finite_at_zero():
     """``ola_envelope``'s custom band-share derivative equals the plain quotient rule where
     that is well conditioned, and stays finite on an envelope that is 0 before its onset."""
-    from jaxssl.scene.acoustics import jax_synth
+    from jaxssl.acoustics import jax_synth
 
     rng = np.random.default_rng(0)
     env = jnp.asarray(rng.uniform(0.1, 1.0, (256, 7)), jnp.float32)
@@ -270,7 +270,7 @@ def test_directional_tail_level_matches_deep_image_sources_absorbing_ceiling():
     exponential is 4-8 dB too loud there (measured), so it must be further off."""
     import pyroomacoustics as pra
 
-    from jaxssl.scene.acoustics.pyroom import to_pra_material
+    from jaxssl.acoustics.pyroom import to_pra_material
 
     fs = 16000
     box = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)

@@ -7,8 +7,8 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from jaxssl.scene.acoustics import jax_backend as jb
-from jaxssl.scene.acoustics import jax_rooms
+from jaxssl.acoustics import jax_backend as jb
+from jaxssl.acoustics import jax_rooms
 
 C = 343.0
 FS = 8000
@@ -135,7 +135,7 @@ def test_directional_coupled_one_room_equals_single_volume_directional():
     ``jax_synth.directional_density`` (same directions) to float32 round-off, below Fitzroy's
     single exponential at 50-150 ms, and the rendered 'directional' tail with rooms carries
     ``4 pi c / fs`` times it per sample (within 1 dB per 50 ms window, flat materials)."""
-    from jaxssl.scene.acoustics import jax_synth
+    from jaxssl.acoustics import jax_synth
 
     box = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
     rooms = jax_rooms.make_rooms([box], [30.0], [0, 0, 0, 0], [])
@@ -171,7 +171,7 @@ def test_directional_modes_equal_scipy_expm_per_direction(x64):
     """Two rooms through a door, 7 bands, 8 directions: the direction-averaged response
     equals the mean over directions of SciPy ``expm`` of each direction's coupled ODE with
     ``A_i(u) = 4 V_i r_i(u) / c`` (1e-9 relative)."""
-    from jaxssl.scene.acoustics import jax_synth
+    from jaxssl.acoustics import jax_synth
 
     rooms = jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 1, 0.9)])
     lay = jb.as_arrays(jb.prepare_layout(TWO_ROOMS, 2.7, ["plasterboard"] * 12,

@@ -5,9 +5,9 @@ import dataclasses
 
 import pytest
 
+from jaxssl.acoustics import jax_backend as jb
+from jaxssl.acoustics.rirs import rir_plan
 from jaxssl.scene import AcousticsSpec
-from jaxssl.scene.acoustics import jax_backend as jb
-from jaxssl.scene.acoustics.rirs import rir_plan
 from jaxssl.scene.scene import load_scene
 
 
@@ -45,7 +45,7 @@ def test_cache_key_follows_jax_decay_not_pyroomacoustics():
 
 
 def test_jax_pra_hybrid_parsed_validated_and_keyed_only_when_on(tmp_path):
-    from jaxssl.scene.acoustics.rirs import _settings_canon, pra_hybrid
+    from jaxssl.acoustics.rirs import _settings_canon, pra_hybrid
 
     assert AcousticsSpec().jax_pra_hybrid is False
     sc = load_scene(_write(tmp_path, "jax_pra_hybrid = true"))
@@ -73,7 +73,7 @@ def _home_render():
     arguments), its fs and its acoustics with the JAX backend and 0.15 s RIRs."""
     import numpy as np
 
-    from jaxssl.scene.acoustics.rirs import scene_geometry
+    from jaxssl.acoustics.rirs import scene_geometry
 
     sc = load_scene("scenes/test_home.toml")
     corners, walls, floor, ceiling, height, _ = scene_geometry(sc)
@@ -98,7 +98,7 @@ def test_jax_pra_hybrid_setting_renders_as_the_argument():
 def test_acoustic_draw_parsed_keyed_only_when_set_and_reseeds_both_backends(tmp_path):
     import numpy as np
 
-    from jaxssl.scene.acoustics.rirs import DRAW_STRIDE, _settings_canon, acoustic_draw
+    from jaxssl.acoustics.rirs import DRAW_STRIDE, _settings_canon, acoustic_draw
 
     assert AcousticsSpec().draw == 0
     assert load_scene(_write(tmp_path, "draw = 2")).acoustics.draw == 2

@@ -7,7 +7,7 @@ import pyroomacoustics as pra
 import scipy.signal
 from pyroomacoustics import libroom
 
-from jaxssl.scene.acoustics import jax_synth
+from jaxssl.acoustics import jax_synth
 
 
 def test_fractional_delay_kernel_equals_libroom_rir_builder():
@@ -136,7 +136,7 @@ def test_build_trains_equals_numpy_loop_at_the_edges():
 
 
 def test_compact_keeps_the_first_true_entries_in_order():
-    from jaxssl.scene.acoustics import jax_ism
+    from jaxssl.acoustics import jax_ism
 
     ok = np.random.default_rng(2).uniform(size=5000) < 0.03
     for cap in (8, 64, 512, 6000):

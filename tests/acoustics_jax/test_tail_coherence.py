@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from jaxssl.acoustics import jax_backend as jb
 from jaxssl.scene import AcousticsSpec
-from jaxssl.scene.acoustics import jax_backend as jb
 
 FS = 8000
 BOX = np.array([[0, 0], [5, 0], [5, 4], [0, 4]], float)
@@ -56,7 +56,7 @@ def test_independent_tail_is_uncorrelated_with_the_same_level(rirs):
 
 
 def test_setting_parsed_validated_and_keyed_only_when_independent():
-    from jaxssl.scene.acoustics.rirs import _settings_canon, rir_plan, tail_coherence
+    from jaxssl.acoustics.rirs import _settings_canon, rir_plan, tail_coherence
     from jaxssl.scene.scene import load_scene
 
     assert AcousticsSpec().jax_tail_coherence == "diffuse"

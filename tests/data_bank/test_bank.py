@@ -49,7 +49,7 @@ def test_shapes_dtypes_ranges_labels(built):
 
 def test_features_are_the_documented_kernels_of_the_vad_cut(built):
     from jaxssl import arrays, doa
-    from jaxssl.scene.acoustics import render_rirs
+    from jaxssl.acoustics import render_rirs
     from jaxssl.signal import log_spectrum
 
     scene, b, root = built
@@ -68,7 +68,7 @@ def test_features_are_the_documented_kernels_of_the_vad_cut(built):
 
 def test_cache_hit_and_bit_identical_rebuild(built, tmp_path, monkeypatch):
     scene, b, root = built
-    import jaxssl.scene.acoustics.rirs as rirs_mod
+    import jaxssl.acoustics.rirs as rirs_mod
 
     def no_render(*a, **k):
         raise AssertionError("rendered on a cache hit")
@@ -93,7 +93,7 @@ def test_cache_hit_and_bit_identical_rebuild(built, tmp_path, monkeypatch):
 def test_changes_are_misses(built):
     import dataclasses
 
-    from jaxssl.scene.acoustics.rirs import rir_plan
+    from jaxssl.acoustics.rirs import rir_plan
 
     scene, _, _ = built
     rp = rir_plan(scene)

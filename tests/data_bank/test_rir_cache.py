@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-import jaxssl.scene.acoustics.rirs as rirs_mod
-from jaxssl.scene.acoustics import render_rirs, sample_positions
-from jaxssl.scene.acoustics.rirs import rir_plan
+import jaxssl.acoustics.rirs as rirs_mod
+from jaxssl.acoustics import render_rirs, sample_positions
+from jaxssl.acoustics.rirs import rir_plan
 
 
 @pytest.fixture
@@ -130,7 +130,7 @@ def test_jax_backend_dispatch_same_arguments_own_cache_entries(scene, tmp_path, 
     import sys
     import types
 
-    import jaxssl.scene.acoustics as ac
+    import jaxssl.acoustics as ac
 
     seen = []
 
@@ -143,10 +143,10 @@ def test_jax_backend_dispatch_same_arguments_own_cache_entries(scene, tmp_path, 
         rooms_seen.append(rooms)
         return np.ones((len(src_xyz), len(mic_xyz), 100), np.float64)
 
-    fake = types.ModuleType("jaxssl.scene.acoustics.jax_backend")
+    fake = types.ModuleType("jaxssl.acoustics.jax_backend")
     fake.render = render
     fake.VERSION = "fake-1"  # the kernel's output version goes into the cache key
-    monkeypatch.setitem(sys.modules, "jaxssl.scene.acoustics.jax_backend", fake)
+    monkeypatch.setitem(sys.modules, "jaxssl.acoustics.jax_backend", fake)
     monkeypatch.setattr(ac, "jax_backend", fake, raising=False)
     b = render_rirs(scene, jobs=2, cache_dir=tmp_path, backend="jax", progress=False)
     assert len(seen) == 1  # one batched, in-process call for all positions

@@ -176,13 +176,13 @@ def jax_rooms(scene, **pad):
     (``jax_rooms.rooms_of_scene(scene, **pad)``), or None (map plans: one volume)."""
     if not _polygon_plan(scene):
         return None
-    from jaxssl.scene.acoustics.jax_rooms import rooms_of_scene
+    from jaxssl.acoustics.jax_rooms import rooms_of_scene
 
     return rooms_of_scene(scene, **pad)
 
 
 def _mat_canon(m):
-    from jaxssl.scene.acoustics.pyroom import to_pra_material
+    from jaxssl.acoustics.pyroom import to_pra_material
 
     pm = to_pra_material(m)
     return {"absorption": pm.energy_absorption, "scattering": pm.scattering}
@@ -196,7 +196,7 @@ def _settings_canon(settings, backend="pyroomacoustics", scene=None):
     also carry
     the coupled tail's revision (2: direction-resolved rooms for 'directional', 21:58 UTC
     2026-12-15; 1: the first jax-3 commit 368d9df)."""
-    from jaxssl.scene.acoustics.pyroom import DEFAULTS, get_setting
+    from jaxssl.acoustics.pyroom import DEFAULTS, get_setting
 
     out = {k: get_setting(settings, k) for k in DEFAULTS}
     if acoustic_draw(settings):  # only when not 0: every earlier key stays as it was
@@ -283,7 +283,7 @@ def _render_one(args):
 
     Returns ``(index, path, wall seconds, CPU seconds)``."""
     (i, path, geom, mic_xyz, src, fs, settings, backend, seed) = args
-    from jaxssl.scene.acoustics.pyroom import render_polygon
+    from jaxssl.acoustics.pyroom import render_polygon
 
     t0, c0 = time.perf_counter(), time.process_time()
     corners, walls, floor, ceiling, height = geom
@@ -351,7 +351,7 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
     bar = _progress(len(todo), f"RIRs {scene.name}", not progress or not todo)
     try:
         if backend == "jax" and todo:  # one batched, in-process call (jit + vmap inside)
-            from jaxssl.scene.acoustics import _dispatch_jax
+            from jaxssl.acoustics import _dispatch_jax
 
             corners, walls, floor, ceiling, height = geom
             src = np.stack([a[4] for a in todo])
@@ -413,7 +413,7 @@ def rir_plan(scene, *, backend=None, cache_dir=None) -> dict:
     if backend == "pyroomacoustics":
         version = pra.__version__
     else:  # the JAX kernel's output version, and whether the coupled-room tail is used
-        from jaxssl.scene.acoustics.jax_backend import VERSION
+        from jaxssl.acoustics.jax_backend import VERSION
 
         version = VERSION + ("-coupled" if _polygon_plan(scene) else "")
     base = cache.hash_key(

@@ -135,7 +135,7 @@ def rooms_of_scene(scene, *, n_rooms=None, n_vertices=None, n_walls=None,
     Floor areas are those of the room interiors (wall centre-lines shrunk by half the
     wall thickness). ``n_doors``: see :func:`make_rooms`.
     """
-    from jaxssl.scene.acoustics.rirs import scene_geometry
+    from jaxssl.acoustics.rirs import scene_geometry
 
     plan = scene.plan
     if plan.kind != "polygon":
@@ -198,7 +198,7 @@ def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha
       rooms: :class:`Rooms`; walls: the layout's ``jax_ism.Walls``; height: metres.
       wall_alpha: ``[W, B]``; floor_alpha, ceil_alpha, air: ``[B]``.
     """
-    from jaxssl.scene.acoustics.jax_synth import decay_rates, directional_rates
+    from jaxssl.acoustics.jax_synth import decay_rates, directional_rates
 
     volume, surface, areas, alphas = room_groups(rooms, walls, height, wall_alpha,
                                                  floor_alpha, ceil_alpha)
@@ -226,7 +226,7 @@ def directional_modes(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil
     :func:`jax_synth.directional_density` exactly; every direction's system is passive, so
     no term grows.
     """
-    from jaxssl.scene.acoustics.jax_synth import directional_rates
+    from jaxssl.acoustics.jax_synth import directional_rates
 
     volume, _, areas, alphas = room_groups(rooms, walls, height, wall_alpha, floor_alpha,
                                            ceil_alpha)
@@ -254,7 +254,7 @@ def plane_modes(rooms: Rooms, walls, height, wall_alpha, *, n_phi: int = 64):
     :func:`directional_response` at ``t = rho`` gives the response (1/m^2), which for one
     room is ``<exp(-b(phi) rho)>_phi / A``.
     """
-    from jaxssl.scene.acoustics.jax_synth import plane_rates
+    from jaxssl.acoustics.jax_synth import plane_rates
 
     volume, _, areas, alphas = room_groups(rooms, walls, height, wall_alpha,
                                            jnp.zeros(wall_alpha.shape[-1], wall_alpha.dtype),
@@ -364,7 +364,7 @@ def door_views(rooms: Rooms, walls, height, floor_alpha, ceil_alpha, point, room
       point: ``[3]`` metres; room: its room index (int, may be traced).
       n_images: floor/ceiling images of the door on each side (static).
     """
-    from jaxssl.scene.acoustics.jax_paths import _segment_clear
+    from jaxssl.acoustics.jax_paths import _segment_clear
 
     if rooms.door_seg is None or rooms.door_rooms is None:
         raise ValueError("rooms: door views need the doors' jambs (Rooms.door_seg, e.g. from "

@@ -254,7 +254,7 @@ def render_polygon(corners, height, wall_materials, floor_material, ceiling_mate
         optional ``receiver_radius``; missing fields take
         :data:`DEFAULTS`.
       backend: ``'pyroomacoustics'`` or ``'jax'`` (engineer G's
-        :mod:`jaxssl.scene.acoustics.jax_backend`, same arguments).
+        :mod:`jaxssl.acoustics.jax_backend`, same arguments).
       seed: seeds pyroomacoustics' random generators (ray tracing, tail
         noise) before each source, so results are reproducible bit for bit.
       guard: apply the visibility-bug guard (turn off only to demonstrate it).
@@ -268,7 +268,7 @@ def render_polygon(corners, height, wall_materials, floor_material, ceiling_mate
     References: pyroomacoustics 0.10.1 ``Room.from_corners``/``extrude``/``compute_rir``.
     """
     if backend == "jax":
-        from jaxssl.scene.acoustics import _dispatch_jax
+        from jaxssl.acoustics import _dispatch_jax
 
         return _dispatch_jax(corners, height, wall_materials, floor_material, ceiling_material,
                              mic_xyz, src_xyz, fs=fs, settings=settings)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxssl.scene.acoustics.jax_ism import EPS, Walls, _intersect
+from jaxssl.acoustics.jax_ism import EPS, Walls, _intersect
 
 __all__ = ["corner_distances", "geodesic", "maekawa_gain"]
 

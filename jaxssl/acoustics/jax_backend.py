@@ -1,7 +1,7 @@
 """JAX acoustic backend: 2.5-D image sources with visibility plus a diffuse tail.
 
 ``render`` takes the same arguments as pyroomacoustics' ``render_polygon``
-(:mod:`jaxssl.scene.acoustics.pyroom`) and returns RIRs with the same
+(:mod:`jaxssl.acoustics.pyroom`) and returns RIRs with the same
 conventions (amplitude ``1 / d`` per path, every arrival delayed by 40
 samples, pyroomacoustics' 10 Hz high-pass, length policy of
 ``render_polygon``). Inside, everything is a jittable kernel on one layout
@@ -64,7 +64,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxssl._checks import check_array, check_finite, check_positive
-from jaxssl.scene.acoustics import jax_ism, jax_paths, jax_rooms, jax_synth
+from jaxssl.acoustics import jax_ism, jax_paths, jax_rooms, jax_synth
 from jaxssl.scene.spec import JAX_DECAYS
 
 __all__ = [
@@ -267,7 +267,7 @@ def make_config(*, fs, order=3, n_walls, n_bands, n_taps, caps=256, tail=True, h
 
 def _material_bands(m, centers, name):
     """``(alpha [B], scatter [B], flat)`` of a material at the octave centres."""
-    from jaxssl.scene.acoustics.pyroom import to_pra_material
+    from jaxssl.acoustics.pyroom import to_pra_material
 
     pm = to_pra_material(m, name=name)
     ab = pm.energy_absorption
@@ -788,7 +788,7 @@ def _jitted(cfg: RenderConfig):
 
 
 def _setting(settings, name):
-    from jaxssl.scene.acoustics.pyroom import get_setting
+    from jaxssl.acoustics.pyroom import get_setting
 
     return get_setting(settings, name)
 
@@ -815,7 +815,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     """RIRs from each source to each mic of an extruded polygon room (JAX backend).
 
     Same arguments and output conventions as
-    ``jaxssl.scene.acoustics.render_polygon`` (backend ``'pyroomacoustics'``).
+    ``jaxssl.acoustics.render_polygon`` (backend ``'pyroomacoustics'``).
 
     Args:
       corners: ``[k, 2]`` metres, the floor polygon (simple, possibly non-convex).
@@ -882,7 +882,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
                             fs=fs, air_absorption=air, rooms=rooms)
     _check_inside(layout, mic_xyz, "mic_xyz")
     _check_inside(layout, src_xyz, "src_xyz")
-    from jaxssl.scene.acoustics import rirs as _rirs  # the checked scene-setting readers
+    from jaxssl.acoustics import rirs as _rirs  # the checked scene-setting readers
 
     if key is None:
         key = jax.random.PRNGKey(_rirs.acoustic_draw(settings))

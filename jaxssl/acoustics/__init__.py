@@ -10,14 +10,14 @@ Backends: ``'pyroomacoustics'`` (hybrid image sources + ray tracing, in
 
 from __future__ import annotations
 
-from jaxssl.scene.acoustics.pyroom import (
+from jaxssl.acoustics.pyroom import (
     DEFAULTS,
     RIR_DELAY_SAMPLES,
     get_setting,
     render_polygon,
     to_pra_material,
 )
-from jaxssl.scene.acoustics.rirs import RirBank, render_rirs, sample_positions
+from jaxssl.acoustics.rirs import RirBank, render_rirs, sample_positions
 
 __all__ = [
     "DEFAULTS",
@@ -38,16 +38,16 @@ def _dispatch_jax(corners, height, wall_materials, floor_material, ceiling_mater
     ``kwargs`` go to ``render`` (e.g. ``rooms=jax_rooms.rooms_of_scene(scene)`` for the
     coupled-room tail)."""
     try:
-        from jaxssl.scene.acoustics import jax_backend
+        from jaxssl.acoustics import jax_backend
     except ImportError as e:
-        if e.name in ("jaxssl.scene.acoustics.jax_backend", None):
+        if e.name in ("jaxssl.acoustics.jax_backend", None):
             raise ValueError(
-                "backend: 'jax' needs jaxssl.scene.acoustics.jax_backend, which is not "
+                "backend: 'jax' needs jaxssl.acoustics.jax_backend, which is not "
                 "installed in this build; use backend='pyroomacoustics'"
             ) from e
         raise
     if not hasattr(jax_backend, "render"):
-        raise ValueError("backend: jaxssl.scene.acoustics.jax_backend has no render() function")
+        raise ValueError("backend: jaxssl.acoustics.jax_backend has no render() function")
     import numpy as np
 
     out = jax_backend.render(corners, height, wall_materials, floor_material, ceiling_material,
