@@ -98,23 +98,6 @@ def _music(X, mic_xyz, azimuths, freq_bins, *, fs, nfft, num_src, c, normalize, 
     return jnp.mean(P, axis=1)
 
 
-_DOC_ARGS = """
-    Args:
-      X: complex STFT ``[n_mics, nfft//2+1, n_frames]`` (pyroomacoustics' layout).
-      mic_xyz: ``[n_mics, 3]`` microphone positions, metres (same frame as the
-        steering directions; not re-centred).
-      fs: sample rate, Hz.
-      nfft: FFT length of ``X`` (even).
-      azimuths: ``[n_az]`` grid, radians (horizontal plane, CCW from +x).
-      num_src: number of sources (signal-subspace dimension), ``1 <= num_src < n_mics``.
-      freq_bins: int ``[n_bins]`` STFT bin indices used (bin k ↔ k·fs/nfft Hz).
-      c: speed of sound, m/s.
-
-    Returns:
-      ``[n_az]`` pseudo-spectrum (float32, float64 under x64).
-"""
-
-
 def music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
     """Broadband MUSIC pseudo-spectrum, the mean over bins of narrowband MUSIC.
 
@@ -129,7 +112,25 @@ def music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
     ``||a||² - ||E_s^H a||²`` (pyroomacoustics' form, the cheap one); in
     float32 it loses digits at a very sharp peak (relative error ≈ M·eps/den,
     ~1e-3 at a noise-free peak), never elsewhere. Under x64 it is exact.
-    """ + _DOC_ARGS + """
+
+    Args:
+      X: complex STFT ``[n_mics, nfft//2+1, n_frames]`` (pyroomacoustics' layout).
+      mic_xyz: ``[n_mics, 3]`` (or ``[n_mics, 2]``, z = 0) microphone positions,
+        metres (same frame as the steering directions; not re-centred).
+      fs: sample rate, Hz. Static: a Python number, also under your own
+        ``jax.jit`` (close over it or list it in ``static_argnames``).
+      nfft: FFT length of ``X`` (even). Static, like ``fs``.
+      azimuths: ``[n_az]`` grid, radians (horizontal plane, CCW from +x).
+      num_src: number of sources (signal-subspace dimension),
+        ``1 <= num_src < n_mics``. Static.
+      freq_bins: int ``[n_bins]`` STFT bin indices used (bin k ↔ k·fs/nfft Hz).
+        A concrete contiguous range takes a faster slice path; traced bins work.
+      c: speed of sound, m/s. Static.
+
+    Returns:
+      ``[n_az]`` pseudo-spectrum (float32, float64 under x64). Differentiable
+      in ``X`` and ``mic_xyz``; batch over examples with ``jax.vmap``.
+
     References:
       Schmidt, "Multiple emitter location and signal parameter estimation",
       IEEE TAP 1986; pyroomacoustics ``doa/music.py``.
@@ -147,7 +148,25 @@ def norm_music(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0)
     ``P(θ) = mean_k P_k(θ) / max_θ' P_k(θ')`` — every bin weighs the same, so a
     few bins with a very sharp peak cannot dominate (pyroomacoustics recommends
     it over plain MUSIC). Equals ``pyroomacoustics.doa.NormMUSIC``'s ``grid.values``.
-    """ + _DOC_ARGS + """
+
+    Args:
+      X: complex STFT ``[n_mics, nfft//2+1, n_frames]`` (pyroomacoustics' layout).
+      mic_xyz: ``[n_mics, 3]`` (or ``[n_mics, 2]``, z = 0) microphone positions,
+        metres (same frame as the steering directions; not re-centred).
+      fs: sample rate, Hz. Static: a Python number, also under your own
+        ``jax.jit`` (close over it or list it in ``static_argnames``).
+      nfft: FFT length of ``X`` (even). Static, like ``fs``.
+      azimuths: ``[n_az]`` grid, radians (horizontal plane, CCW from +x).
+      num_src: number of sources (signal-subspace dimension),
+        ``1 <= num_src < n_mics``. Static.
+      freq_bins: int ``[n_bins]`` STFT bin indices used (bin k ↔ k·fs/nfft Hz).
+        A concrete contiguous range takes a faster slice path; traced bins work.
+      c: speed of sound, m/s. Static.
+
+    Returns:
+      ``[n_az]`` pseudo-spectrum (float32, float64 under x64). Differentiable
+      in ``X`` and ``mic_xyz``; batch over examples with ``jax.vmap``.
+
     References:
       Salvati, Drioli, Foresti, "Incoherent frequency fusion for broadband
       steered response power algorithms in noisy environments", IEEE SPL 2014;
@@ -235,7 +254,25 @@ def srp_phat(X, mic_xyz, *, fs, nfft, azimuths, num_src=1, freq_bins, c=343.0):
     once in NumPy and cached (the last 2 geometries) when ``mic_xyz``, ``azimuths`` and
     ``freq_bins`` are concrete — also inside a caller's ``jit``/``vmap`` over
     ``X`` — and inside the trace otherwise.
-    """ + _DOC_ARGS + """
+
+    Args:
+      X: complex STFT ``[n_mics, nfft//2+1, n_frames]`` (pyroomacoustics' layout).
+      mic_xyz: ``[n_mics, 3]`` (or ``[n_mics, 2]``, z = 0) microphone positions,
+        metres (same frame as the steering directions; not re-centred).
+      fs: sample rate, Hz. Static: a Python number, also under your own
+        ``jax.jit`` (close over it or list it in ``static_argnames``).
+      nfft: FFT length of ``X`` (even). Static, like ``fs``.
+      azimuths: ``[n_az]`` grid, radians (horizontal plane, CCW from +x).
+      num_src: number of sources (signal-subspace dimension),
+        ``1 <= num_src < n_mics``. Static.
+      freq_bins: int ``[n_bins]`` STFT bin indices used (bin k ↔ k·fs/nfft Hz).
+        A concrete contiguous range takes a faster slice path; traced bins work.
+      c: speed of sound, m/s. Static.
+
+    Returns:
+      ``[n_az]`` pseudo-spectrum (float32, float64 under x64). Differentiable
+      in ``X`` and ``mic_xyz``; batch over examples with ``jax.vmap``.
+
     References:
       DiBiase, Silverman, Brandstein, "Robust localization in reverberant rooms",
       in *Microphone Arrays* (2001); pyroomacoustics ``doa/srp.py``.
