@@ -33,7 +33,7 @@ Usage: python evals/bench_episodes.py [--orderings 10000] [--loop 100] [--mlaram
        python evals/bench_episodes.py --mlp --orderings 1000 [--sklearn 5]
 
 ``--mlp``: the thesis bank's MLP+AE arm (16-mic AE embeddings + geometry, D = 4228): one vmap
-over the orderings (the previous path) vs ``jaxssl.eval.runner.episode_mode`` (2 orderings at a
+over the orderings (the previous path) vs ``jaxssl.eval.steps.episode_mode`` (2 orderings at a
 time, ``sequential``), first and warm calls, every EpisodeTrace field compared; and the
 thesis's own learner, scikit-learn's ``MLPClassifier`` with ``partial_fit`` per sample, on
 ``--sklearn`` orderings (CPU ms per ordering; its first-hit rate beside jaxssl's on the same
@@ -66,22 +66,22 @@ def thesis_inputs(arm_name=None):
     """X (of ``arm_name``, default the first arm: HARAM+AE 16 mics), rooms, stream indices,
     travel of the thesis spec (from the cache)."""
     from jaxssl.data import build_bank
-    from jaxssl.eval import runner
+    from jaxssl.eval import steps
     from jaxssl.eval.spec import load_spec
     from jaxssl.nn.autoencoder import select_training
 
     spec = load_spec(ROOT / "evals" / "thesis.toml")
-    scene = runner.load_experiment_scene(spec.scene, spec.scene_overrides)
-    bank = build_bank(scene, features=runner._needed_bank_features(spec.arms), progress=False)
+    scene = steps.load_experiment_scene(spec.scene, spec.scene_overrides)
+    bank = build_bank(scene, features=steps.needed_bank_features(spec.arms), progress=False)
     a = spec.autoencoder
     train_idx, stream_idx = select_training(a.policy, len(bank.room),
                                             key=jax.random.key(a.seed), n_held_out=a.n_train)
     if spec.n_stream is not None and spec.n_stream < len(stream_idx):
         pick = np.random.default_rng(spec.seed).permutation(len(stream_idx))[:spec.n_stream]
         stream_idx = np.sort(stream_idx[pick])
-    emb, _ = runner._embeddings(spec, bank, train_idx, cache_dir=None, progress=False)
+    emb, _ = steps.bank_embeddings(spec, bank, train_idx, cache_dir=None, progress=False)
     arm = spec.arms[0] if arm_name is None else next(a for a in spec.arms if a.name == arm_name)
-    X = runner.arm_features(arm, bank, emb)
+    X = steps.arm_features(arm, bank, emb)
     return spec, arm, X, np.asarray(bank.room, np.int32), stream_idx, np.asarray(bank.travel)
 
 
@@ -92,8 +92,8 @@ def layouts_inputs(n_layouts, arm_names):
     from jaxssl.data.bank import bank_path, load_bank
     from jaxssl.eval.layouts import layout_scene, layout_settings
     from jaxssl.eval.multi import stream_orders
-    from jaxssl.eval.runner import _needed_bank_features, arm_features
     from jaxssl.eval.spec import load_spec
+    from jaxssl.eval.steps import arm_features, needed_bank_features
     from jaxssl.scene.random_homes import load_random_homes
 
     spec = load_spec(ROOT / "evals" / "random_homes.toml")
@@ -102,7 +102,7 @@ def layouts_inputs(n_layouts, arm_names):
         raise ValueError("--arms: the auto-encoder arms are not supported here")
     lay = spec.layouts
     settings = layout_settings(load_random_homes(lay.settings), lay.room_counts)
-    need = _needed_bank_features(arms)
+    need = needed_bank_features(arms)
     homes, feats, groups = [], {a.name: [] for a in arms}, {}
     for s in range(n_layouts):
         sc = layout_scene(settings, s, min_samples=lay.min_samples,
@@ -127,7 +127,7 @@ def layouts_main(args):
     """The ``--layouts`` benchmark (module docstring): old vs current episode path."""
     import jaxssl.explore.episode  # noqa: F401
     from jaxssl.eval.multi import group_inputs
-    from jaxssl.eval.runner import episode_mode, episode_setup, make_learner
+    from jaxssl.eval.steps import episode_mode, episode_setup, make_learner
     from jaxssl.explore import run_episodes
 
     ep = sys.modules["jaxssl.explore.episode"]
@@ -256,9 +256,9 @@ def sklearn_mlp_loop(X, rooms, orders, n_rooms, hidden, lr):
 
 def mlp_main(args):
     """``--mlp``: the thesis bank's MLP+AE arm, one vmap over the orderings (the previous
-    path) vs the runner's :func:`jaxssl.eval.runner.episode_mode` (2 orderings at a time),
+    path) vs the runner's :func:`jaxssl.eval.steps.episode_mode` (2 orderings at a time),
     and scikit-learn's MLPClassifier loop (the thesis's learner) on a few orderings."""
-    from jaxssl.eval.runner import episode_mode, make_learner, make_orders
+    from jaxssl.eval.steps import episode_mode, make_learner, make_orders
     from jaxssl.explore import run_episodes
 
     spec, arm, X, rooms, stream_idx, travel = thesis_inputs("MLP+AE")
@@ -359,7 +359,7 @@ def main(argv=None):
     if args.mlp:
         return mlp_main(args)
 
-    from jaxssl.eval.runner import make_learner, make_orders
+    from jaxssl.eval.steps import make_learner, make_orders
     from jaxssl.explore import episode, run_episodes
 
     spec, arm, X, rooms, stream_idx, travel = thesis_inputs()

@@ -43,13 +43,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def load(spec_path):
     """The runner's bank, AE split, stream and embeddings (same code path, same caches)."""
     from jaxssl.data import build_bank
-    from jaxssl.eval import runner
+    from jaxssl.eval import steps
     from jaxssl.eval.spec import load_spec
     from jaxssl.nn.autoencoder import select_training
 
     spec = load_spec(spec_path)
-    scene = runner.load_experiment_scene(spec.scene, spec.scene_overrides)
-    bank = build_bank(scene, features=runner._needed_bank_features(spec.arms), progress=True)
+    scene = steps.load_experiment_scene(spec.scene, spec.scene_overrides)
+    bank = build_bank(scene, features=steps.needed_bank_features(spec.arms), progress=True)
     a = spec.autoencoder
     n = len(bank.room)
     # identical to run_experiment's split
@@ -58,12 +58,12 @@ def load(spec_path):
     if spec.n_stream is not None:
         pick = np.random.default_rng(spec.seed).permutation(len(stream_idx))[:spec.n_stream]
         stream_idx = np.sort(stream_idx[pick])
-    emb, info = runner._embeddings(spec, bank, train_idx, cache_dir=None, progress=True)
+    emb, info = steps.bank_embeddings(spec, bank, train_idx, cache_dir=None, progress=True)
     return spec, scene, bank, train_idx, stream_idx, np.asarray(emb, np.float32), info
 
 
 def runner_params(spec, bank, train_idx):
-    """The runner's trained AE (same call as ``runner._embeddings``: a cache hit)."""
+    """The runner's trained AE (same call as ``steps.bank_embeddings``: a cache hit)."""
     from jaxssl.nn import autoencoder as ae
 
     a = spec.autoencoder
@@ -302,7 +302,7 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "evals" / "results" / "diag_ae_arm.json"))
     args = ap.parse_args(argv)
 
-    from jaxssl.eval import runner
+    from jaxssl.eval import steps
 
     t0 = time.perf_counter()
     spec, scene, bank, train_idx, stream_idx, emb, info = load(args.spec)
@@ -311,7 +311,7 @@ def main(argv=None):
     y = np.asarray(bank.room)[stream_idx]
     print("room counts in the stream:", np.bincount(y).tolist(), "majority",
           f"{np.bincount(y).max() / len(y):.2f}", flush=True)
-    orders = runner.make_orders(stream_idx, args.orderings, spec.seed)
+    orders = steps.make_orders(stream_idx, args.orderings, spec.seed)
     n = len(bank.room)
     geo = np.asarray(bank.feature("geometry")).reshape(n, -1).astype(np.float32)
     print(f"geometry feature: per-dim std over samples max {geo.std(0).max():.2e}", flush=True)
@@ -323,7 +323,7 @@ def main(argv=None):
     print("| " + " | ".join(COLS) + " |\n|" + "---|" * len(COLS), flush=True)
     # 1. the AE embeddings as the runner builds them, and re-normalised (fixed functions of the
     #    held-out set)
-    X_run = runner.arm_features(arms["HARAM+AE 16 mics"], bank, emb)
+    X_run = steps.arm_features(arms["HARAM+AE 16 mics"], bank, emb)
     rows.append(measure("AE16 + geometry (runner X)", X_run, bank, stream_idx, orders))
     rows.append(measure("AE16, no geometry", E, bank, stream_idx, orders))
     sat = float(np.mean((E < 0.02) | (E > 0.98)))
@@ -402,7 +402,7 @@ def main(argv=None):
     for name in ("HARAM+GCC", "HARAM+GCCFB"):
         a = arms[name]
         vig = a.param_dict.get("vigilance", 0.965)
-        rows.append(measure(f"{name} (runner X, vig {vig})", runner.arm_features(a, bank), bank,
+        rows.append(measure(f"{name} (runner X, vig {vig})", steps.arm_features(a, bank), bank,
                             stream_idx, orders, vigilance=vig))
     # 5. vigilance sweep
     sweep = []

@@ -5,7 +5,7 @@ Measurements on the thesis bank (``evals/thesis.toml``: the runner's 35 held-out
 * ``determinism``: train the runner's AE for ``--steps`` steps (cache off) ``--repeats`` times
   in this process and once in a child process; print each run's SHA-256 of the parameter
   bytes, best step and the validation losses, and whether they are bit-identical.
-* ``fingerprint CHECKPOINT...``: the embeddings cache key (``jaxssl.eval.runner._embeddings``:
+* ``fingerprint CHECKPOINT...``: the embeddings cache key (``jaxssl.eval.steps.bank_embeddings``:
   ``hash_key('embeddings-v1', sha256(params bytes), bank spectra)``) of each AE checkpoint, to
   compare with the recorded run's ``summary.json`` ``embeddings`` path — a bit-exact test of
   which parameters the recorded run encoded with.
@@ -45,13 +45,13 @@ def _sha(b: bytes, n: int = 16) -> str:
 def load_ae_inputs(spec_path, cache_dir=None):
     """``(spec, bank, train spectra [k*16, 255, 255], groups)`` exactly as the runner builds them."""
     from jaxssl.data import build_bank
-    from jaxssl.eval import runner
+    from jaxssl.eval import steps
     from jaxssl.eval.spec import load_spec
     from jaxssl.nn import autoencoder as ae
 
     spec = load_spec(spec_path)
-    scene = runner.load_experiment_scene(spec.scene, spec.scene_overrides)
-    bank = build_bank(scene, features=runner._needed_bank_features(spec.arms),
+    scene = steps.load_experiment_scene(spec.scene, spec.scene_overrides)
+    bank = build_bank(scene, features=steps.needed_bank_features(spec.arms),
                       cache_dir=cache_dir, progress=False)
     a = spec.autoencoder
     train_idx, _ = ae.select_training(a.policy, len(bank.room), key=jax.random.key(a.seed),
@@ -118,7 +118,7 @@ def run_arms(spec, bank, emb, names):
     """The runner's episodes for the arms ``names`` on embeddings ``emb``; headline per arm
     (cumulative first / second hit at 20 and 120, in %)."""
     from jaxssl.eval import metrics as M
-    from jaxssl.eval import runner
+    from jaxssl.eval import steps
     from jaxssl.explore import run_episodes
     from jaxssl.nn import autoencoder as ae
 
@@ -129,21 +129,21 @@ def run_arms(spec, bank, emb, names):
     if spec.n_stream is not None:  # identical to run_experiment's stream
         pick = np.random.default_rng(spec.seed).permutation(len(stream_idx))[:spec.n_stream]
         stream_idx = np.sort(stream_idx[pick])
-    orders = runner.make_orders(stream_idx, spec.orderings, spec.seed)
-    det, key = runner.episode_setup(spec)
+    orders = steps.make_orders(stream_idx, spec.orderings, spec.seed)
+    det, key = steps.episode_setup(spec)
     rooms = np.asarray(bank.room, np.int32)
     travel = np.asarray(bank.travel, np.float32)
     out = {}
     for arm in spec.arms:
         if arm.name not in names:
             continue
-        X = runner.arm_features(arm, bank, emb)
-        tr = jax.device_get(run_episodes(key, runner.make_learner(arm, len(stream_idx)), X,
+        X = steps.arm_features(arm, bank, emb)
+        tr = jax.device_get(run_episodes(key, steps.make_learner(arm, len(stream_idx)), X,
                                          rooms, orders, travel, detector=det,
                                          sequential=arm.learner == "haram"))
         rows, _ = M.summarize(tr, arm=arm.name, level=spec.stats.level, n_boot=10,
                               seed=spec.stats.seed, block=spec.stats.block)
-        h = runner.headline(rows, [arm.name], len(stream_idx))[arm.name]
+        h = steps.headline(rows, [arm.name], len(stream_idx))[arm.name]
         out[arm.name] = [round(100 * h[f"{m}_cum@{t}"]["mean"], 1)
                          for t in (20, len(stream_idx)) for m in ("first_hit", "second_hit")]
     return out
@@ -194,16 +194,17 @@ def cmd_inputs(args):
     import jaxssl
     from jaxssl import cache
     from jaxssl.nn import autoencoder as ae
+    from jaxssl.nn.training import key_data
 
     spec, bank, x, groups = load_ae_inputs(args.spec, args.cache_dir)
     a = spec.autoencoder
-    cfg = ae._config(a.config)
+    cfg = ae.resolve_config(a.config)
     hyper = {"lr": float(a.lr), "batch_size": int(a.batch_size), "steps": int(a.steps),
              "val_fraction": float(a.val_fraction), "patience": int(a.patience),
              "eval_every": int(a.eval_every), "freq_cutoff_hz": float(a.freq_cutoff_hz),
              "fs": float(bank.fs), "nfft": 1024, "optimizer": "adam", "version": 1}
-    ck = cache.hash_key(ae._hash_part(cfg), x, np.asarray(groups),
-                        ae._key_data(jax.random.key(a.seed)), hyper)
+    ck = cache.hash_key(ae.config_key(cfg), x, np.asarray(groups),
+                        key_data(jax.random.key(a.seed)), hyper)
     print(f"code {jaxssl.__file__}")
     print(f"bank {bank.meta['bank_key']} (cache hit {bank.meta['cache_hit']})")
     print(f"all spectra sha {_sha(np.asarray(bank.features['spectrum']).tobytes())}")

@@ -86,11 +86,11 @@ def mlp_hits(key, mean_x, sd, labels, n_rooms, *, hidden=100, learning_rate=1e-4
 
 
 def _bank_feature_stats(path):
-    """Mean ``[D]`` of the MLP+AE arm's input on a bank (``jaxssl.eval.runner.arm_features``:
+    """Mean ``[D]`` of the MLP+AE arm's input on a bank (``jaxssl.eval.steps.arm_features``:
     16-mic AE embeddings, then geometry) and the embeddings' per-dimension spread."""
     from jaxssl.data.bank import load_bank
-    from jaxssl.eval.runner import arm_features
     from jaxssl.eval.spec import ArmSpec
+    from jaxssl.eval.steps import arm_features
 
     try:
         bank = load_bank(path)

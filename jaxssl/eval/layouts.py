@@ -20,14 +20,14 @@ import dataclasses
 import math
 from pathlib import Path
 
-__all__ = ["layout_scene", "layout_scenes", "layout_settings"]
+__all__ = ["layout_scene", "layout_scenes", "layout_settings", "deep_merge"]
 
 
-def _deep_merge(base: dict, over: dict) -> dict:
+def deep_merge(base: dict, over: dict) -> dict:
     out = copy.deepcopy(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
+            out[k] = deep_merge(out[k], v)
         else:
             out[k] = copy.deepcopy(v)
     return out
@@ -66,7 +66,7 @@ def layout_scene(settings, seed: int, *, min_samples: int = 0, overrides=None):
     scene = random_home(settings, seed)
     spec = copy.deepcopy(scene.spec)
     if overrides:
-        spec = _deep_merge(spec, overrides)
+        spec = deep_merge(spec, overrides)
     n_spots = len(scene.spots)
     sps = max(int(spec.get("samples_per_spot", settings.samples_per_spot)),
               math.ceil(min_samples / n_spots))

@@ -98,7 +98,7 @@ def pretrained_autoencoder(spec, banks, *, cache_dir=None, progress=True):
                       patience=a.patience, eval_every=a.eval_every,
                       freq_cutoff_hz=a.freq_cutoff_hz, fs=banks[0].fs, groups=groups,
                       cache_dir=cache_dir, progress=progress, max_time_s=a.max_time_s)
-    from jaxssl.eval.runner import autoencoder_info
+    from jaxssl.eval.steps import autoencoder_info
 
     return params, {"train": [[int(b), int(i)] for b, i in chosen],
                     "n_spectra": int(len(spectra))} | autoencoder_info(
@@ -193,17 +193,17 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
 
     from jaxssl.data.bank import bank_path, build_banks, load_bank
     from jaxssl.eval.layouts import layout_scene, layout_settings
-    from jaxssl.eval.runner import (
+    from jaxssl.eval.steps import (
         RunResult,
-        _jsonable,
-        _needed_bank_features,
-        _write_csv,
         arm_features,
         episode_mode,
         episode_setup,
+        jsonable,
         make_learner,
+        needed_bank_features,
         prepare_run,
         run_environment,
+        write_csv,
     )
     from jaxssl.explore import run_episodes
     from jaxssl.scene.random_homes import load_random_homes
@@ -219,7 +219,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         return [layout_scene(settings, s, min_samples=lay.min_samples, overrides=over)
                 for s in seeds]
 
-    feats = _needed_bank_features(spec.arms, encoded=True)
+    feats = needed_bank_features(spec.arms, encoded=True)
     uses_ae = any("ae" in arm.features for arm in spec.arms)
     a = spec.autoencoder
     jobs = jobs or spec.jobs
@@ -290,7 +290,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
                             for h in homes],
                 "autoencoder": ae_info, "embeddings": {"cached_layouts": n_emb_cached},
                 "timings": timings, "loadavg": list(os.getloadavg())}
-        cache.save_json(out / "prepare.json", _jsonable(info))
+        cache.save_json(out / "prepare.json", jsonable(info))
         _say(f"[jaxssl] prepared {len(homes)} homes in {timings['total_s']:.1f} s "
              f"(banks {t_bank:.1f} s)", progress)
         return RunResult(out=out, summary=info, traces={}, timings=timings)
@@ -362,9 +362,9 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
                                 **{c: float(v[j]) for c, v in cols.items()}})
     timings["stats_s"] = time.perf_counter() - t
 
-    _write_csv(out / "steps.csv", step_rows)
-    _write_csv(out / "blocks.csv", block_rows)
-    _write_csv(out / "layouts.csv", layout_rows)
+    write_csv(out / "steps.csv", step_rows)
+    write_csv(out / "blocks.csv", block_rows)
+    write_csv(out / "layouts.csv", layout_rows)
     for stale in ("wrong_visits_blocks.csv", "visits.csv"):  # single-scene files
         (out / stale).unlink(missing_ok=True)
     rooms_n = {str(r): len(idx) for r, idx in sorted(groups.items())}
@@ -398,7 +398,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         "environment": run_environment() | {"loadavg": list(os.getloadavg())},
         "files": {"steps": "steps.csv", "blocks": "blocks.csv", "layouts": "layouts.csv"},
     }
-    cache.save_json(out / "summary.json", _jsonable(summary))
+    cache.save_json(out / "summary.json", jsonable(summary))
     if figures:
         from jaxssl.eval import plots
 
@@ -407,7 +407,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         summary["figures"] = plots.draw_all(out)
         timings["figures_s"] = time.perf_counter() - t
         timings["total_s"] = time.perf_counter() - t_start
-        cache.save_json(out / "summary.json", _jsonable(summary))
+        cache.save_json(out / "summary.json", jsonable(summary))
     if print_table:
         from jaxssl.eval import plots
 

@@ -238,7 +238,7 @@ def fig_keyframes(run, out, scene=None) -> str:
     s = run["summary"]
     kf = s["config"]["keyframes"]
     if scene is None:
-        from jaxssl.eval.runner import load_experiment_scene
+        from jaxssl.eval.steps import load_experiment_scene
 
         scene = load_experiment_scene(s["config"]["scene"], s["config"]["scene_overrides"])
     rows = [r for r in run["visits"] if r["arm"] == kf["arm"]]

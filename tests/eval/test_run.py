@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from jaxssl.cli import main
-from jaxssl.eval.runner import load_experiment_scene
 from jaxssl.eval.spec import load_spec
+from jaxssl.eval.steps import load_experiment_scene
 
 TINY = Path(__file__).with_name("data") / "tiny.toml"
 FIGS = ("fig_4_4_keyframes.png", "fig_4_5_wrong_visits.png", "fig_4_7_mics.png",

@@ -230,10 +230,10 @@ def test_chunked_orderings_equal_one_batch(nearest_learner):
 
 
 def test_mlp_two_orderings_at_a_time_equals_one_vmap():
-    """The runner's MLP mode (jaxssl.eval.runner.episode_mode: sequential groups of 2
+    """The runner's MLP mode (jaxssl.eval.steps.episode_mode: sequential groups of 2
     orderings) gives the one-vmap results; noisy inputs so the rankings vary."""
-    from jaxssl.eval.runner import episode_mode
     from jaxssl.eval.spec import ArmSpec
+    from jaxssl.eval.steps import episode_mode
     from jaxssl.learn import online_mlp
 
     X, rooms = _bank(n_per_room=8, dim=96, seed=4)
