@@ -172,7 +172,7 @@ def vad_share(scene, n=16):
     import numpy as np
 
     from jaxssl.acoustics.rirs import TAG_SPEECH, rir_plan, sample_rng
-    from jaxssl.data import batched
+    from jaxssl.data import mixing as mixing_mod
     from jaxssl.scene import noise as noise_mod
     from jaxssl.scene.sources import draw_speech
 
@@ -187,15 +187,15 @@ def vad_share(scene, n=16):
                                 scene_path=scene.path)[0] for k in keys])
     mixing = noise_mod.diffuse_mixing(plan["mic_xyz"], scene.fs, 1024)
     c = time.process_time()
-    w, s_ = batched.host_draws(keys, scene, len(plan["mic_xyz"]), src.shape[1] + taps - 1)
+    w, s_ = mixing_mod.host_draws(keys, scene, len(plan["mic_xyz"]), src.shape[1] + taps - 1)
     t_draw = time.process_time() - c
-    rec = jax.block_until_ready(batched.mix_batch(src, rirs, w, s_, mixing, scene)[0])  # compile
+    rec = jax.block_until_ready(mixing_mod.mix_chunk(src, rirs, w, s_, mixing, scene)[0])  # compile
     c = time.process_time()
-    rec = jax.block_until_ready(batched.mix_batch(src, rirs, w, s_, mixing, scene)[0])
+    rec = jax.block_until_ready(mixing_mod.mix_chunk(src, rirs, w, s_, mixing, scene)[0])
     t_mix = time.process_time() - c
     ch0 = np.asarray(rec[:, 0])
     c = time.process_time()
-    batched.vad_starts(ch0, scene)
+    mixing_mod.vad_starts(ch0, scene)
     t_vad = time.process_time() - c
     return {"draws": t_draw / n, "mix": t_mix / n, "vad": t_vad / n}
 

@@ -1,7 +1,10 @@
-"""Faster kernels for the bank's features, equal to the reference functions to round-off.
+"""Features of a batch of samples, by faster kernels equal to the reference functions to round-off.
 
-Used by the batched bank path (:mod:`jaxssl.data.batched`, :func:`feature_fns`); the
-test ``tests/data_bank/test_batched.py`` checks each against its reference. What makes
+:func:`features_batch` turns the VAD cuts of several layouts (:func:`jaxssl.data.mixing.
+mix_batch`) into the bank's stored features (table in :mod:`jaxssl.data.bank`), in fixed
+chunks of samples that run across the layouts (:func:`compute_features`); the
+auto-encoder embeddings are encoded chunk by chunk, so spectra are never all in memory.
+The test ``tests/data_bank/test_batched.py`` checks each kernel against its reference. What makes
 them faster on the CPU (measured in ``evals/bench_bank.py``; XLA's gathers and its
 reductions over a non-minor axis are slow there, GEMMs and fused elementwise loops fast):
 
@@ -26,7 +29,12 @@ import functools
 
 import numpy as np
 
-__all__ = ["log_spectrum_frames", "gcc_all_pairs", "gccfb_pairs", "feature_fns"]
+__all__ = ["log_spectrum_frames", "gcc_all_pairs", "gccfb_pairs", "feature_fns",
+           "compute_features", "features_batch", "STORED_DTYPES"]
+
+#: Stored dtype of each computed feature (``geometry`` is float32 too).
+STORED_DTYPES = {"spectrum": np.uint8, "ae": np.float32, "gcc": np.float32,
+                 "gccfb": np.float16}
 
 
 @functools.lru_cache(maxsize=8)
@@ -193,3 +201,125 @@ def feature_fns(features, fs, n_mics, max_lag, gccfb_items):
     if "gccfb" in features and n_mics > 1:
         fns["gccfb"] = jax.jit(lambda x: gccfb_pairs(x, fs=fs, **g))
     return fns
+
+
+def compute_features(cuts, features, fs, params, *, encoder=None, geometry=None,
+                     make_fns=None, chunk=None, progress=False):
+    """Stored features of the cuts ``[n, M, T]`` of one recipe (fs, mics, parameters).
+
+    Args:
+      cuts: float32 ``[n, M, T]`` VAD cuts.
+      features: names among ``('spectrum', 'ae', 'gcc', 'gccfb', 'geometry')``.
+      fs: sample rate (Hz).
+      params: :func:`jaxssl.data.bank.feature_params` (``max_lag``, ``gccfb``).
+      encoder: trained :class:`jaxssl.nn.autoencoder.AEParams` (feature ``'ae'``: each
+        chunk's uint8 spectra are encoded; the spectra are kept only if asked for).
+      geometry: ``[G]`` the layout's geometry feature (feature ``'geometry'``).
+      make_fns: the chunk-function factory (default :func:`feature_fns`).
+      chunk: samples per jitted call (default ``jaxssl.data.bank.CHUNK``; the last
+        chunk is zero-padded, so a sample's features never depend on ``n``).
+      progress: a tqdm bar over the samples.
+
+    Returns:
+      ``{name: array [n, ...]}`` in :data:`STORED_DTYPES` (shapes in
+      :mod:`jaxssl.data.bank`).
+
+    Raises:
+      ValueError: ``'gcc'`` / ``'gccfb'`` with one microphone, ``'ae'`` without an encoder,
+        ``'geometry'`` without ``geometry``.
+    """
+    import jax.numpy as jnp
+    from tqdm.auto import tqdm
+
+    from jaxssl.data.bank import CHUNK, FEATURES
+
+    chunk = CHUNK if chunk is None else int(chunk)
+    cuts = np.asarray(cuts, np.float32)
+    if cuts.ndim != 3:
+        raise ValueError(f"cuts: expected [n, M, T], got shape {cuts.shape}")
+    n, m = cuts.shape[:2]
+    if "ae" in features and encoder is None:
+        raise ValueError("features: 'ae' needs encoder= a trained jaxssl.nn.autoencoder.AEParams")
+    if "geometry" in features and geometry is None:
+        raise ValueError("features: 'geometry' needs geometry= the layout's geometry feature")
+    for k in ("gcc", "gccfb"):
+        if k in features and m < 2:
+            raise ValueError(f"features: {k!r} needs at least 2 microphones, got {m}")
+    need = tuple(f for f in FEATURES if f in features or (f == "spectrum" and "ae" in features))
+    fns = (make_fns or feature_fns)(tuple(f for f in need if f in ("spectrum", "gcc", "gccfb")),
+                                    int(fs), m, params["max_lag"],
+                                    tuple(sorted(params["gccfb"].items())))
+    if "ae" in features:
+        from jaxssl.nn import autoencoder as ae
+    parts = {k: [] for k in fns}
+    parts.update({"ae": []} if "ae" in features else {})
+    bar = tqdm(total=n, desc="features", unit="sample", disable=not progress, leave=False)
+    for s in range(0, n, chunk):
+        x = cuts[s : s + chunk]
+        pad = chunk - len(x)
+        if pad:  # fixed chunk shape: one compile, results independent of n
+            x = np.concatenate([x, np.zeros((pad,) + x.shape[1:], x.dtype)])
+        x = jnp.asarray(x)  # one transfer for every feature
+        for k, f in fns.items():
+            parts[k].append(np.asarray(f(x))[: chunk - pad].astype(STORED_DTYPES[k]))
+        if "ae" in features:  # encode this chunk's spectra; keep them only if asked for
+            parts["ae"].append(np.asarray(ae.encode(encoder, parts["spectrum"][-1]),
+                                          np.float32))
+            if "spectrum" not in features:
+                parts["spectrum"].pop()
+        bar.update(chunk - pad)
+    bar.close()
+    out = {k: np.concatenate(v) if v else np.zeros((0,), STORED_DTYPES[k])
+           for k, v in parts.items() if k in features}
+    if "geometry" in features:
+        g = np.asarray(geometry, np.float32)
+        out["geometry"] = np.broadcast_to(g, (n, len(g))).copy()
+    return {f: out[f] for f in FEATURES if f in out}
+
+
+def features_batch(scenes, mic_xyz, params, cuts, features, *, encoder=None, make_fns=None):
+    """Stored features of the cuts of a batch of layouts (:func:`compute_features` each).
+
+    Layouts with one feature recipe (fs, mic count, ``params``) share chunks, so a short
+    layout does not cost a padded chunk of its own; a sample's features do not depend on
+    the other samples of its chunk.
+
+    Args:
+      scenes: ``L`` scenes (``fs``; ``geometry`` when asked for).
+      mic_xyz: per layout ``[M, 3]`` mic positions (m).
+      params: per layout :func:`jaxssl.data.bank.feature_params` (+ the ``'ae'`` identity).
+      cuts: per layout float32 ``[n_l, M, T]`` (:attr:`jaxssl.data.mixing.Mixed.cuts`).
+      features: feature names (see :func:`compute_features`).
+      encoder, make_fns: as in :func:`compute_features`.
+
+    Returns:
+      list of ``L`` dicts ``{name: [n_l, ...]}`` in :data:`STORED_DTYPES`.
+    """
+    import json
+
+    scenes, mic_xyz, params, cuts = list(scenes), list(mic_xyz), list(params), list(cuts)
+    if not len(scenes) == len(mic_xyz) == len(params) == len(cuts):
+        raise ValueError(f"features_batch: scenes, mic_xyz, params and cuts must have one "
+                         f"entry per layout, got {len(scenes)}, {len(mic_xyz)}, "
+                         f"{len(params)}, {len(cuts)}")
+    groups = {}
+    for j, (scene, mic, p) in enumerate(zip(scenes, mic_xyz, params, strict=True)):
+        k = (int(scene.fs), len(mic), json.dumps(p, sort_keys=True))
+        groups.setdefault(k, []).append(j)
+    no_geom = tuple(f for f in features if f != "geometry")
+    out = [None] * len(scenes)
+    for js in groups.values():
+        j0 = js[0]
+        feats = compute_features(np.concatenate([cuts[j] for j in js]), no_geom,
+                                 int(scenes[j0].fs), params[j0], encoder=encoder,
+                                 make_fns=make_fns) if no_geom else {}
+        base = 0
+        for j in js:
+            n = len(cuts[j])
+            out[j] = {k: v[base : base + n] for k, v in feats.items()}
+            if "geometry" in features:
+                g = np.asarray(scenes[j].geometry, np.float32)
+                out[j]["geometry"] = np.broadcast_to(g, (n, len(g))).copy()
+            out[j] = {f: out[j][f] for f in features if f in out[j]}
+            base += n
+    return out
