@@ -21,7 +21,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Interval", "normal_ci", "bootstrap_ci", "hierarchical_bootstrap_ci", "z_value"]
+__all__ = ["Interval", "normal_ci", "bootstrap_ci", "hierarchical_bootstrap_ci",
+           "nested_bootstrap_ci", "z_value"]
 
 
 class Interval(NamedTuple):
@@ -144,6 +145,51 @@ def hierarchical_bootstrap_ci(values, mask=None, *, level: float = 0.95, n_boot:
     lay = rng.integers(0, n_l, size=(n_boot, n_l))
     ords = rng.integers(0, n_o, size=(n_boot, n_l, n_o))
     w = _counts(lay[:, :, None] * n_o + ords, n_l * n_o)
+    lo, hi = _percentiles(w @ v2, w @ m2, level)
+    n = m2.sum(0)
+    mean = np.divide(v2.sum(0), n, out=np.full(n.shape, np.nan), where=n > 0)
+    return Interval(mean.reshape(rest), lo.reshape(rest), hi.reshape(rest),
+                    n.reshape(rest).astype(np.int64))
+
+
+def nested_bootstrap_ci(values, mask=None, *, levels: int, level: float = 0.95,
+                        n_boot: int = 2000, seed: int = 0) -> Interval:
+    """Percentile bootstrap over ``levels`` nested resampling axes, outermost first.
+
+    Each replicate draws the first axis' ``n_1`` units with replacement; each drawn unit gets
+    its own draw of ``n_2`` units of the second axis, and so on down to the last resampled
+    axis (e.g. ``[K auto-encoders, L layouts, O orderings, ...]`` with ``levels=3``: a drawn
+    auto-encoder gets its own draw of layouts, each drawn layout its own draw of orderings).
+    The weight of a leaf is the number of times it was drawn; the replicate is the weighted
+    (masked) mean. ``levels=1`` gives :func:`bootstrap_ci` and ``levels=2``
+    :func:`hierarchical_bootstrap_ci`, bit for bit (the same draws in the same order).
+
+    Args:
+      values: ``[n_1, ..., n_levels, ...]`` values per unit of each level.
+      mask: optional bool like ``values``; False (and non-finite) entries are ignored.
+      levels: number of leading resampled axes, >= 1.
+      level, n_boot, seed: confidence level, replicates, NumPy seed.
+
+    Returns:
+      :class:`Interval` over ``values.shape[levels:]`` (mean = the plain pooled mean).
+    References: Davison & Hinkley, "Bootstrap Methods and their Application" (1997), sec. 3.8
+      (multi-stage resampling of nested designs).
+    """
+    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or levels < 1:
+        raise ValueError(f"levels: expected an integer >= 1, got {levels!r}")
+    v, m = _prep(values, mask, int(levels))
+    sizes = v.shape[:levels]
+    rest = v.shape[levels:]
+    n_leaf = int(np.prod(sizes))
+    v2, m2 = v.reshape(n_leaf, -1), m.reshape(n_leaf, -1)
+    rng = np.random.default_rng(seed)
+    # Draw level j for every drawn unit of the levels above it, then flatten the chosen path
+    # to a leaf index: leaf = ((i_1 * n_2 + i_2) * n_3 + i_3) ...
+    leaf = np.zeros((n_boot,), np.int64)
+    for n_j in sizes:
+        d = rng.integers(0, n_j, size=leaf.shape + (n_j,))
+        leaf = leaf[..., None] * n_j + d
+    w = _counts(leaf, n_leaf)
     lo, hi = _percentiles(w @ v2, w @ m2, level)
     n = m2.sum(0)
     mean = np.divide(v2.sum(0), n, out=np.full(n.shape, np.nan), where=n > 0)
