@@ -429,7 +429,7 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
         "n_taps": int(rb.rirs.shape[-1]),
     }
     bank = _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, extra)
-    _save_bank(path, bank)
+    save_bank(path, bank)
     bank.meta["path"] = str(path)
     bank.meta["cache_hit"] = False
     return bank
@@ -493,7 +493,8 @@ def _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, 
 
 
 def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=None,
-                progress=True, jobs=None, layout_batch=None, keep=True, encoder=None) -> list:
+                progress=True, jobs=None, layout_batch=None, keep=True, encoder=None,
+                save=True) -> list:
     """Build (or load from the cache) the SampleBanks of many scenes (e.g. random layouts).
 
     Each scene is its own cache entry, the one :func:`build_bank` reads and writes
@@ -516,6 +517,8 @@ def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=No
       keep: return the banks; ``False`` returns only their cache paths (``str``) and never
         loads cached layouts (for many layouts that do not fit in memory together:
         ~1 MB per sample with the spectrum).
+      save: write the built banks to the cache (JAX backend in one process; cached banks
+        are read either way). ``False`` with ``keep``: the banks live only in memory.
 
     Returns:
       ``list[SampleBank]`` (or ``list[str]`` paths with ``keep=False``) in the order of
@@ -557,7 +560,8 @@ def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=No
             if todo:
                 from jaxssl.data.batched import build_batched
 
-                for i, bank in build_batched(todo, features, layout_batch, encoder=encoder):
+                for i, bank in build_batched(todo, features, layout_batch, encoder=encoder,
+                                             save=save):
                     banks[i] = bank if keep else bank.meta["path"]
                     bar.update()
     return banks
@@ -663,7 +667,8 @@ PLAN_CHUNK = 32
 COMPRESS_SPECTRA = False
 
 
-def _save_bank(path, bank: SampleBank):
+def save_bank(path, bank: SampleBank):
+    """Write ``bank`` to ``path`` atomically (the format :func:`load_bank` reads)."""
     arrays = {f"feature_{k}": v for k, v in bank.features.items()}
     arrays.update(room=bank.room, spot=bank.spot, keys=bank.keys, positions=bank.positions,
                   travel=bank.travel, mic_xyz=bank.mic_xyz, fs=np.asarray(bank.fs),

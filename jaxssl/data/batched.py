@@ -169,11 +169,15 @@ def _now():
     return np.array([time.perf_counter(), time.process_time()])
 
 
-def build_batched(todo, features, layout_batch, encoder=None):
+def build_batched(todo, features, layout_batch, encoder=None, save=True):
     """Build the banks of ``todo = [(index, scene, (rir plan, params, key, path)), ...]``
-    (JAX backend; ``encoder``: the auto-encoder of feature ``'ae'``), yielding ``(index, SampleBank)`` per layout as it is done; each bank is
-    saved to its cache path (atomically, in a background thread; all saves are finished
-    when the generator ends)."""
+    (JAX backend; ``encoder``: the auto-encoder of feature ``'ae'``), yielding
+    ``(index, SampleBank)`` per layout as it is done. With ``save`` each bank is saved to
+    its cache path (atomically, in a background thread; all saves are finished when the
+    generator ends).
+
+    Sources at the same position (e.g. every sample of a spot, with no per-sample jitter)
+    share one rendered RIR: only the distinct positions of a layout are rendered."""
     import concurrent.futures as cf
 
     from jaxssl.acoustics.rirs import jax_rooms
@@ -187,7 +191,8 @@ def build_batched(todo, features, layout_batch, encoder=None):
     mixings = {}
     try:
         for _, items in sorted(groups.items()):
-            s_max = max(len(it[2][0]["positions"]) for it in items)
+            s_max = max(len(np.unique(np.asarray(it[2][0]["positions"]), axis=0))
+                        for it in items)  # distinct positions (rendered once each)
             plans_w = [it[1].plan for it in items]  # coupled rooms: one padded shape per group
             poly = all(getattr(pl, "kind", None) == "polygon" for pl in plans_w)
             pad = {"n_walls": int(len(items[0][2][0]["geom"][0])),
@@ -201,7 +206,16 @@ def build_batched(todo, features, layout_batch, encoder=None):
             size = min(layout_batch, len(items))  # one shape per wall count: pad the last batch
             for b in range(0, len(items), size):
                 part = items[b : b + size]
-                plans = [it[2][0] for it in part]
+                plans, inverse = [], []
+                for it in part:  # render each distinct position once
+                    pos = np.asarray(it[2][0]["positions"])
+                    _, first, inv = np.unique(pos, axis=0, return_index=True,
+                                              return_inverse=True)
+                    keep = np.sort(first)  # distinct positions in order of first use
+                    remap = np.empty(len(first), np.int64)
+                    remap[np.argsort(first)] = np.arange(len(first))
+                    plans.append(it[2][0] | {"positions": pos[keep]})
+                    inverse.append(remap[np.ravel(inv)])
                 t0 = _now()
                 plans_p = plans + [plans[-1]] * (size - len(plans))
                 rooms = [jax_rooms(it[1], **pad) for it in part]
@@ -209,7 +223,8 @@ def build_batched(todo, features, layout_batch, encoder=None):
                 rirs = render_layouts(plans_p, n_sources=s_max, caps_state=caps_state,
                                       rooms=None if rooms[0] is None else rooms)
                 t_rir = (_now() - t0) / len(part)
-                rirs = rirs[: len(part)]
+                n_rendered = [len(h) for h in rirs[: len(part)]]
+                rirs = [h[inv] for h, inv in zip(rirs[: len(part)], inverse, strict=True)]
                 t1 = _now()
                 mixed = mix_batch([it[1] for it in part], [it[2][0]["keys"] for it in part],
                                   [it[2][0]["mic_xyz"] for it in part], rirs, mixings=mixings)
@@ -237,20 +252,21 @@ def build_batched(todo, features, layout_batch, encoder=None):
                         "cpu_seconds": {"rirs": float(t_rir[1]),
                                         "mixing": float(t2[1] - t1[1]) * sm,
                                         "features": float(t3[1] - t2[1]) * sf},
-                        "rir_render_seconds": float(t_rir[0]), "n_rirs_rendered": len(h),
+                        "rir_render_seconds": float(t_rir[0]), "n_rirs_rendered": n_rendered[j],
                         "n_taps": int(h.shape[-1]), "layout_batch": len(part),
                         "n_walls": int(len(rplan["geom"][0])), "batch_first": b == 0,
                     }
                     bank = bank_mod._assemble(scene, features, rplan, params, key, feats, kept,
                                               dropped, clips, extra)
-                    for f in [f for f in pending if f.done()]:
-                        f.result()  # raise a failed save here
-                    pending = [f for f in pending if not f.done()]
-                    while len(pending) > 2:  # bounded memory: wait for the oldest save
-                        pending.pop(0).result()
-                    pending.append(saver.submit(bank_mod._save_bank, path,
-                                                bank._replace(meta=dict(bank.meta))))
-                    bank.meta["path"] = str(path)
+                    if save:
+                        for f in [f for f in pending if f.done()]:
+                            f.result()  # raise a failed save here
+                        pending = [f for f in pending if not f.done()]
+                        while len(pending) > 2:  # bounded memory: wait for the oldest save
+                            pending.pop(0).result()
+                        pending.append(saver.submit(bank_mod.save_bank, path,
+                                                    bank._replace(meta=dict(bank.meta))))
+                    bank.meta["path"] = str(path) if save else None
                     bank.meta["cache_hit"] = False
                     yield i, bank
     finally:

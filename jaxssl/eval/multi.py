@@ -1,69 +1,116 @@
-"""Multi-layout experiments: many random homes, one pretrained auto-encoder, hierarchical CIs.
+"""Many random homes, streamed: bounded memory, resumable, splittable, on Dask if asked.
 
-``run_layouts(spec)`` runs an :class:`~jaxssl.eval.spec.ExperimentSpec` with
-``layouts`` (instead of ``scene``):
+``run_layouts(spec)`` runs an :class:`~jaxssl.eval.spec.ExperimentSpec` with ``layouts``
+(instead of ``scene``):
 
-1. the evaluated homes are ``jaxssl.eval.layouts.layout_scene(settings, seed)``
-   for ``seed in layouts.seed .. layouts.seed + n - 1`` (``samples_per_spot``
-   raised per home to ``layouts.min_samples``; ``scene_overrides`` merged in;
-   ``layouts.room_counts = "balanced"``: seed s has ``2 + s % 5`` rooms);
-2. ``autoencoder.policy = "pretrained"``: ``autoencoder.n_train`` samples drawn
-   at random from ``autoencoder.layouts`` *other* homes (seeds
-   ``layout_seed ..``, disjoint from the evaluated ones, checked by the spec)
-   train one auto-encoder (cached, ``jaxssl.nn.autoencoder.train``), which then
-   encodes every evaluated home as its bank is built: the banks store the
-   embeddings (bank feature ``'ae'``), never the evaluated homes' spectra
-   (~2 MB instead of ~144 MB per home);
-3. the missing banks are built first, all in one :func:`jaxssl.data.build_banks`
-   call (one cache entry per home; with ``jobs > 1`` one set of worker processes
-   for the whole run, layouts grouped by wall count), then loaded a few homes at a
-   time; only the arms' feature matrices are kept, so memory does not grow with
-   the embeddings;
-4. each home streams ``n_stream`` of its samples (a seeded subset; all of them
-   if it has fewer, the missing steps are padding) in ``orderings`` random
-   orders; homes are grouped by room count and each group runs as one stacked
-   batch (:func:`jaxssl.explore.run_episodes` with ``[L, n, D]`` inputs), every
-   arm with the same orders and keys (paired comparison);
-5. statistics: per-step metrics per (home, ordering); 95 % intervals by a
-   hierarchical percentile bootstrap (homes, then orderings within each drawn
-   home; :func:`jaxssl.eval.stats.hierarchical_bootstrap_ci`) and by the normal
-   approximation pooled over homes x orderings; for all homes and per room
-   count.
+1. the evaluated homes are ``jaxssl.eval.layouts.layout_scene(settings, seed)`` for
+   ``seed = layouts.seed + i``, ``i`` in the run's range (``--layouts N``: ``0..N-1``;
+   ``--layouts START:STOP``: ``START..STOP-1``); ``layouts.room_counts = "balanced"``:
+   seed ``s`` has ``2 + s % 5`` rooms;
+2. ``autoencoder.policy = "pretrained"``: ``autoencoder.n_train`` samples of
+   ``autoencoder.layouts`` *other* homes train one auto-encoder (cached), which encodes
+   every evaluated home as its bank is built;
+3. the homes go in batches of ``layouts.batch`` (batch ``b`` holds homes
+   ``b * batch .. (b + 1) * batch - 1``, whatever the range): each batch is one streamed
+   pass (:func:`jaxssl.eval.homes.run_batch`: render -> mix -> features -> encoder ->
+   episodes, in memory) and leaves only its homes' integer results, written atomically to
+   ``OUT/homes/batch_<first home>.npz``. A killed run resumes from its finished batches;
+   batches run in this process or as tasks on a Dask cluster (``--scheduler``,
+   :mod:`jaxssl.eval.cluster`); a home that fails is reported, not dropped;
+4. statistics stream over the batch files (:class:`jaxssl.eval.tally.Tally`: exact integer
+   tallies, two-stage Poisson bootstrap over homes then orderings), so memory does not
+   grow with the number of homes, and runs of ranges merged by :func:`merge_runs`
+   (``jaxssl merge``) give the same bytes as one run.
 
-Files in the output folder: ``steps.csv`` (arm x n_rooms x metric x step;
-``n_rooms = all`` pools every home), ``blocks.csv`` (wrong visits per block),
-``layouts.csv`` (arm x home: mean over orderings of the headline metrics),
-``summary.json`` (headline numbers, per room count, resolved config, timings)
-and the figures (``jaxssl.eval.plots``).
+Banks are not written to the cache by default (``--save-banks`` writes them): the batch
+files already make a rerun of the same homes free, and 1,000 homes' banks take ~2 GB;
+banks in the cache (e.g. from ``--prepare``) are read.
 
-References: issue 8 ("The experiment it enables"); Davison & Hinkley (1997)
-sec. 3.8 (two-stage bootstrap).
+Files in the output folder: ``steps.csv`` (arm x n_rooms x metric x step; ``n_rooms = all``
+pools every home), ``blocks.csv`` (wrong visits per block), ``layouts.csv`` (arm x home:
+mean over orderings of the headline metrics), ``summary.json`` (headline numbers, per room
+count, failed homes, resolved config, timings), ``homes/`` (per-home results) and the
+figures (``jaxssl.eval.plots``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import io
+import json
 import os
 import sys
 import time
+import warnings
+from pathlib import Path
 
 import jax
 import numpy as np
+from tqdm.auto import tqdm
 
 from jaxssl import cache
+from jaxssl.data.bank import bank_path, build_banks, load_bank
 from jaxssl.eval import metrics as M
+from jaxssl.eval import plots
+from jaxssl.eval.cluster import batch_results, parse_scheduler
+from jaxssl.eval.homes import BatchJob, HomeInfo, run_batch
+from jaxssl.eval.layouts import layout_scene, layout_settings
+from jaxssl.eval.steps import (
+    RunResult,
+    autoencoder_info,
+    jsonable,
+    needed_bank_features,
+    prepare_run,
+    run_environment,
+    say,
+    write_csv,
+)
+from jaxssl.eval.tally import HomeResult, Tally
+from jaxssl.nn import autoencoder as ae
+from jaxssl.scene.random_homes import load_random_homes
 
-__all__ = ["run_layouts", "headline_steps", "pretrained_autoencoder",
-           "stream_orders", "group_inputs"]
+__all__ = ["run_layouts", "merge_ranges", "headline_steps", "pretrained_autoencoder",
+           "parse_range", "RESULTS_VERSION"]
 
-
-def _say(msg, progress):
-    if progress:
-        print(msg, file=sys.stderr, flush=True)
+#: Format of the per-batch result files (part of the run key).
+RESULTS_VERSION = "homes-v1"
+#: Refuse ranges of more homes than this before any work starts.
+MAX_HOMES = 10_000_000
 
 
 def headline_steps(n_steps: int) -> list[int]:
     """Steps reported in tables and the room-count figure: 20, 60, 120 (those <= n_steps)."""
     return [t for t in (20, 60, 120) if t <= n_steps] or [int(n_steps)]
+
+
+def parse_range(text, n: int, batch: int) -> tuple[int, int]:
+    """``--layouts`` as ``(start, stop)``: ``N`` (the first N homes) or ``START:STOP``.
+
+    A range must start and stop on batch boundaries (multiples of ``layouts.batch``; STOP
+    may also be the last home), so that its batches are those of a single run.
+
+    Raises:
+      ValueError: naming ``--layouts`` and what was expected.
+    """
+    if text is None:
+        return 0, int(n)
+    t = str(text).strip()
+    try:
+        a, b = (t.split(":", 1) if ":" in t else ("0", t))
+        start, stop = int(a), int(b)
+    except ValueError:
+        raise ValueError(f"--layouts {t}: expected N or START:STOP (home indices)") from None
+    if start < 0 or stop <= start:
+        raise ValueError(f"--layouts {t}: expected 0 <= START < STOP")
+    if stop - start > MAX_HOMES:
+        raise ValueError(f"--layouts {t}: {stop - start} homes, more than {MAX_HOMES}")
+    if start % batch:
+        raise ValueError(f"--layouts {t}: START must be a multiple of layouts.batch = {batch} "
+                         f"(batches are the unit of a range)")
+    if ":" in t and stop % batch and stop != n:
+        raise ValueError(f"--layouts {t}: STOP must be a multiple of layouts.batch = {batch} "
+                         f"or the spec's last home ({n})")
+    return start, stop
 
 
 def pretrained_autoencoder(spec, banks, *, cache_dir=None, progress=True):
@@ -76,8 +123,6 @@ def pretrained_autoencoder(spec, banks, *, cache_dir=None, progress=True):
     Returns:
       ``(params, info)``; ``info['train']`` lists ``[bank index, sample index]`` pairs.
     """
-    from jaxssl.nn import autoencoder as ae
-
     a = spec.autoencoder
     pool = [(b, i) for b, bank in enumerate(banks) for i in range(bank.n_samples)]
     if a.n_train > len(pool):
@@ -98,77 +143,71 @@ def pretrained_autoencoder(spec, banks, *, cache_dir=None, progress=True):
                       patience=a.patience, eval_every=a.eval_every,
                       freq_cutoff_hz=a.freq_cutoff_hz, fs=banks[0].fs, groups=groups,
                       cache_dir=cache_dir, progress=progress, max_time_s=a.max_time_s)
-    from jaxssl.eval.steps import autoencoder_info
-
     return params, {"train": [[int(b), int(i)] for b, i in chosen],
                     "n_spectra": int(len(spectra))} | autoencoder_info(
                         ae.train.last_summary, ae.to_bytes(params))
 
 
-def stream_orders(n_samples: int, n_stream, n_orderings: int, seed: int, layout_seed: int):
-    """Stream subset and orderings of one home.
+# ----------------------------------------------------------------------------- batch files
 
-    Returns:
-      ``(stream_idx [k], orders [n_orderings, k])`` with ``k = min(n_stream, n_samples)``
-      (all samples when ``n_stream`` is None); seeded by ``(seed, layout_seed)`` so a home's
-      orders do not depend on which other homes run.
-    """
-    rng = np.random.default_rng([int(seed), int(layout_seed)])
-    if n_stream is None or n_stream >= n_samples:
-        stream = np.arange(n_samples)
-    else:
-        stream = np.sort(rng.permutation(n_samples)[:n_stream])
-    orders = np.stack([rng.permutation(stream) for _ in range(n_orderings)]).astype(np.int32)
-    return stream, orders
+def _run_key(spec, features, n_steps, params) -> str:
+    """What the per-home results depend on: everything in the spec but the output folder,
+    the range, the statistics and the processes; the features; the auto-encoder."""
+    cfg = spec.resolved()
+    for k in ("out", "stats", "bank", "name", "description", "keyframes"):
+        cfg.pop(k, None)
+    cfg["layouts"] = {k: v for k, v in cfg["layouts"].items() if k != "n"}
+    cfg["layouts"]["settings"] = Path(cfg["layouts"]["settings"]).read_text()
+    pbytes = ae.to_bytes(params) if params is not None else b""
+    import hashlib
 
-
-def group_inputs(homes, feats, idx):
-    """Stacked episode inputs of the homes ``idx`` (one room count, one arm).
-
-    Args:
-      homes: per-home dicts with ``n_samples``, ``rooms [n]``, ``travel [R+1, R+1]`` and
-        ``orders [O, k]`` (:func:`stream_orders`).
-      feats: per-home feature matrices ``[n, D]`` (indexed like ``homes``).
-      idx: the homes of the group.
-
-    Returns:
-      ``(X [L, n_max, D] float32, rooms [L, n_max] int32, orders [L, O, t_max] int32,
-      travel [L, R+1, R+1])``: samples and steps padded to the group's largest home
-      (padded samples are zero and never streamed; padded steps are -1).
-    """
-    n_max = max(homes[i]["n_samples"] for i in idx)
-    tg = max(homes[i]["orders"].shape[1] for i in idx)
-    n_o = homes[idx[0]]["orders"].shape[0]
-    xs = np.zeros((len(idx), n_max, feats[idx[0]].shape[1]), np.float32)
-    rooms = np.zeros((len(idx), n_max), np.int32)
-    orders = np.full((len(idx), n_o, tg), -1, np.int32)
-    for j, i in enumerate(idx):
-        h = homes[i]
-        xs[j, : h["n_samples"]] = feats[i]
-        rooms[j, : h["n_samples"]] = h["rooms"]
-        orders[j, :, : h["orders"].shape[1]] = h["orders"]
-    return xs, rooms, orders, np.stack([homes[i]["travel"] for i in idx])
+    return cache.hash_key(RESULTS_VERSION, cfg, list(features), int(n_steps),
+                          hashlib.sha256(pbytes).hexdigest())
 
 
-def _feature_key(arm):
-    return (arm.features, arm.mics, arm.gccfb_bands)
+def _batch_path(out: Path, first: int) -> Path:
+    return out / "homes" / f"batch_{first:07d}.npz"
 
 
-def _pad_steps(v, t):
-    if v.shape[-1] == t:
-        return v
-    pad = np.full(v.shape[:-1] + (t - v.shape[-1],), np.nan)
-    return np.concatenate([v, pad], axis=-1)
+def _write_batch(path: Path, key: str, arms, res) -> None:
+    arrays = {"run_key": np.asarray(key),
+              "info": np.asarray(json.dumps([h._asdict() for h in res.info])),
+              "timings": np.asarray(json.dumps(res.timings))}
+    for j, arm in enumerate(arms):
+        rs = res.results[arm]
+        for f in ("hit_visit", "wrong_visits", "travel", "found"):
+            arrays[f"{f}_{j}"] = np.stack([getattr(r, f) for r in rs]) if rs else np.zeros(0)
+        arrays[f"k_{j}"] = np.asarray([r.k for r in rs], np.int32)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    cache.atomic_write_bytes(path, buf.getvalue())
 
 
-def _mean_at(v, t):
-    """Mean over orderings of ``[L, O, T]`` values at 1-based step t -> ``[L]`` (NaN if absent)."""
-    if t > v.shape[-1]:
-        return np.full(v.shape[0], np.nan)
-    col = v[:, :, t - 1]
-    with np.errstate(invalid="ignore"):
-        return np.nanmean(col, axis=1) if np.isfinite(col).any() else np.full(v.shape[0], np.nan)
+def _read_batch(path: Path, key: str, arms):
+    """``(info, results, timings)`` of a batch file, or None if it is from another run or
+    unreadable (warned)."""
+    try:
+        z = cache.load_npz(path)
+        if str(z["run_key"]) != key:
+            return None
+        info = [HomeInfo(**h) for h in json.loads(str(z["info"]))]
+        n_ok = sum(h.ok for h in info)
+        results = {}
+        for j, arm in enumerate(arms):
+            ks = z[f"k_{j}"]
+            if len(ks) != n_ok:
+                raise ValueError(f"{len(ks)} results for {n_ok} homes")
+            results[arm] = [HomeResult(z[f"hit_visit_{j}"][i], z[f"wrong_visits_{j}"][i],
+                                       z[f"travel_{j}"][i], z[f"found_{j}"][i], int(ks[i]))
+                            for i in range(n_ok)]
+        return info, results, json.loads(str(z["timings"]))
+    except Exception as e:  # corrupt or truncated: recompute the batch
+        warnings.warn(f"{path}: unreadable batch file ({type(e).__name__}: {e}); "
+                      f"recomputing it", stacklevel=2)
+        return None
 
+
+# ----------------------------------------------------------------------------- statistics
 
 def _head_cells(rows, steps):
     out = {}
@@ -180,57 +219,173 @@ def _head_cells(rows, steps):
     return out
 
 
+def _home_means(r: HomeResult, steps, t_all) -> dict:
+    """Per-home mean over orderings of the headline metrics (NaN past its stream)."""
+    hv = r.hit_visit.astype(np.int64)
+    out = {}
+    for m, hit in (("first_hit", hv == 1), ("second_hit", (hv >= 1) & (hv <= 2))):
+        for s in steps:
+            out[f"{m}@{s}"] = float(hit[:, s - 1].mean()) if s <= r.k else float("nan")
+        cum = np.cumsum(hit, 1)
+        out[f"{m}_cum@{t_all}"] = (float(cum[:, t_all - 1].mean() / t_all) if t_all <= r.k
+                                   else float("nan"))
+    return out
+
+
+def _summarize(out: Path, meta: dict, files, *, progress=True) -> dict:
+    """Stream the batch files ``files`` into the run's CSVs; returns the summary's results."""
+    arms, st = meta["arms"], meta["stats"]
+    t_all = int(meta["n_steps"])
+    tally = Tally(arms, n_orderings=meta["orderings"], n_steps=t_all, block=st["block"],
+                  n_boot=st["n_boot"], seed=st["seed"], level=st["level"])
+    steps = headline_steps(t_all)
+    homes, failed, layout_rows, timings = [], [], [], []
+    for path in tqdm(files, desc="statistics", unit="batch", disable=not progress,
+                     file=sys.stderr):
+        info, results, tm = _read_batch(path, meta["run_key"], arms)
+        timings.append(tm)
+        ok = [h for h in info if h.ok]
+        for i, h in enumerate(ok):
+            tally.add_home(h.seed, h.n_rooms, {a: results[a][i] for a in arms})
+            for a in arms:
+                layout_rows.append({"arm": a, "seed": h.seed, "n_rooms": h.n_rooms,
+                                    "n_samples": h.n_samples, "n_stream": h.n_stream,
+                                    **_home_means(results[a][i], steps, t_all)})
+        homes += [h._asdict() for h in ok]
+        failed += [{"seed": h.seed, "reason": h.reason} for h in info if not h.ok]
+    if not homes:
+        raise ValueError(f"{out}: no home finished (failed: {failed[:5]})")
+    step_rows, block_rows, head = [], [], {}
+    for a in arms:
+        head[a] = {}
+        groups = [("all", tally.pooled(a))] + [(r, tally.groups[(a, r)])
+                                               for r in tally.n_rooms() if (a, r) in tally.groups]
+        for r_key, g in groups:
+            extra = {"arm": a, "n_rooms": r_key, "n_layouts": g.homes}
+            rows = tally.step_rows(g, extra)
+            step_rows += rows
+            block_rows += tally.block_rows(g, extra)
+            head[a][str(r_key)] = {"n_layouts": g.homes, **_head_cells(rows, steps)}
+    order = {a: i for i, a in enumerate(arms)}
+    layout_rows.sort(key=lambda r: (order[r["arm"]], r["n_rooms"], r["seed"]))
+    write_csv(out / "steps.csv", step_rows)
+    write_csv(out / "blocks.csv", block_rows)
+    write_csv(out / "layouts.csv", layout_rows)
+    for stale in ("wrong_visits_blocks.csv", "visits.csv"):  # single-scene files
+        (out / stale).unlink(missing_ok=True)
+    homes.sort(key=lambda h: h["seed"])
+    room_counts = sorted({h["n_rooms"] for h in homes})
+    cpu = {}
+    for tm in timings:
+        for k, v in tm.get("cpu_s", {}).items():
+            cpu[k] = cpu.get(k, 0.0) + v
+    return {
+        "headline": head, "headline_steps": steps, "n_stream": t_all,
+        "random_expectation": {m: float(np.mean([M.random_expectation(h["n_rooms"])[m]
+                                                 for h in homes]))
+                               for m in ("first_hit", "second_hit", "wrong_visits_per_sample",
+                                         "wrong_visits_per_10")},
+        "random_expectation_by_rooms": {str(r): M.random_expectation(r) for r in room_counts},
+        "n_layouts": len(homes), "n_failed": len(failed), "failed": failed,
+        "n_layouts_by_rooms": {str(r): sum(h["n_rooms"] == r for h in homes)
+                               for r in room_counts},
+        "n_rooms": (f"{room_counts[0]}-{room_counts[-1]}" if len(room_counts) > 1
+                    else room_counts[0]),
+        "layouts": homes, "batch_cpu_s": cpu,
+    }
+
+
+_DEFINITIONS = {
+    "first_hit / second_hit": "per step: mean over homes x orderings of 'found in the "
+                              "user's room within 1 / 2 visits' for the t-th sample",
+    "first_hit_cum / second_hit_cum": "cumulative (CIESSL-py Evaluator): per ordering the "
+                                      "fraction of samples 1..t found within 1 / 2 visits, "
+                                      "then the mean (steps past a home's stream not counted)",
+    "intervals": "ci_*: normal approximation pooled over homes x orderings; boot_*: two-stage "
+                 "percentile bootstrap (Poisson weights per home, then a multinomial "
+                 "resample of its orderings); orderings and homes only",
+}
+
+
+def _finish(out, meta, files, *, timings, t_start, figures, progress, print_table, extra):
+    t = time.perf_counter()
+    res = _summarize(out, meta, files, progress=progress)
+    timings["stats_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t_start
+    summary = {"name": meta["name"], "kind": "layouts", **res,
+               "hit_rate_definitions": _DEFINITIONS, "orderings": meta["orderings"],
+               "range": meta["range"], "run_key": meta["run_key"],
+               "arms": {a: {} for a in meta["arms"]}, "autoencoder": meta["autoencoder"],
+               "config": meta["config"], "timings": timings,
+               "environment": run_environment() | {"loadavg": list(os.getloadavg())},
+               "files": {"steps": "steps.csv", "blocks": "blocks.csv",
+                         "layouts": "layouts.csv", "homes": "homes/"}, **extra}
+    cache.save_json(out / "summary.json", jsonable(summary))
+    if figures:
+        t = time.perf_counter()
+        say("[jaxssl] figures", progress)
+        summary["figures"] = plots.draw_all(out)
+        timings["figures_s"] = time.perf_counter() - t
+        timings["total_s"] = time.perf_counter() - t_start
+        cache.save_json(out / "summary.json", jsonable(summary))
+    if print_table:
+        print(plots.rooms_table_text(summary))
+        if summary["n_failed"]:
+            print(f"{summary['n_failed']} home(s) failed (summary.json 'failed'): "
+                  + ", ".join(str(f["seed"]) for f in summary["failed"][:10]))
+        print(f"wrote {out} in {timings['total_s']:.1f} s")
+    return summary
+
+
+# ----------------------------------------------------------------------------- driver
+
+def _n_steps(spec) -> int:
+    if spec.n_stream is not None:
+        return int(spec.n_stream)
+    if spec.layouts.min_samples < 1:
+        raise ValueError("n_stream: a spec with layouts needs n_stream or layouts.min_samples "
+                         "(the steps every home streams)")
+    return int(spec.layouts.min_samples)
+
+
 def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, figures=True,
-                progress=True, print_table=True, prepare_only=False):
+                progress=True, print_table=True, prepare_only=False, homes=None,
+                scheduler=None, save_banks=False):
     """Run a multi-layout spec (see the module docstring); returns a ``RunResult``.
 
-    ``prepare_only``: stop after steps 1-3 (banks, auto-encoder, embeddings, all cached per
-    home; an interrupted call keeps every finished home) and write only
-    ``prepare.json`` (homes and timings): a later run of the same spec, or with fewer
-    ``--layouts``, then only loads them and runs the episodes.
+    Args:
+      spec, orderings, out, cache_dir, figures, progress, print_table: as
+        :func:`jaxssl.eval.runner.run_experiment`.
+      jobs: bank-building processes of ``prepare_only``.
+      homes: ``--layouts`` text (``N`` or ``START:STOP``), None = all ``layouts.n``.
+      scheduler: ``--scheduler`` text (``local:N`` or a scheduler address), None = here.
+      save_banks: also write every built bank to the cache.
+      prepare_only: build and cache the banks, auto-encoder and embeddings, then stop
+        (``prepare.json``).
     """
-    from tqdm.auto import tqdm
-
-    from jaxssl.data.bank import bank_path, build_banks, load_bank
-    from jaxssl.eval.layouts import layout_scene, layout_settings
-    from jaxssl.eval.steps import (
-        RunResult,
-        arm_features,
-        episode_mode,
-        episode_setup,
-        jsonable,
-        make_learner,
-        needed_bank_features,
-        prepare_run,
-        run_environment,
-        write_csv,
-    )
-    from jaxssl.explore import run_episodes
-    from jaxssl.scene.random_homes import load_random_homes
-
     t_start = time.perf_counter()
     timings = {}
+    sched = parse_scheduler(scheduler)
     spec, out = prepare_run(spec, orderings=orderings, out=out, cache_dir=cache_dir)
     lay = spec.layouts
+    start, stop = parse_range(homes, lay.n, lay.batch)
     settings = layout_settings(load_random_homes(lay.settings), lay.room_counts)
     over = spec.scene_overrides or None
+    feats = needed_bank_features(spec.arms, encoded=True)
+    uses_ae = any("ae" in arm.features for arm in spec.arms)
+    a = spec.autoencoder
+    n_steps = _n_steps(spec)
 
     def scenes_of(seeds):
         return [layout_scene(settings, s, min_samples=lay.min_samples, overrides=over)
                 for s in seeds]
 
-    feats = needed_bank_features(spec.arms, encoded=True)
-    uses_ae = any("ae" in arm.features for arm in spec.arms)
-    a = spec.autoencoder
-    jobs = jobs or spec.jobs
-
-    # ---- auto-encoder on held-out homes
     t = time.perf_counter()
     params, ae_info = None, {}
     if uses_ae:
         ae_seeds = list(range(a.layout_seed, a.layout_seed + a.layouts))
-        _say(f"[jaxssl] auto-encoder: {a.n_train} samples of {a.layouts} held-out homes "
-             f"(seeds {ae_seeds[0]}..{ae_seeds[-1]})", progress)
+        say(f"[jaxssl] auto-encoder: {a.n_train} samples of {a.layouts} held-out homes "
+            f"(seeds {ae_seeds[0]}..{ae_seeds[-1]})", progress)
         ae_banks = build_banks(scenes_of(ae_seeds), ("spectrum",), cache_dir=cache_dir,
                                progress=progress, jobs=jobs)
         params, ae_info = pretrained_autoencoder(spec, ae_banks, cache_dir=cache_dir,
@@ -238,179 +393,118 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
         ae_info["layout_seeds"] = ae_seeds
         del ae_banks
     timings["autoencoder_s"] = time.perf_counter() - t
-
-    # ---- banks: build the missing ones in one call (one set of worker processes), then
-    # load -> features a few homes at a time
-    t = time.perf_counter()
-    seeds = lay.seeds
-    _say(f"[jaxssl] banks of {len(seeds)} homes ({', '.join(feats)})", progress)
-    scenes = scenes_of(seeds)
-    paths = [str(bank_path(sc, feats, cache_dir=cache_dir, encoder=params)) for sc in scenes]
-    hits = [os.path.exists(p) for p in paths]
-    missing = [i for i, h in enumerate(hits) if not h]
-    if missing:  # plan (bank_path) only the missing homes again, not all of them
-        built = build_banks([scenes[i] for i in missing], feats, cache_dir=cache_dir,
-                            progress=progress, jobs=jobs, keep=False, encoder=params)
-        for i, p in zip(missing, built, strict=True):
-            paths[i] = p
-    t_bank = time.perf_counter() - t
-    keys = {}
-    for arm in spec.arms:
-        keys.setdefault(_feature_key(arm), arm)
-    X = {k: [] for k in keys}
-    homes = []
-    n_emb_cached = sum(hits) if uses_ae else 0  # embeddings are the banks' feature 'ae'
-    bar = tqdm(total=len(seeds), desc="features" if not prepare_only else "checks",
-               unit="home", disable=not progress, file=sys.stderr)
-    for s, sc, path, hit in zip(seeds, scenes, paths, hits, strict=True):
-        t0 = time.perf_counter()
-        bank = load_bank(path)
-        t_bank += time.perf_counter() - t0
-        emb = bank.features["ae"] if uses_ae else None
-        if not prepare_only:
-            for k, arm in keys.items():
-                X[k].append(arm_features(arm, bank, emb))
-        homes.append({"seed": int(s), "name": sc.name, "n_rooms": int(sc.n_rooms),
-                      "n_spots": int(len(sc.spots)),
-                      "samples_per_spot": int(sc.samples_per_spot),
-                      "n_samples": int(bank.n_samples),
-                      "n_dropped": int(bank.meta.get("n_dropped", 0)),
-                      "rooms": np.asarray(bank.room, np.int32),
-                      "travel": np.asarray(bank.travel, np.float32),
-                      "bank_cache_hit": hit})
-        del bank
-        bar.update()
-    bar.close()
-    timings["banks_s"] = t_bank  # building (with the encoding) and loading
-    timings["features_s"] = time.perf_counter() - t - t_bank
+    seeds = [lay.seed + i for i in range(start, stop)]
     if prepare_only:
-        timings["total_s"] = time.perf_counter() - t_start
-        info = {"name": spec.name, "kind": "layouts-prepare", "n_layouts": len(homes),
-                "layouts": [{k: v for k, v in h.items() if k not in ("rooms", "travel")}
-                            for h in homes],
-                "autoencoder": ae_info, "embeddings": {"cached_layouts": n_emb_cached},
-                "timings": timings, "loadavg": list(os.getloadavg())}
-        cache.save_json(out / "prepare.json", jsonable(info))
-        _say(f"[jaxssl] prepared {len(homes)} homes in {timings['total_s']:.1f} s "
-             f"(banks {t_bank:.1f} s)", progress)
-        return RunResult(out=out, summary=info, traces={}, timings=timings)
+        return _prepare(spec, out, seeds, scenes_of(seeds), feats, params, ae_info, timings,
+                        t_start, jobs=jobs or spec.jobs, cache_dir=cache_dir,
+                        progress=progress)
 
-    # ---- streams, grouped by room count
-    for h in homes:
-        h["stream"], h["orders"] = stream_orders(h["n_samples"], spec.n_stream, spec.orderings,
-                                                 spec.seed, h["seed"])
-    t_all = max(len(h["stream"]) for h in homes)
-    groups = {}
-    for i, h in enumerate(homes):
-        groups.setdefault(h["n_rooms"], []).append(i)
-    det, key = episode_setup(spec)
-
-    t_eps = time.perf_counter()
-    metrics = {arm.name: {} for arm in spec.arms}  # arm -> R -> {metric: [Lg, O, t_all]}
-    arm_info = {arm.name: {"episodes_s": 0.0} for arm in spec.arms}
-    bar = tqdm(total=len(spec.arms) * len(groups), desc="episodes", unit="group",
-               disable=not progress, file=sys.stderr)
-    for arm in spec.arms:
-        k = _feature_key(arm)
-        arm_info[arm.name]["dim"] = int(X[k][0].shape[1])
-        for r, idx in sorted(groups.items()):
-            bar.set_postfix_str(f"{arm.name}, {r} rooms")
-            t1 = time.perf_counter()
-            xs, rooms, orders, travel = group_inputs(homes, X[k], idx)
-            learner = make_learner(arm, orders.shape[-1])
-            tr = run_episodes(jax.random.fold_in(key, r), learner, xs, rooms, orders, travel,
-                              detector=det, **episode_mode(arm))
-            tr = jax.device_get(tr)
-            metrics[arm.name][r] = {m: _pad_steps(v, t_all)
-                                    for m, v in M.per_ordering_metrics(tr).items()}
-            del tr
-            arm_info[arm.name]["episodes_s"] += time.perf_counter() - t1
-            bar.update()
-    bar.close()
-    timings["episodes_s"] = time.perf_counter() - t_eps
-
-    # ---- statistics
+    key = _run_key(spec, feats, n_steps, params)
+    arms = [arm.name for arm in spec.arms]
+    meta = {"name": spec.name, "run_key": key, "arms": arms, "orderings": spec.orderings,
+            "n_steps": n_steps, "stats": dataclasses.asdict(spec.stats),
+            "range": [start, stop], "batch": lay.batch, "autoencoder": ae_info,
+            "config": spec.resolved()}
+    (out / "homes").mkdir(exist_ok=True)
+    cache.save_json(out / "homes" / f"run_{start:07d}.json", jsonable(meta))
+    b0 = start - start % lay.batch
+    firsts = list(range(b0, stop, lay.batch))
+    todo, files = [], []
+    n_done = 0
+    for f in firsts:
+        path = _batch_path(out, f)
+        files.append(path)
+        got = _read_batch(path, key, arms) if path.exists() else None
+        if got is None:
+            todo.append(f)
+        else:
+            n_done += len(got[0])
+    job = BatchJob(spec=spec, settings=settings, features=feats, encoder=params,
+                   n_steps=n_steps, cache_dir=cache_dir, save_banks=save_banks)
+    where = "here" if sched is None else (f"{sched[1]} local workers" if sched[0] == "local"
+                                          else sched[1])
+    say(f"[jaxssl] homes {start}..{stop - 1}: {len(todo)} batch(es) of {lay.batch} to run "
+        f"({where}), {n_done} home(s) done", progress)
     t = time.perf_counter()
-    st = spec.stats
-    steps = headline_steps(t_all)
-    step_rows, block_rows, layout_rows = [], [], []
-    head = {}
-    order = [i for _, idx in sorted(groups.items()) for i in idx]
-    for arm in spec.arms:
-        per_r = metrics[arm.name]
-        pooled = {m: np.concatenate([per_r[r][m] for r in sorted(per_r)]) for m in M.STEP_METRICS}
-        head[arm.name] = {}
-        for r_key, vals in [("all", pooled)] + [(r, per_r[r]) for r in sorted(per_r)]:
-            extra = {"arm": arm.name, "n_rooms": r_key,
-                     "n_layouts": int(vals["first_hit"].shape[0])}
-            rows = M.summarize_values(vals, lead=2, extra=extra, level=st.level,
-                                      n_boot=st.n_boot, seed=st.seed)
-            step_rows += rows
-            block_rows += M.summarize_blocks(vals["wrong_visits"], lead=2, extra=extra,
-                                             block=st.block, level=st.level, n_boot=st.n_boot,
-                                             seed=st.seed)
-            head[arm.name][str(r_key)] = {"n_layouts": extra["n_layouts"],
-                                          **_head_cells(rows, steps)}
-        cols = {f"{m}@{s}": _mean_at(pooled[m], s) for m in ("first_hit", "second_hit")
-                for s in steps}
-        cols.update({f"{m}@{t_all}": _mean_at(pooled[m], t_all)
-                     for m in ("first_hit_cum", "second_hit_cum")})
-        for j, i in enumerate(order):
-            h = homes[i]
-            layout_rows.append({"arm": arm.name, "seed": h["seed"], "n_rooms": h["n_rooms"],
-                                "n_samples": h["n_samples"], "n_stream": len(h["stream"]),
-                                **{c: float(v[j]) for c, v in cols.items()}})
-    timings["stats_s"] = time.perf_counter() - t
+    n_failed = 0
+    batches = [tuple(lay.seed + i for i in range(f, min(f + lay.batch, stop))) for f in todo]
+    with tqdm(total=stop - start, initial=n_done, desc="homes", unit="home",
+              disable=not progress, file=sys.stderr, smoothing=0.1) as bar:
+        for batch, res in batch_results(run_batch, job, batches, sched):
+            _write_batch(_batch_path(out, batch[0] - lay.seed), key, arms, res)
+            n_failed += sum(not h.ok for h in res.info)
+            bar.update(len(batch))
+            if n_failed:
+                bar.set_postfix_str(f"{n_failed} failed")
+    timings["homes_s"] = time.perf_counter() - t
+    summary = _finish(out, meta, files, timings=timings, t_start=t_start, figures=figures,
+                      progress=progress, print_table=print_table,
+                      extra={"scheduler": scheduler, "save_banks": bool(save_banks)})
+    return RunResult(out=out, summary=summary, traces={}, timings=timings)
 
-    write_csv(out / "steps.csv", step_rows)
-    write_csv(out / "blocks.csv", block_rows)
-    write_csv(out / "layouts.csv", layout_rows)
-    for stale in ("wrong_visits_blocks.csv", "visits.csv"):  # single-scene files
-        (out / stale).unlink(missing_ok=True)
-    rooms_n = {str(r): len(idx) for r, idx in sorted(groups.items())}
-    rand = {str(r): M.random_expectation(r) for r in sorted(groups)}
-    mix = {m: float(np.mean([M.random_expectation(homes[i]["n_rooms"])[m] for i in order]))
-           for m in ("first_hit", "second_hit", "wrong_visits_per_sample",
-                     "wrong_visits_per_10")}
+
+def _prepare(spec, out, seeds, scenes, feats, params, ae_info, timings, t_start, *, jobs, cache_dir,
+             progress):
+    """Build and cache the banks of ``scenes`` (``--prepare``) and write prepare.json."""
+    t = time.perf_counter()
+    paths = [bank_path(sc, feats, cache_dir=cache_dir, encoder=params) for sc in scenes]
+    hits = [p.exists() for p in paths]
+    missing = [i for i, h in enumerate(hits) if not h]
+    if missing:
+        build_banks([scenes[i] for i in missing], feats, cache_dir=cache_dir, progress=progress,
+                    jobs=jobs, keep=False, encoder=params)
+    timings["banks_s"] = time.perf_counter() - t
+    homes = []
+    for s, sc, path, hit in zip(seeds, scenes, paths, hits, strict=True):
+        bank = load_bank(path)
+        homes.append({"seed": int(s), "name": sc.name, "n_rooms": int(sc.n_rooms),
+                      "n_samples": int(bank.n_samples), "bank_cache_hit": hit})
+        del bank
     timings["total_s"] = time.perf_counter() - t_start
-    summary = {
-        "name": spec.name, "kind": "layouts",
-        "headline": head, "headline_steps": steps,
-        "hit_rate_definitions": {
-            "first_hit / second_hit": "per step: mean over homes x orderings of 'found in the "
-                                      "user's room within 1 / 2 visits' for the t-th sample",
-            "first_hit_cum / second_hit_cum": "cumulative (CIESSL-py Evaluator): per "
-                                              "ordering the fraction of samples 1..t found "
-                                              "within 1 / 2 visits, then the mean",
-            "intervals": "ci_*: normal approximation pooled over homes x orderings; boot_*: "
-                         "hierarchical percentile bootstrap (homes, then orderings)",
-        },
-        "random_expectation": mix, "random_expectation_by_rooms": rand,
-        "n_layouts": len(homes), "n_layouts_by_rooms": rooms_n, "n_stream": t_all,
-        "n_rooms": "2-6" if len(groups) > 1 else next(iter(groups)),
-        "orderings": spec.orderings,
-        "layouts": [{k: v for k, v in h.items() if k not in ("rooms", "travel", "stream",
-                                                               "orders")}
-                    | {"n_stream": int(len(h["stream"]))} for h in homes],
-        "arms": arm_info, "autoencoder": ae_info,
-        "embeddings": {"cached_layouts": n_emb_cached},
-        "config": spec.resolved(), "timings": timings,
-        "environment": run_environment() | {"loadavg": list(os.getloadavg())},
-        "files": {"steps": "steps.csv", "blocks": "blocks.csv", "layouts": "layouts.csv"},
-    }
-    cache.save_json(out / "summary.json", jsonable(summary))
-    if figures:
-        from jaxssl.eval import plots
+    info = {"name": spec.name, "kind": "layouts-prepare", "n_layouts": len(homes),
+            "layouts": homes, "autoencoder": ae_info,
+            "embeddings": {"cached_layouts": sum(hits) if params is not None else 0},
+            "timings": timings, "loadavg": list(os.getloadavg())}
+    cache.save_json(out / "prepare.json", jsonable(info))
+    say(f"[jaxssl] prepared {len(homes)} homes in {timings['total_s']:.1f} s", progress)
+    return RunResult(out=out, summary=info, traces={}, timings=timings)
 
-        t = time.perf_counter()
-        _say("[jaxssl] figures", progress)
-        summary["figures"] = plots.draw_all(out)
-        timings["figures_s"] = time.perf_counter() - t
-        timings["total_s"] = time.perf_counter() - t_start
-        cache.save_json(out / "summary.json", jsonable(summary))
-    if print_table:
-        from jaxssl.eval import plots
 
-        print(plots.rooms_table_text(summary))
-        print(f"wrote {out} in {timings['total_s']:.1f} s")
-    return RunResult(out=out, summary=summary, traces=metrics, timings=timings)
+def merge_ranges(out, run_dirs, *, figures=True, progress=True, print_table=True) -> dict:
+    """Join runs of home ranges of one spec (``jaxssl merge OUT RUN...``) into ``out``.
+
+    The runs must have the same run key (spec, seeds, auto-encoder: everything the per-home
+    results depend on) and disjoint homes; the merged files equal those of one run over the
+    union of the ranges.
+
+    Raises:
+      ValueError: a folder that is not a multi-home run, another run key, overlapping homes.
+    """
+    t_start = time.perf_counter()
+    out = Path(out)
+    metas, files = [], {}
+    for d in map(Path, run_dirs):
+        runs = sorted((d / "homes").glob("run_*.json"))
+        if not runs:
+            raise ValueError(f"{d}: not a multi-home run folder (no homes/run_*.json)")
+        for r in runs:
+            m = json.loads(r.read_text())
+            if metas and m["run_key"] != metas[0]["run_key"]:
+                raise ValueError(f"{r}: run key {m['run_key']} differs from "
+                                 f"{metas[0]['run_key']} (another spec, seeds or "
+                                 f"auto-encoder)")
+            metas.append(m)
+        for p in sorted((d / "homes").glob("batch_*.npz")):
+            if p.name in files and files[p.name] != p:
+                raise ValueError(f"{p}: homes also in {files[p.name]} (overlapping ranges)")
+            files[p.name] = p
+    if not metas:
+        raise ValueError("run_dirs: need at least one run folder")
+    ranges = sorted(tuple(m["range"]) for m in metas)
+    meta = dict(metas[0]) | {"range": [ranges[0][0], max(r[1] for r in ranges)]}
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [files[k] for k in sorted(files)]
+    return _finish(out, meta, paths, timings={}, t_start=t_start, figures=figures,
+                   progress=progress, print_table=print_table,
+                   extra={"merged_from": [str(d) for d in run_dirs],
+                          "merged_ranges": [list(r) for r in ranges]})

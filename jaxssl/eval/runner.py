@@ -72,7 +72,7 @@ THESIS_HEADLINE = {"first_hit": {20: 0.67, 120: 0.90}, "second_hit": {20: 0.84, 
 def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=None,
                    jobs: int | None = None, cache_dir=None, figures: bool = True,
                    progress: bool = True, print_table: bool = True,
-                   prepare_only: bool = False) -> RunResult:
+                   prepare_only: bool = False, **layouts_kw) -> RunResult:
     """Run every arm of ``spec`` and write the results (see the module docstring).
 
     Args:
@@ -86,6 +86,8 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
       print_table: print the final table to stdout.
       prepare_only: specs with ``layouts`` only: build the banks, auto-encoder and
         embeddings and stop (``jaxssl.eval.multi.run_layouts``).
+      layouts_kw: specs with ``layouts`` only: ``homes``, ``scheduler``, ``save_banks`` of
+        :func:`jaxssl.eval.multi.run_layouts`.
 
     Returns:
       :class:`RunResult`.
@@ -93,7 +95,9 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     if spec.layouts is not None:
         return run_layouts(spec, orderings=orderings, out=out, jobs=jobs, cache_dir=cache_dir,
                            figures=figures, progress=progress, print_table=print_table,
-                           prepare_only=prepare_only)
+                           prepare_only=prepare_only, **layouts_kw)
+    if layouts_kw:
+        raise ValueError(f"{sorted(layouts_kw)}: only for specs with random 'layouts'")
     if prepare_only:
         raise ValueError("prepare_only: only for specs with random 'layouts' (a single "
                          "scene's bank is built by the run itself)")

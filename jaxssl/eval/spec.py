@@ -19,7 +19,7 @@ Format (every key but ``scene``/``layouts`` and ``arms`` optional; defaults show
     # room_counts: "balanced" (home seed has n_rooms[0] + seed % K rooms: every count equally
     # often) or "uniform" (drawn per home); default: the settings' generator.room_counts
     layouts = { settings = "../scenes/random_homes.toml", n = 100, seed = 0, min_samples = 125,
-                room_counts = "balanced" }
+                room_counts = "balanced", batch = 8 }  # batch: homes per streamed batch
     orderings = 100                       # random orderings of the streamed samples
     seed = 0                              # orderings, episode key, n_stream subset
     out = "runs/<name>"                   # relative to the working directory
@@ -86,7 +86,7 @@ _TOP = {"name", "description", "scene", "layouts", "scene_overrides", "orderings
 _ARM = {"name", "features", "mics", "learner", "params", "groups", "gccfb_bands"}
 _AE = {"policy", "n_train", "config", "steps", "batch_size", "lr", "seed", "val_fraction",
        "patience", "eval_every", "freq_cutoff_hz", "max_time_s", "layouts", "layout_seed"}
-_LAYOUTS = {"settings", "n", "seed", "min_samples", "room_counts"}
+_LAYOUTS = {"settings", "n", "seed", "min_samples", "room_counts", "batch"}
 _STATS = {"level", "n_boot", "block", "seed"}
 _DET = {"p_detect", "p_false"}
 _BANK = {"jobs"}
@@ -161,13 +161,16 @@ class AESpec:
 class LayoutsSpec:
     """Random layouts: settings file, ``n`` homes with seeds ``seed..seed+n-1``, and the
     minimum samples per home (``samples_per_spot`` is raised per home to reach it);
-    ``room_counts`` overrides the settings' ``generator.room_counts`` (None: keep it)."""
+    ``room_counts`` overrides the settings' ``generator.room_counts`` (None: keep it);
+    ``batch``: homes per streamed batch (the unit of resume, of ``--layouts START:STOP``
+    ranges and of Dask tasks; results depend on it only through float round-off)."""
 
     settings: Path
     n: int
     seed: int = 0
     min_samples: int = 0
     room_counts: str | None = None
+    batch: int = 8
 
     @property
     def seeds(self) -> list[int]:
@@ -215,7 +218,8 @@ class ExperimentSpec:
             "scene": str(self.scene) if self.scene else None,
             "layouts": ({"settings": str(self.layouts.settings), "n": self.layouts.n,
                          "seed": self.layouts.seed, "min_samples": self.layouts.min_samples,
-                         "room_counts": self.layouts.room_counts}
+                         "room_counts": self.layouts.room_counts,
+                         "batch": self.layouts.batch}
                         if self.layouts else None),
             "scene_overrides": self.scene_overrides, "orderings": self.orderings,
             "seed": self.seed, "out": str(self.out), "n_stream": self.n_stream,
@@ -357,7 +361,8 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
                               seed=ctx.int(lt.get("seed", 0), "layouts.seed", lo=0),
                               min_samples=min_s,
                               room_counts=None if rc is None else
-                              ctx.str(rc, "layouts.room_counts", ROOM_COUNTS))
+                              ctx.str(rc, "layouts.room_counts", ROOM_COUNTS),
+                              batch=ctx.int(lt.get("batch", 8), "layouts.batch", lo=1))
     det = d.get("detector", {})
     ctx.keys(det, _DET, "detector.")
     p_detect = ctx.num(det.get("p_detect", 1.0), "detector.p_detect", 0, 1)

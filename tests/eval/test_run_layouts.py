@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from jaxssl.cli import main
+from jaxssl.eval.homes import stream_orders
 from jaxssl.eval.layouts import layout_scene
-from jaxssl.eval.multi import headline_steps, stream_orders
+from jaxssl.eval.multi import headline_steps
 from jaxssl.scene.random_homes import load_random_homes
 
 ROOT = Path(__file__).resolve().parents[2]

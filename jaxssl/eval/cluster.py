@@ -1,0 +1,91 @@
+"""Batches of homes as tasks: in this process, or on a ``dask.distributed`` cluster.
+
+``--scheduler ADDRESS`` connects to a running scheduler (``tcp://host:8786``, started with
+``dask scheduler``, workers with ``dask worker tcp://host:8786 --nworkers N --nthreads 1``);
+``--scheduler local:N`` starts a ``LocalCluster`` of ``N`` single-threaded worker processes
+on this machine. Every worker needs jaxssl installed (the same version) and the scene and
+speech files at the same paths; each uses its own cache (``$JAXSSL_CACHE``). The job
+(spec, settings, auto-encoder) is sent to the workers once; results come back to the
+driver, which writes them (so the run folder needs to exist on the driver only).
+
+Reference: Rocklin, "Dask: Parallel computation with blocked algorithms and task
+scheduling", Proc. SciPy (2015); dask.distributed ``Client.submit`` / ``as_completed``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+
+__all__ = ["parse_scheduler", "batch_results"]
+
+
+def parse_scheduler(text):
+    """``None`` (in-process), ``('local', N)`` or ``('address', ADDRESS)`` from ``--scheduler``.
+
+    Raises:
+      ValueError: naming ``--scheduler`` and what was expected.
+    """
+    if text is None:
+        return None
+    text = str(text).strip()
+    if text.startswith("local:"):
+        n = text[len("local:"):]
+        if not n.isdigit() or int(n) < 1:
+            raise ValueError(f"--scheduler {text}: expected local:N with N >= 1 worker "
+                             f"processes")
+        return ("local", int(n))
+    if "://" not in text and ":" not in text:
+        raise ValueError(f"--scheduler {text}: expected a scheduler address "
+                         f"(tcp://HOST:PORT) or local:N")
+    return ("address", text)
+
+
+def _worker_env():
+    """One XLA thread per worker process (the workers are the parallelism)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_multi_thread_eigen=false".strip()
+
+
+@contextlib.contextmanager
+def _client(sched):
+    from dask.distributed import Client, LocalCluster
+
+    if sched[0] == "local":
+        _worker_env()  # inherited by the spawned workers
+        with LocalCluster(n_workers=sched[1], threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None,
+                          silence_logs=40) as cluster, Client(cluster) as client:
+            yield client
+    else:
+        try:
+            client = Client(sched[1], timeout="30s")
+        except OSError as e:
+            raise ValueError(f"--scheduler {sched[1]}: cannot reach the scheduler ({e})"
+                             ) from None
+        with client:
+            yield client
+
+
+def batch_results(fn, job, batches, scheduler=None):
+    """Yield ``(batch, fn(job, batch))`` for every batch, as they finish.
+
+    Args:
+      fn: ``fn(job, batch) -> result`` (a module-level function: it is pickled by name).
+      job: the shared argument (sent to each worker once).
+      batches: list of hashable batch descriptions (e.g. lists of home seeds as tuples).
+      scheduler: :func:`parse_scheduler` output; None runs them here, in order.
+    """
+    if scheduler is None:
+        for b in batches:
+            yield b, fn(job, b)
+        return
+    from dask.distributed import as_completed
+
+    with _client(scheduler) as client:
+        shared = client.scatter(job, broadcast=True)
+        futs = {client.submit(fn, shared, b, pure=False): b for b in batches}
+        for fut in as_completed(futs):
+            yield futs[fut], fut.result()
+            fut.release()
