@@ -439,7 +439,8 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     timings["homes_s"] = time.perf_counter() - t
     summary = _finish(out, meta, files, timings=timings, t_start=t_start, figures=figures,
                       progress=progress, print_table=print_table,
-                      extra={"scheduler": scheduler, "save_banks": bool(save_banks)})
+                      extra={"scheduler": scheduler, "save_banks": bool(save_banks),
+                             "homes_resumed": n_done})
     return RunResult(out=out, summary=summary, traces={}, timings=timings)
 
 
