@@ -31,6 +31,7 @@ Usage: python evals/bench_episodes.py [--orderings 10000] [--loop 100] [--mlaram
        [--replicate] [--cold]
        python evals/bench_episodes.py --layouts 10 [--arms HARAM+GCC,random]
        python evals/bench_episodes.py --mlp --orderings 1000 [--sklearn 5]
+       python evals/bench_episodes.py --synthetic 10 [--arms HARAM,MLP]
 
 ``--mlp``: the thesis bank's MLP+AE arm (16-mic AE embeddings + geometry, D = 4228): one vmap
 over the orderings (the previous path) vs ``jaxssl.eval.steps.episode_mode`` (2 orderings at a
@@ -38,6 +39,18 @@ time, ``sequential``), first and warm calls, every EpisodeTrace field compared; 
 thesis's own learner, scikit-learn's ``MLPClassifier`` with ``partial_fit`` per sample, on
 ``--sklearn`` orderings (CPU ms per ordering; its first-hit rate beside jaxssl's on the same
 orderings: different initial weights, so they agree only in distribution).
+
+``--synthetic N``: no cache needed. N synthetic homes (room counts 2-6 in turn; 125 samples
+of 3 source spots per room, a centre per spot plus noise, in 1/255 steps; D = 4228 as the
+16-mic AE + geometry features), 120 streamed samples x ``--orderings`` (100) orderings each,
+stacked per room count as ``jaxssl.eval.multi.run_layouts`` does. Per arm (``HARAM``:
+quantized, vigilance 0.965, threshold 0.02, 16 orderings per group; ``MLP``: hidden 100, Adam
+lr 1e-4, 2 per group, the spec's settings) it times the first call (compile + run) and a warm
+call of ``run_episodes`` per room count, in CPU and wall seconds, prints CPU s per home and
+orderings/min, checks two episodes per group against single jitted episodes, and times the
+peer (scikit-multilearn-ng MLARAM / scikit-learn MLPClassifier loops) on ``--peer`` orderings
+of the first home. Only public API: the same script times an older checkout
+(``PYTHONPATH=that/checkout``) for a before/after.
 """
 
 from __future__ import annotations
@@ -125,12 +138,12 @@ def layouts_inputs(n_layouts, arm_names):
 
 def layouts_main(args):
     """The ``--layouts`` benchmark (module docstring): old vs current episode path."""
-    import jaxssl.explore.episode  # noqa: F401
+    import jaxssl.explore.batch  # noqa: F401
     from jaxssl.eval.multi import group_inputs
     from jaxssl.eval.steps import episode_mode, episode_setup, make_learner
     from jaxssl.explore import run_episodes
 
-    ep = sys.modules["jaxssl.explore.episode"]
+    ep = sys.modules["jaxssl.explore.batch"]
     spec, arms, homes, feats, groups = layouts_inputs(args.layouts, args.arms.split(","))
     det, key = episode_setup(spec)
     from jaxssl._parallel import n_workers
@@ -333,6 +346,94 @@ def mlaram_loop(X, rooms, orders, keys, vigilance, threshold, n_rooms):
     return time.perf_counter() - t0, hits
 
 
+def synthetic_homes(n_homes, n_orderings, seed=0, n=125, dim=16 * 256 + 132, t=120):
+    """``{R: (X [L, n, D], rooms [L, n], orders [L, O, t], travel [L, R+1, R+1])}`` of
+    ``n_homes`` synthetic homes with 2-6 rooms in turn (module docstring)."""
+    groups = {}
+    for h in range(n_homes):
+        r = 2 + h % 5
+        rng = np.random.default_rng(seed + h)
+        centres = rng.uniform(0.15, 0.85, (r * 3, dim))
+        spot = np.arange(n) % (r * 3)
+        x = np.clip(centres[spot] + 0.02 * rng.standard_normal((n, dim)), 0, 1)
+        x = (np.round(x * 255) / 255).astype(np.float32)
+        pos = rng.uniform(0, 10, (r + 1, 2))
+        travel = np.linalg.norm(pos[:, None] - pos[None], axis=-1).astype(np.float32)
+        orders = np.stack([rng.permutation(n)[:t] for _ in range(n_orderings)]).astype(np.int32)
+        groups.setdefault(r, []).append((x, (spot // 3).astype(np.int32), orders, travel))
+    return {r: tuple(np.stack(a) for a in zip(*hs, strict=True))
+            for r, hs in sorted(groups.items())}
+
+
+def synthetic_main(args):
+    """``--synthetic N`` (module docstring): per-home cost of the HARAM and MLP arms."""
+    from jaxssl import learn
+    from jaxssl.explore import episode, run_episodes
+
+    groups = synthetic_homes(args.synthetic, args.orderings)
+    arms = {"HARAM": (lambda: learn.haram(vigilance=0.965, threshold=0.02, capacity=120,
+                                          quantized=True), {"sequential": True}),
+            "MLP": (lambda: learn.online_mlp(hidden=100, learning_rate=1e-4,
+                                             key=jax.random.key(0)),
+                    {"sequential": True, "batch_size": 2})}
+    names = [a for a in args.arms.split(",") if a in arms]
+    print(f"{args.synthetic} synthetic homes x {args.orderings} orderings x 120 steps, D 4228, "
+          f"rooms {sorted(groups)}; jax {jax.__version__}, {jax.local_device_count()} CPU "
+          f"devices; load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}", flush=True)
+    ok, table = True, []
+    for name in names:
+        make, mode = arms[name]
+        learner = make()
+        first = warm = (0.0, 0.0)
+        for r, (X, rooms, orders, travel) in groups.items():
+            key = jax.random.key(r)
+            times = []
+            for _ in range(2):
+                t, c = time.perf_counter(), time.process_time()
+                tr = jax.device_get(run_episodes(key, learner, X, rooms, orders, travel, **mode))
+                times.append((time.process_time() - c, time.perf_counter() - t))
+            first = (first[0] + times[0][0], first[1] + times[0][1])
+            warm = (warm[0] + times[1][0], warm[1] + times[1][1])
+            keys = jax.random.split(key, orders.shape[0] * orders.shape[1])
+            one = jax.jit(functools.partial(episode, learner=learner, always_found=True))
+            for lay, o in ((0, 0), (len(X) - 1, orders.shape[1] - 1)):
+                ref = one(keys[lay * orders.shape[1] + o], X=X[lay], rooms=rooms[lay],
+                          order=orders[lay, o], travel=travel[lay])
+                for f in ref._fields:
+                    a, b = np.asarray(getattr(tr, f))[lay, o], np.asarray(getattr(ref, f))
+                    same = (np.allclose(a, b, rtol=1e-5, atol=1e-6) if f == "scores"
+                            else np.array_equal(a, b))
+                    ok &= bool(same)
+            print(f"{name}, {r} rooms, {len(X)} homes: first {times[0][0]:.1f} CPU s / "
+                  f"{times[0][1]:.1f} s, warm {times[1][0]:.2f} CPU s / {times[1][1]:.2f} s; "
+                  f"first hit {np.mean(np.asarray(tr.hit_visit) == 1):.3f}; load "
+                  f"{os.getloadavg()[0]:.1f}", flush=True)
+        n_o = args.synthetic * args.orderings
+        table.append((name, first, warm, n_o))
+    x0, r0, o0, t0 = (a[0] for a in groups[min(groups)])
+    peer = {}
+    k = min(args.peer, args.orderings)
+    if "HARAM" in names and k:
+        keys = jax.random.split(jax.random.key(0), k)
+        dt, _ = mlaram_loop(x0, r0, o0[:k], keys, 0.965, 0.02, t0.shape[0] - 1)
+        peer["HARAM"] = ("skmultilearn-ng MLARAM loop", dt / k)
+    if "MLP" in names and k:
+        c = time.process_time()
+        sklearn_mlp_loop(x0, r0, o0[:k], t0.shape[0] - 1, 100, 1e-4)
+        peer["MLP"] = ("scikit-learn MLPClassifier loop", (time.process_time() - c) / k)
+    print("\n| arm | first calls CPU s (wall s) | warm CPU s (wall s) | warm CPU s per home | "
+          "orderings/min (wall) | peer CPU s per ordering | x peer |")
+    print("|---|---|---|---|---|---|---|")
+    for name, first, warm, n_o in table:
+        pname, pt = peer.get(name, ("-", float("nan")))
+        print(f"| {name} | {first[0]:.1f} ({first[1]:.1f}) | {warm[0]:.2f} ({warm[1]:.2f}) | "
+              f"{warm[0] / args.synthetic:.2f} | {n_o / warm[1] * 60:,.0f} | {pname}: {pt:.2f} | "
+              f"{pt / (warm[0] / n_o):.0f} |")
+    print(f"single episodes agree: {ok}; load average "
+          f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    return 0 if ok else 1
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--orderings", type=int, default=10_000)
@@ -353,7 +454,17 @@ def main(argv=None):
                    help="MLP+AE mode: the MLP episode paths and scikit-learn's MLPClassifier")
     p.add_argument("--sklearn", type=int, default=5,
                    help="--mlp mode: orderings timed with scikit-learn's MLPClassifier")
+    p.add_argument("--synthetic", type=int, default=0,
+                   help="synthetic-homes mode: this many homes, no cache needed")
+    p.add_argument("--peer", type=int, default=2,
+                   help="--synthetic mode: orderings timed with the peer loops")
     args = p.parse_args(argv)
+    if args.synthetic:
+        if args.orderings == p.get_default("orderings"):
+            args.orderings = 100
+        if args.arms == p.get_default("arms"):
+            args.arms = "HARAM,MLP"
+        return synthetic_main(args)
     if args.layouts:
         return layouts_main(args)
     if args.mlp:

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._api import Learner
+from .protocol import Learner
 
 __all__ = ["RandomState", "FrequencyState", "random_ranking", "frequency_prior"]
 

@@ -20,7 +20,7 @@ import optax
 
 from jaxssl._checks import check_int, check_positive
 
-from ._api import Learner
+from .protocol import Learner
 
 __all__ = ["MLPState", "online_mlp"]
 

@@ -98,7 +98,8 @@ _OVER_DEVICES = r"""
 import functools
 import jax, jax.numpy as jnp, numpy as np
 from jaxssl._parallel import over_devices
-from jaxssl.learn import _api, haram, run_ordering, run_orderings
+from jaxssl.learn import haram, run_ordering, run_orderings
+from jaxssl.learn import runner as _runner
 
 assert jax.local_device_count() == 2
 compiles = []
@@ -134,8 +135,8 @@ for lrn in (haram(vigilance=0.9, capacity=14, quantized=True),
         got = run_orderings(lrn, X, rooms, orders, batch_size=bs)
         assert got[0].devices() == {jax.devices()[0]}
         # the unsplit program on one device (its states carry the same table bookkeeping)
-        want = _api._orderings_fn(lrn, 3, bs)(jnp.asarray(X), jnp.asarray(rooms),
-                                               jnp.asarray(orders))
+        want = _runner._orderings_fn(lrn, 3, bs)(jnp.asarray(X), jnp.asarray(rooms),
+                                                  jnp.asarray(orders))
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
         for o in (0, 4, 8):  # scores == the single unbatched ordering

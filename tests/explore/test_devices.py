@@ -12,7 +12,7 @@ import pytest
 
 from jaxssl.explore import EpisodeTrace, episode, run_episodes
 
-ep = sys.modules["jaxssl.explore.episode"]
+ep = sys.modules["jaxssl.explore.batch"]
 
 TRAVEL3 = np.array([[0, 4, 5, 7],
                     [4, 0, 3, 6],
@@ -115,7 +115,7 @@ for pad_steps in (True, False):
     # a second call with other keys and orders reuses the one compiled program
     run_episodes(jax.random.key(5), lrn, X, rooms, orders[:, ::-1], travel, **kw)
     always = not pad_steps
-    spmd = T.ep._spmd(T.ep._stacked_flat(lrn, always, 4), 2, (True,) * 3 + (False,) * 5)
+    spmd = T.ep._spmd(T.ep._program(lrn, always, 4, True, 7), 2, (True,) * 3 + (False,) * 5)
     assert spmd._cache_size() == 1, spmd._cache_size()
     one = run_episodes(*args[:2], X[0], rooms[0], orders[0], travel[0], sequential=True,
                        batch_size=3)

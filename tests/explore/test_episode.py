@@ -191,16 +191,14 @@ def test_vmapped_equals_python_loop(nearest_learner):
 
 def test_capacity_chunked_scan_equals_full(monkeypatch):
     learn = pytest.importorskip("jaxssl.learn")
-    import sys
-
-    mod = sys.modules["jaxssl.explore.episode"]
+    from jaxssl.learn import scan
     X, rooms = _bank(n_per_room=24, seed=4)  # 72 samples: chunks of 32, 64, 72 slots
     X = np.clip(X + np.random.default_rng(1).uniform(-0.3, 0.3, X.shape), 0, 1).astype(np.float32)
     order = _orders(1, len(rooms), seed=2)[0]
     lr = learn.haram(capacity=72, hierarchical=False)
     ref = jax.jit(lambda k, o: episode(k, lr, X, rooms, o, TRAVEL3))(jax.random.key(0), order)
-    monkeypatch.setattr(mod, "_CHUNK_MIN_ELEMENTS", 1)
-    assert len(mod._chunks(lr.init(4, 3), 72)) == 3
+    monkeypatch.setattr(scan, "_CHUNK_MIN_ELEMENTS", 1)
+    assert len(scan.chunk_plan(lr, lr.init(4, 3), 72)) == 3
     got = jax.jit(lambda k, o: episode(k, lr, X, rooms, o, TRAVEL3))(jax.random.key(0), order)
     # always_found (perfect detector): unconditional updates, HARAM's fused scores+update.
     fast = jax.jit(lambda k, o: episode(k, lr, X, rooms, o, TRAVEL3, always_found=True))(
@@ -318,8 +316,10 @@ def test_no_recompile_per_ordering(nearest_learner):
     X, rooms = _bank()
     orders = _orders(64, 30)
     run_episodes(jax.random.key(0), nearest_learner, X, rooms, orders, TRAVEL3)
-    from jaxssl.explore.episode import _batched
-    f = _batched(nearest_learner, 1, False, True)  # perfect detector: unconditional updates
+    from jaxssl.explore.batch import _program
+    from jaxssl.learn import as_learner
+    # perfect detector (unconditional updates), 64 episodes in one group, one layout
+    f = _program(as_learner(nearest_learner), True, 64, False, 64)
     before = f._cache_size()
     run_episodes(jax.random.key(1), nearest_learner, X, rooms, _orders(64, 30, seed=4), TRAVEL3)
     assert f._cache_size() == before

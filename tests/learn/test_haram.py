@@ -264,7 +264,7 @@ def test_runner_paths_agree(monkeypatch):
 
     from jaxssl.learn import run_orderings
 
-    H = importlib.import_module("jaxssl.learn.haram")  # the module (the package exports the function)
+    H = importlib.import_module("jaxssl.learn.haram_step")
 
     monkeypatch.setenv("JAXSSL_THREADS", "2")
     X, rooms = clustered(43, 40, 24, noise=0.06, quant=True)
@@ -302,7 +302,7 @@ def test_bounded_step_equals_full_pass(monkeypatch, kw):
 
     from jaxssl.learn import run_orderings
 
-    H = importlib.import_module("jaxssl.learn.haram")
+    H = importlib.import_module("jaxssl.learn.haram_step")
     X, rooms = clustered(47, 40, 24, noise=0.08, per_room=3, quant=True)
     orders = orders_for(8, 8, 40)
     learner = haram(quantized=True, **kw)

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxssl.learn import Learner, _api, haram, run_ordering, run_orderings, validate
+from jaxssl.learn import Learner, fill_chunks, haram, run_ordering, run_orderings, scan, validate
+from jaxssl.learn import runner as R
 
 
 def data(seed=0, n=24, dim=10, n_rooms=3):
@@ -56,12 +57,14 @@ def test_vmap_does_not_recompile():
 def test_chunked_prefix_equals_full_scan(monkeypatch):
     X, rooms = data(3, n=70, dim=6)
     learner = haram(vigilance=0.995, capacity=48, hierarchical=True, top_clusters=2)
-    assert _api._chunks(70, 48) == [(0, 32, 32), (32, 70, 48)]
+    assert fill_chunks(70, 48) == [(0, 32, 32), (32, 70, 48)]
     order = jnp.asarray(np.random.default_rng(4).permutation(70), jnp.int32)
-    state = learner.init(6, 3)
-    st_full, s_full = _api._scan(learner, jnp.asarray(X), jnp.asarray(rooms), order, state)
-    monkeypatch.setattr(_api, "_CHUNK_MIN_ELEMENTS", 0)
-    s, st = _api._run_ordering(learner, jnp.asarray(X), jnp.asarray(rooms), order, 3)
+    s_full, st_full = R._ordering(learner, jnp.asarray(X), jnp.asarray(rooms), order, 3)
+    assert len(scan.chunk_plan(learner, learner.init(6, 3), 70)) == 1  # small: one scan
+    monkeypatch.setattr(scan, "_CHUNK_MIN_ELEMENTS", 0)
+    assert len(scan.chunk_plan(learner, learner.init(6, 3), 70)) == 2
+    s, st = jax.jit(R._ordering, static_argnums=(0, 4))(learner, jnp.asarray(X),
+                                                        jnp.asarray(rooms), order, 3)
     assert int(st.overflow) > 0  # the last chunk runs at full capacity
     np.testing.assert_array_equal(np.asarray(s), np.asarray(s_full))
     for a, b in zip(jax.tree.leaves(st), jax.tree.leaves(st_full), strict=True):

@@ -1,19 +1,16 @@
-"""The Learner protocol, input validation and the ordering runner.
+"""Runners: stream sample orderings through a learner (``lax.scan``, scores before updates).
 
-A learner is a triple of pure functions, like optax's ``GradientTransformation``:
-``init(dim, n_rooms) -> state``, ``update(state, x, room) -> state`` and
-``scores(state, x) -> [n_rooms]`` (higher = visit first). States are NamedTuples
-of fixed-shape arrays, so states of many orderings stack along a leading axis.
+:func:`run_ordering` runs one ordering and is ``jax.vmap``-able over orders;
+:func:`run_orderings` runs many in vmapped groups, split over the CPU devices.
+:func:`validate` checks a sample set at the Python boundary.
 
-References: Sun, "Self-supervised incremental learning for sound source
-localization in complex indoor environment" (thesis, seeds/000), section 3.
+References: Z. Zhang, "Sound Source Localization in Complex Indoor Environment:
+A Self-Supervised Incremental Learning Approach", M.S. thesis, UCLA, 2019, section 3.
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
-from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -22,23 +19,10 @@ import numpy as np
 from jaxssl._checks import check_array, check_int, check_unit_interval, is_traced
 from jaxssl._parallel import over_devices
 
-__all__ = ["Learner", "validate", "run_ordering", "run_orderings", "register_step"]
+from .protocol import Learner, as_learner, fused_step, table_for
+from .scan import scan_filled
 
-
-class Learner(NamedTuple):
-    """An incremental room ranker: three pure, jittable functions.
-
-    Attributes:
-      init: ``init(dim, n_rooms) -> state`` with static Python ints.
-      update: ``update(state, x, room) -> state``; ``x`` ``[dim]`` in [0, 1],
-        ``room`` an int32 scalar in ``[0, n_rooms)``.
-      scores: ``scores(state, x) -> [n_rooms]`` float, higher = visit first;
-        always finite (rooms never seen score like any unseen room).
-    """
-
-    init: Callable[[int, int], Any]
-    update: Callable[[Any, jax.Array, jax.Array], Any]
-    scores: Callable[[Any, jax.Array], jax.Array]
+__all__ = ["validate", "run_ordering", "run_orderings"]
 
 
 def validate(X, rooms, n_rooms, *, dim=None, order=None):
@@ -91,97 +75,19 @@ def validate(X, rooms, n_rooms, *, dim=None, order=None):
     return X, rooms.astype(np.int32)
 
 
-# Chunk the scan (below) only for states at least this big (elements of the
-# prototype matrix): each chunk is another compiled scan body, which is not worth
-# it for small problems.
-_CHUNK_MIN_ELEMENTS = 1 << 18
+def _ordering(learner, X, rooms, order, n_rooms, table=None):
+    """Scores then update over ``order`` from a fresh state: ``(scores [T, R], state)``."""
+    step = fused_step(learner)
+
+    def body(carry, o):
+        state, s = step(carry[0], X[o], rooms[o], o, table)
+        return (state, ()), s
+
+    (state, _), s = scan_filled(learner, body, learner.init(X.shape[1], n_rooms), (), order)
+    return s, state
 
 
-def _chunks(n_steps: int, capacity: int):
-    """Static step chunks ``(start, stop, size)``: ``size >= stop`` bounds the fill.
-
-    Sizes double from 32 (each chunk is one more compiled scan body, so few
-    chunks keep compile time low; the work stays within ~1.5x of the exact
-    filled prefix).
-    """
-    out, a, size = [], 0, 32
-    while a < n_steps:
-        size = min(size, capacity)
-        b = n_steps if size >= capacity else min(n_steps, size)
-        out.append((a, b, size))
-        a, size = b, size * 2
-    return out
-
-
-# Optional fused ``step(state, x, room, t, i, table) -> (new_state, scores)`` per
-# learner, equal to ``scores`` then ``update`` at step ``t`` but sharing work (HARAM:
-# one pass over the filled prototypes instead of two over all). ``i`` is the sample
-# index and ``table = prepare(X)`` a per-sample-set precomputation (or None), made
-# once per call of a runner, outside its loops over orderings. Only the runners here
-# (and jaxssl.explore) use it.
-_STEPS: dict = {}
-
-
-def register_step(learner: Learner, step, prepare=None) -> None:
-    """Register a fused scores-then-update ``step`` (and its ``prepare(X)``) (internal)."""
-    _STEPS[learner] = (step, prepare)
-
-
-def fused_step(learner):
-    """``(step, prepare)`` registered for ``learner``, or ``(None, None)`` (internal)."""
-    step, prepare = _STEPS.get(learner, (None, None))
-    return step, (prepare or (lambda X: None))
-
-
-def batch_table(learner, X, n_episodes: int, n_steps: int):
-    """The learner's per-bank table for a batch of ``n_episodes`` episodes of
-    ``n_steps`` over ``X [n, D]``, or None when it would cost more than it saves
-    (a pairwise table is ~n² rows of work; the episodes' overlap passes up to
-    ~n_episodes·n_steps²/2)."""
-    n = X.shape[-2]
-    if n * n > n_episodes * n_steps * n_steps // 4:
-        return None
-    return fused_step(learner)[1](X)
-
-
-def _scan(learner, X, rooms, order, state, t0=0, table=None):
-    fused, _ = fused_step(learner)
-
-    def step(carry, o):
-        state, t = carry
-        x = X[o]
-        if fused is not None:
-            state, s = fused(state, x, rooms[o], t, o, table)
-        else:
-            s = learner.scores(state, x)
-            state = learner.update(state, x, rooms[o])
-        return (state, t + 1), s
-
-    (state, _), s = jax.lax.scan(step, (state, jnp.asarray(t0, jnp.int32)), order)
-    return state, s
-
-
-@functools.partial(jax.jit, static_argnames=("learner", "n_rooms"))
-def _run_ordering(learner, X, rooms, order, n_rooms, table=None):
-    state = learner.init(X.shape[1], n_rooms)
-    n_steps = order.shape[0]
-    size = sum(leaf.size for leaf in jax.tree.leaves(state))
-    if not hasattr(state, "narrow") or n_steps == 0 or size < _CHUNK_MIN_ELEMENTS:
-        state, s = _scan(learner, X, rooms, order, state, table=table)
-        return s, state
-    # Only the filled prefix of a fixed-capacity state can be non-empty: after
-    # t steps at most t nodes exist. Chunk the scan so each chunk works on a
-    # statically narrowed state instead of the whole capacity.
-    # Each chunk starts from a fresh state of its size with the previous chunk's
-    # state written in (no full-capacity state is carried and narrowed).
-    outs, sub = [], None
-    for a, b, size in _chunks(n_steps, state.capacity):
-        start = state.narrow(size) if sub is None else state.narrow(size).widen(sub)
-        sub, s = _scan(learner, X, rooms, order[a:b], start, a, table)
-        outs.append(s)
-    if sub.capacity < state.capacity:
-        sub = state.widen(sub)
-    return jnp.concatenate(outs, axis=0), sub
+_run_ordering = jax.jit(_ordering, static_argnames=("learner", "n_rooms"))
 
 
 def _n_rooms(rooms, n_rooms):
@@ -212,6 +118,7 @@ def run_ordering(learner: Learner, X, rooms, order, *, n_rooms=None):
       ``(scores [n_steps, n_rooms], final_state)``; ``scores[t]`` is the
       learner's output for ``X[order[t]]`` after updates on ``order[:t]``.
     """
+    learner = as_learner(learner)
     n_rooms = _n_rooms(rooms, n_rooms)
     if not (is_traced(X) or is_traced(rooms)):
         X, rooms = validate(X, rooms, n_rooms, order=order)
@@ -233,6 +140,7 @@ def run_orderings(learner: Learner, X, rooms, orders, *, n_rooms=None, batch_siz
     Returns:
       ``(scores [n_orderings, n_steps, n_rooms], final states stacked)``.
     """
+    learner = as_learner(learner)
     n_rooms = _n_rooms(rooms, n_rooms)
     if not (is_traced(X) or is_traced(rooms)):
         X, rooms = validate(X, rooms, n_rooms, order=orders)
@@ -257,10 +165,10 @@ def _orderings_fn(learner, n_rooms, batch_size):
 
 @functools.partial(jax.jit, static_argnames=("learner", "n_rooms", "batch_size"))
 def _run_orderings(learner, X, rooms, orders, n_rooms, batch_size):
-    table = batch_table(learner, X, orders.shape[0], orders.shape[1])  # once, for all orderings
+    table = table_for(learner, X, orders.shape[0], orders.shape[1])  # once, for all orderings
 
     def one(o):
-        return _run_ordering(learner, X, rooms, o, n_rooms, table)
+        return _ordering(learner, X, rooms, o, n_rooms, table)
 
     if batch_size is None or batch_size >= orders.shape[0]:
         return jax.vmap(one)(orders)
