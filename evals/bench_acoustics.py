@@ -39,8 +39,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxssl.acoustics import jax_backend as jb  # noqa: E402
+from jaxssl.acoustics import render_polygon  # noqa: E402
 from jaxssl.acoustics.jax_synth import antoni_windows  # noqa: E402
-from jaxssl.acoustics.pyroom import render_polygon  # noqa: E402
 from jaxssl.acoustics.rirs import scene_geometry  # noqa: E402
 from jaxssl.scene import load_random_homes, random_home  # noqa: E402
 

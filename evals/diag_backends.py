@@ -102,7 +102,7 @@ def main(argv=None):
 
     banks = {"pra": load([pp["paths"][i] for i in idx])}
     if banks["pra"] is None:
-        from jaxssl.acoustics.pyroom import render_polygon
+        from jaxssl.acoustics import render_polygon
         banks["pra"] = list(render_polygon(corners, height, walls, floor, ceiling, mic, pos,
                                            fs=fs, settings=scene.acoustics))
     kw = {"default": {}, "notail": {"tail": False}, "diffraction": {"diffraction": True},
@@ -111,7 +111,7 @@ def main(argv=None):
     for v in args.variants.split(","):
         t0 = time.perf_counter()
         if v == "pra-ism":  # pyroomacoustics image sources only (no ray tracing)
-            from jaxssl.acoustics.pyroom import render_polygon
+            from jaxssl.acoustics import render_polygon
             st = dict(ism_order=scene.acoustics.ism_order, ray_tracing=False,
                       air_absorption=scene.acoustics.air_absorption,
                       rir_max_len_s=scene.acoustics.rir_max_len_s)

@@ -66,8 +66,8 @@ def main(argv=None):
 
     from jaxssl import cache
     from jaxssl.acoustics import jax_backend as jb
+    from jaxssl.acoustics import render_polygon
     from jaxssl.acoustics import rirs as R
-    from jaxssl.acoustics.pyroom import render_polygon
     from jaxssl.scene.scene import load_scene
 
     print(f"load average {os.getloadavg()[0]:.2f}")

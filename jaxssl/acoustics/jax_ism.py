@@ -42,6 +42,9 @@ import numpy as np
 
 __all__ = [
     "Walls",
+    "array_disc",
+    "intersect",
+    "compact",
     "wall_segments",
     "sequence_table",
     "vertical_table",
@@ -154,6 +157,12 @@ def sequence_table(n_walls: int, order: int) -> tuple[np.ndarray, np.ndarray]:
     return seq, length
 
 
+def array_disc(mic_xyz):
+    """Plan-view centre ``[2]`` and radius (m, plus 1 mm) of a set of mics ``[M, 3]``."""
+    c = jnp.mean(mic_xyz[:, :2], axis=0)
+    return c, jnp.max(jnp.linalg.norm(mic_xyz[:, :2] - c, axis=-1)) + 1e-3
+
+
 @functools.lru_cache(maxsize=32)
 def vertical_table(order: int) -> tuple[tuple[str, ...], ...]:
     """Floor/ceiling reflection sequences of length ``0..order`` ('F'/'C', alternating)."""
@@ -193,7 +202,7 @@ def _cross(u, v):
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
-def _intersect(p, q, a, b):
+def intersect(p, q, a, b):
     """Crossing ``p + t (q - p) = a + s (b - a)``: ``(t, s, ok, tol_t, tol_s)``.
 
     ``tol_t``/``tol_s`` are :data:`EPS` metres expressed in each segment's parameter.
@@ -267,7 +276,7 @@ def hit_test(mic_xy, imgs, walls: Walls, seq, length, gen_ok):
         act = length >= level
         w = jnp.maximum(seq[:, level - 1], 0)
         img = imgs[level]
-        t, s, good, tt, ts = _intersect(p, img, walls.a[w], walls.b[w])
+        t, s, good, tt, ts = intersect(p, img, walls.a[w], walls.b[w])
         hit = good & (t >= -tt) & (t <= 1 + tt) & (s >= -ts) & (s <= 1 + ts)
         ok = ok & (~act | hit)
         x = p + t[:, None] * (img - p)
@@ -278,7 +287,7 @@ def hit_test(mic_xy, imgs, walls: Walls, seq, length, gen_ok):
 
 def _blocked(pa, pb, walls: Walls, exclude):
     """Whether open segments ``pa -> pb`` ``[N, 2]`` cross a wall other than ``exclude [N]``."""
-    t, s, good, tt, ts = _intersect(pa[:, None, :], pb[:, None, :], walls.a[None], walls.b[None])
+    t, s, good, tt, ts = intersect(pa[:, None, :], pb[:, None, :], walls.a[None], walls.b[None])
     cross = good & (t > tt) & (t < 1 - tt) & (s >= -ts) & (s <= 1 + ts) & walls.mask[None]
     cross = cross & (jnp.arange(walls.a.shape[0])[None] != exclude[:, None])
     return jnp.any(cross, axis=-1)
@@ -336,12 +345,12 @@ def _compact_orders(ok, ranges, caps):
 
     Returns ``(idx [sum(caps)] int32, valid [sum(caps)] bool, overflow bool)``; slots beyond
     an order's count point at the range start and are invalid; ``overflow`` is set when an
-    order had more passing candidates than slots (:func:`_compact`).
+    order had more passing candidates than slots (:func:`compact`).
     """
     idx_parts, valid_parts = [], []
     overflow = jnp.zeros((), bool)
     for (a, b), cap in zip(ranges, caps, strict=True):
-        ix, valid, ovf = _compact(ok[a:b], cap)
+        ix, valid, ovf = compact(ok[a:b], cap)
         idx_parts.append(ix + a)
         valid_parts.append(valid)
         overflow = overflow | ovf
@@ -493,7 +502,7 @@ def clip_to_beam(a, b, apex, wa, wb, line_a, line_n):
     return lo, hi, feas & (hi >= lo)
 
 
-def _compact(ok, cap: int):
+def compact(ok, cap: int):
     """The first ``cap`` true entries of ``ok [n]``: ``(idx [cap], valid [cap], overflow)``.
 
     Slots past the count hold index 0. A running count places each true entry in its slot
@@ -573,7 +582,7 @@ def beam_sources(src_xy, walls: Walls, order: int, caps, *, counts_only: bool = 
             break
         flat = ok.reshape(-1)
         cap = caps[level] if not counts_only else flat.shape[0]
-        ix, valid, ovf = _compact(flat, cap)
+        ix, valid, ovf = compact(flat, cap)
         overflow = overflow | ovf
         pi, wi = ix // n_w, ix % n_w
         d = walls.b[wi] - walls.a[wi]

@@ -27,16 +27,16 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxssl.acoustics.jax_ism import EPS, Walls, _intersect
+from jaxssl.acoustics.jax_ism import EPS, Walls, intersect
 
-__all__ = ["corner_distances", "geodesic", "maekawa_gain"]
+__all__ = ["corner_distances", "geodesic", "maekawa_gain", "segment_clear"]
 
 _BIG = 1e9
 
 
-def _segment_clear(pa, pb, walls: Walls):
+def segment_clear(pa, pb, walls: Walls):
     """``pa -> pb`` (``[..., 2]``) properly crosses no wall (touching corners is allowed)."""
-    t, s, good, tt, ts = _intersect(pa[..., None, :], pb[..., None, :], walls.a, walls.b)
+    t, s, good, tt, ts = intersect(pa[..., None, :], pb[..., None, :], walls.a, walls.b)
     cross = good & (t > tt) & (t < 1 - tt) & (s > ts) & (s < 1 - ts) & walls.mask
     return ~jnp.any(cross, axis=-1)
 
@@ -71,7 +71,7 @@ def corner_distances(walls: Walls):
     pa = jnp.broadcast_to(pts[:, None, :], (w, w, 2))
     pb = jnp.broadcast_to(pts[None, :, :], (w, w, 2))
     mid_in = _inside(0.5 * (pa + pb), walls)
-    link = _segment_clear(pa, pb, walls) & mid_in
+    link = segment_clear(pa, pb, walls) & mid_in
     link = link & walls.mask[:, None] & walls.mask[None, :]
     d = jnp.linalg.norm(pa - pb, axis=-1)
     dist = jnp.where(link, d, _BIG)
@@ -98,9 +98,9 @@ def geodesic(src_xy, mic_xy, walls: Walls, dcorner):
       receiver (the source itself when direct).
     """
     pts = _corner_points(walls)
-    direct = _segment_clear(src_xy, mic_xy, walls)
-    vis_s = _segment_clear(jnp.broadcast_to(src_xy, pts.shape), pts, walls) & walls.mask
-    vis_m = _segment_clear(jnp.broadcast_to(mic_xy, pts.shape), pts, walls) & walls.mask
+    direct = segment_clear(src_xy, mic_xy, walls)
+    vis_s = segment_clear(jnp.broadcast_to(src_xy, pts.shape), pts, walls) & walls.mask
+    vis_m = segment_clear(jnp.broadcast_to(mic_xy, pts.shape), pts, walls) & walls.mask
     ds = jnp.where(vis_s, jnp.linalg.norm(pts - src_xy, axis=-1), _BIG)
     dm = jnp.where(vis_m, jnp.linalg.norm(pts - mic_xy, axis=-1), _BIG)
     via = ds[:, None] + dcorner + dm[None, :]  # [W, W]: src -> i ... j -> mic

@@ -36,6 +36,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxssl.acoustics.jax_decay import decay_rates, directional_rates, plane_rates
+from jaxssl.acoustics.jax_paths import segment_clear
+from jaxssl.acoustics.samples import scene_geometry
+
 __all__ = ["Rooms", "make_rooms", "rooms_of_scene", "room_of", "room_groups", "room_params",
            "directional_modes", "directional_response", "plane_modes",
            "coupled_modes", "coupled_response", "door_solid_angle", "door_views"]
@@ -135,8 +139,6 @@ def rooms_of_scene(scene, *, n_rooms=None, n_vertices=None, n_walls=None,
     Floor areas are those of the room interiors (wall centre-lines shrunk by half the
     wall thickness). ``n_doors``: see :func:`make_rooms`.
     """
-    from jaxssl.acoustics.rirs import scene_geometry
-
     plan = scene.plan
     if plan.kind != "polygon":
         raise ValueError(f"scene: coupled rooms need a polygon plan, got {plan.kind!r}")
@@ -164,7 +166,7 @@ def room_of(xy, rooms: Rooms):
 def room_groups(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha):
     """Per-room volumes ``[R]``, surfaces ``[R]``, axis-group areas ``[R, 3]`` (plan x,
     plan y, floor + ceiling; m^2) and their mean absorption ``[R, 3, B]`` (clipped to
-    0.999), as :func:`jax_synth.decay_rates` takes them."""
+    0.999), as :func:`jax_decay.decay_rates` takes them."""
     length = jnp.linalg.norm(walls.b - walls.a, axis=-1) * walls.mask  # [W]
     n_r = rooms.area.shape[0]
     onehot = (rooms.wall_room[:, None] == jnp.arange(n_r)[None]) & walls.mask[:, None]  # [W, R]
@@ -190,16 +192,14 @@ def room_params(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil_alpha
 
     Each room's absorption area is ``A_i = 4 V_i delta_i / c`` with ``delta_i`` the
     room's own decay rate over its walls, floor and ceiling, air absorption included:
-    ``'fitzroy'`` (default) or ``'eyring'`` (:func:`jax_synth.decay_rates`), or
-    ``'directional'``: the mean over directions of :func:`jax_synth.directional_rates`
+    ``'fitzroy'`` (default) or ``'eyring'`` (:func:`jax_decay.decay_rates`), or
+    ``'directional'``: the mean over directions of :func:`jax_decay.directional_rates`
     (the direction-resolved model itself is :func:`directional_modes`).
 
     Args:
       rooms: :class:`Rooms`; walls: the layout's ``jax_ism.Walls``; height: metres.
       wall_alpha: ``[W, B]``; floor_alpha, ceil_alpha, air: ``[B]``.
     """
-    from jaxssl.acoustics.jax_synth import decay_rates, directional_rates
-
     volume, surface, areas, alphas = room_groups(rooms, walls, height, wall_alpha,
                                                  floor_alpha, ceil_alpha)
     if model == "directional":
@@ -219,15 +219,13 @@ def directional_modes(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil
     ``[D, B, R, R]`` (as :func:`coupled_modes`) of ``n_dir`` systems, one per direction.
 
     Sound travelling along ``u`` is absorbed in room ``i`` at the rate ``r_i(u)`` of
-    :func:`jax_synth.directional_rates` (its hits on the room's plan-x / plan-y /
+    :func:`jax_decay.directional_rates` (its hits on the room's plan-x / plan-y /
     floor + ceiling surfaces), i.e. ``A_i(u) = 4 V_i r_i(u) / c``, and keeps its direction
     through the doors (the openings ``S_ij`` are the same for all directions). Averaging
     the responses over ``u`` (:func:`directional_response`) gives, for a plan of one room,
-    :func:`jax_synth.directional_density` exactly; every direction's system is passive, so
+    :func:`jax_decay.directional_density` exactly; every direction's system is passive, so
     no term grows.
     """
-    from jaxssl.acoustics.jax_synth import directional_rates
-
     volume, _, areas, alphas = room_groups(rooms, walls, height, wall_alpha, floor_alpha,
                                            ceil_alpha)
     rate = jax.vmap(lambda v, a_, al: directional_rates(v, a_, al, air, c, n_dir))(
@@ -241,10 +239,10 @@ def directional_modes(rooms: Rooms, walls, height, wall_alpha, floor_alpha, ceil
 def plane_modes(rooms: Rooms, walls, height, wall_alpha, *, n_phi: int = 64):
     """In-plane coupled rooms of the 2.5-D tail (``jax_decay='2.5d'``): decay exponents per
     metre of horizontal travel ``[P, B, R]`` and mode shapes ``[P, B, R, R]`` of ``n_phi``
-    systems, one per plan direction ``phi`` (:func:`jax_synth.plane_rates`).
+    systems, one per plan direction ``phi`` (:func:`jax_decay.plane_rates`).
 
     Floor and ceiling are the same everywhere and the doors span the full height, so the
-    floor/ceiling reflections factor out exactly (:func:`jax_synth.layered_density` sums
+    floor/ceiling reflections factor out exactly (:func:`jax_decay.layered_density` sums
     them image by image) and the rooms exchange energy in the plan: with ``E_i`` the energy
     per plan area of room ``i`` (area ``A_i``) and ``rho`` the horizontal distance
     travelled, ``A_i dE_i/drho = -A_i b_i(phi) E_i + sum_j (w_ij / pi) (E_j - E_i)``
@@ -254,8 +252,6 @@ def plane_modes(rooms: Rooms, walls, height, wall_alpha, *, n_phi: int = 64):
     :func:`directional_response` at ``t = rho`` gives the response (1/m^2), which for one
     room is ``<exp(-b(phi) rho)>_phi / A``.
     """
-    from jaxssl.acoustics.jax_synth import plane_rates
-
     volume, _, areas, alphas = room_groups(rooms, walls, height, wall_alpha,
                                            jnp.zeros(wall_alpha.shape[-1], wall_alpha.dtype),
                                            jnp.zeros(wall_alpha.shape[-1], wall_alpha.dtype))
@@ -364,8 +360,6 @@ def door_views(rooms: Rooms, walls, height, floor_alpha, ceil_alpha, point, room
       point: ``[3]`` metres; room: its room index (int, may be traced).
       n_images: floor/ceiling images of the door on each side (static).
     """
-    from jaxssl.acoustics.jax_paths import _segment_clear
-
     if rooms.door_seg is None or rooms.door_rooms is None:
         raise ValueError("rooms: door views need the doors' jambs (Rooms.door_seg, e.g. from "
                          "rooms_of_scene or make_rooms(door_segments=...))")
@@ -391,7 +385,7 @@ def door_views(rooms: Rooms, walls, height, floor_alpha, ceil_alpha, point, room
 
     share = jax.vmap(one_door)(seg)  # [N, B]
     mid = 0.5 * (seg[:, 0] + seg[:, 1])
-    seen = _segment_clear(jnp.broadcast_to(point[:2], mid.shape), mid, walls)
+    seen = segment_clear(jnp.broadcast_to(point[:2], mid.shape), mid, walls)
     mine = (ra >= 0) & ((ra == room) | (rb == room)) & seen
     share = jnp.where(mine[:, None], share, 0.0)
     other = jnp.where(ra == room, rb, ra)

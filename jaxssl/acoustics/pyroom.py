@@ -22,7 +22,7 @@ The 0.10.1 visibility bug: when no image source (not even the direct path)
 is visible from any microphone, pyroomacoustics stores the visibility as
 ``int32`` zeros of shape ``[M, 1]``; ``images[:, visibility[m]]`` then
 *indexes* image 0 — the source itself — and the RIR gets a direct path
-straight through the wall. :func:`render_polygon` (``guard=True``) replaces
+straight through the wall. :func:`render_pyroomacoustics` (``guard=True``) replaces
 such visibility with boolean ``False`` so the source contributes only its
 ray-traced (diffracted-free, scattered) energy.
 
@@ -40,42 +40,17 @@ import numpy as np
 import pyroomacoustics as pra
 
 from jaxssl._checks import check_array, check_finite, check_positive
+from jaxssl.acoustics.settings import get_setting
 
 __all__ = [
-    "DEFAULTS",
     "RIR_DELAY_SAMPLES",
-    "get_setting",
     "to_pra_material",
-    "render_polygon",
+    "render_pyroomacoustics",
     "render_shoebox_reference",
 ]
 
 #: Samples by which every arrival is delayed (fractional-delay filter centre).
 RIR_DELAY_SAMPLES = pra.constants.get("frac_delay_length") // 2
-
-#: Simulator settings used when ``settings`` lacks a field.
-DEFAULTS = {
-    "ism_order": 3,
-    "ray_tracing": True,
-    "n_rays": 2000,
-    "receiver_radius": 0.5,
-    "air_absorption": True,
-    "rir_max_len_s": 0.25,
-    "hist_bin_size": 0.004,
-    "energy_thres": 1e-7,
-}
-
-
-def get_setting(settings, name):
-    """Field ``name`` of an ``AcousticsSpec``-like object or dict, else :data:`DEFAULTS`."""
-    if settings is None:
-        return DEFAULTS[name]
-    if isinstance(settings, dict):
-        v = settings.get(name, None)
-    else:
-        v = getattr(settings, name, None)
-    return DEFAULTS[name] if v is None else v
-
 
 def to_pra_material(m, *, name: str = "material") -> pra.Material:
     """A ``pyroomacoustics.Material`` from the forms a scene may hold.
@@ -234,10 +209,10 @@ def _fit_length(rirs, n_taps):
     return out
 
 
-def render_polygon(corners, height, wall_materials, floor_material, ceiling_material,
-                   mic_xyz, src_xyz, *, fs, settings=None, backend="pyroomacoustics",
-                   seed=0, guard=True, all_at_once=False):
-    """RIRs from each source to each mic in an extruded polygon room.
+def render_pyroomacoustics(corners, height, wall_materials, floor_material, ceiling_material,
+                           mic_xyz, src_xyz, *, fs, settings=None, seed=0, guard=True,
+                           all_at_once=False):
+    """RIRs from each source to each mic in an extruded polygon room, by pyroomacoustics.
 
     Args:
       corners: ``[k, 2]`` metres, the floor polygon (either orientation; a
@@ -252,9 +227,7 @@ def render_polygon(corners, height, wall_materials, floor_material, ceiling_mate
       settings: an ``AcousticsSpec`` (or dict) with ``ism_order``,
         ``ray_tracing``, ``n_rays``, ``air_absorption``, ``rir_max_len_s``,
         optional ``receiver_radius``; missing fields take
-        :data:`DEFAULTS`.
-      backend: ``'pyroomacoustics'`` or ``'jax'`` (engineer G's
-        :mod:`jaxssl.acoustics.jax_backend`, same arguments).
+        :data:`jaxssl.acoustics.settings.DEFAULTS`.
       seed: seeds pyroomacoustics' random generators (ray tracing, tail
         noise) before each source, so results are reproducible bit for bit.
       guard: apply the visibility-bug guard (turn off only to demonstrate it).
@@ -267,13 +240,6 @@ def render_polygon(corners, height, wall_materials, floor_material, ceiling_mate
 
     References: pyroomacoustics 0.10.1 ``Room.from_corners``/``extrude``/``compute_rir``.
     """
-    if backend == "jax":
-        from jaxssl.acoustics import _dispatch_jax
-
-        return _dispatch_jax(corners, height, wall_materials, floor_material, ceiling_material,
-                             mic_xyz, src_xyz, fs=fs, settings=settings)
-    if backend != "pyroomacoustics":
-        raise ValueError(f"backend: expected 'pyroomacoustics' or 'jax', got {backend!r}")
     corners, mic_xyz, src_xyz = _check_inputs(corners, height, wall_materials, mic_xyz,
                                               src_xyz, fs)
     order = int(get_setting(settings, "ism_order"))
@@ -311,7 +277,7 @@ def render_polygon(corners, height, wall_materials, floor_material, ceiling_mate
 def render_shoebox_reference(size, material, mic_xyz, src_xyz, *, fs, settings=None):
     """The same simulation with ``pyroomacoustics.ShoeBox`` (its fast path), ``[S, M, taps]``.
 
-    Used by the tests to check :func:`render_polygon` on a box-shaped polygon.
+    Used by the tests to check :func:`render_pyroomacoustics` on a box-shaped polygon.
     """
     mat = to_pra_material(material)
     room = pra.ShoeBox(

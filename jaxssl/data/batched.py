@@ -5,7 +5,8 @@ It computes the same bank as :func:`jaxssl.data.build_bank` (same cache key, sam
 per-sample recipe, see :mod:`jaxssl.data.bank`), but
 
 * RIRs of several layouts in one ``vmap`` of
-  :func:`jaxssl.acoustics.jax_backend.render_layout` (layouts grouped by wall and
+  :func:`jaxssl.acoustics.jax_kernel.render_layout` (:func:`jaxssl.acoustics.render_layouts`;
+  layouts grouped by wall and
   source count, so shapes are fixed and each group compiles once; the sources of a
   layout are padded by repeating its last one); the per-position RIR cache of
   :func:`render_rirs` is not written (16 mics x 0.4 s RIRs are ~0.4 MB per position:
@@ -24,12 +25,11 @@ cache entry (atomically); the other path then loads it.
 
 from __future__ import annotations
 
-import functools
-import math
 import time
 
 import numpy as np
 
+from jaxssl.acoustics.jax_driver import capacity_state, render_layouts
 from jaxssl.data.features import features_batch
 from jaxssl.data.mixing import (  # noqa: F401  (re-exported: the batched path's mixing)
     MIX_CHUNK,
@@ -41,126 +41,11 @@ from jaxssl.data.mixing import (  # noqa: F401  (re-exported: the batched path's
 
 __all__ = ["render_layouts", "build_batched"]
 
-#: Candidate slots per (wall count, acoustic settings), kept for the life of the process.
-_CAPS: dict = {}
-
 
 # ----------------------------------------------------------------------------- RIRs
 
 def _bucket(plan):
     return len(plan["geom"][0]), len(plan["positions"])
-
-
-@functools.lru_cache(maxsize=32)
-def _render_fn(cfg):
-    import jax
-
-    from jaxssl.acoustics import jax_backend as jb
-
-    return jax.jit(jax.vmap(lambda lay, m, s, k: jb.render_layout(lay, m, s, k, cfg)))
-
-
-def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
-    """RIRs of several layouts with the same wall count, one jitted ``vmap`` call.
-
-    Args:
-      plans: :func:`jaxssl.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
-        with the same number of walls, mic array, fs and acoustic settings.
-      n_sources: pad every layout's sources to this count (default: the largest).
-      rooms: per layout a ``jax_rooms.Rooms`` (coupled-room tail; all padded to one shape,
-        see :func:`jaxssl.acoustics.rirs.jax_rooms`) or None (one volume).
-      caps_state: optional dict kept between calls of one wall count: candidate slots
-        and arrival counts of earlier calls are reused (grown only on overflow), so the
-        calls share one compile.
-
-    Returns:
-      list of float32 ``[S_l, M, taps]`` RIRs, equal (to float32 round-off) to
-      ``jax_backend.render`` of each layout (default tail key, same length policy).
-
-    Raises:
-      ValueError: mixed wall counts / settings, or a candidate-slot overflow.
-    """
-    import jax
-    import jax.numpy as jnp
-
-    from jaxssl.acoustics import jax_backend as jb
-    from jaxssl.acoustics.jax_backend import _DELAY, _setting, _setting_opt
-    from jaxssl.acoustics.rirs import (
-        acoustic_draw,
-        door_coupling,
-        pra_hybrid,
-        tail_coherence,
-    )
-
-    plans = list(plans)
-    p0 = plans[0]
-    n_walls = len(p0["geom"][0])
-    for i, p in enumerate(plans):
-        if len(p["geom"][0]) != n_walls or p["fs"] != p0["fs"] or \
-                p["mic_xyz"].shape != p0["mic_xyz"].shape:
-            raise ValueError(f"plans[{i}]: wall count / fs / mic count differ from plans[0]")
-    fs, settings = int(p0["fs"]), p0["settings"]
-    order = int(_setting(settings, "ism_order"))
-    use_tail = bool(_setting(settings, "ray_tracing"))
-    air = bool(_setting(settings, "air_absorption"))
-    max_taps = int(round(float(_setting(settings, "rir_max_len_s")) * fs))
-    diffraction = bool(_setting_opt(settings, "jax_diffraction", False))
-    import pyroomacoustics as pra
-
-    hpf = bool(pra.constants.get("rir_hpf_enable"))
-    s_max = max(len(p["positions"]) for p in plans) if n_sources is None else int(n_sources)
-    lays, srcs = [], []
-    rooms = [None] * len(plans) if rooms is None else list(rooms)
-    for p, r in zip(plans, rooms, strict=True):
-        corners, walls, floor, ceiling, height = p["geom"]
-        lays.append(jb.prepare_layout(corners, height, walls, floor, ceiling, fs=fs,
-                                      air_absorption=air, n_walls=n_walls, rooms=r))
-        pos = np.asarray(p["positions"], np.float64)
-        srcs.append(np.concatenate([pos, np.repeat(pos[-1:], s_max - len(pos), 0)]))
-    arr = jb.as_arrays(jb.stack_layouts(lays))
-    dtype = jnp.zeros(()).dtype
-    mics = jnp.asarray(np.stack([p["mic_xyz"] for p in plans]), dtype)
-    src = jnp.asarray(np.stack(srcs), dtype)
-    keys = jnp.broadcast_to(jax.random.PRNGKey(acoustic_draw(settings)), (len(plans), 2))
-    # render()'s slot policy: default slots, no sizing pass; on overflow the counting
-    # passes size the slots and the early window / arrival count double. Slots found in
-    # earlier calls of this wall count are reused (they do not change the RIRs); the early
-    # window always starts from render()'s default (it does).
-    state = {} if caps_state is None else caps_state
-    src_caps, caps = state.get("src_caps"), state.get("caps")
-    if caps is None:
-        src_caps, caps = jb.default_caps(n_walls, order)
-    n_arr, n_early = state.get("n_arrivals"), None
-    for _attempt in range(4):
-        cfg = jb.make_config(fs=fs, order=order, n_walls=n_walls,
-                             n_bands=lays[0].wall_alpha.shape[1], n_taps=max_taps, caps=caps,
-                             tail=use_tail, highpass=hpf, diffraction=diffraction,
-                             decay=jb.tail_decay(settings), src_caps=src_caps, n_arrivals=n_arr,
-                             n_early=n_early, pra_hybrid=pra_hybrid(settings),
-                             door_coupling=door_coupling(settings),
-                             tail_coherence=tail_coherence(settings))
-        rirs, t_max, overflow = _render_fn(cfg)(arr, mics, src, keys)
-        if not bool(jnp.any(overflow)):
-            break
-        n_arr = None if cfg.n_arrivals is None else 2 * cfg.n_arrivals
-        n_early = 2 * cfg.n_early
-        src_caps = tuple(max(a, b) for a, b in zip(
-            src_caps, jb.suggest_src_caps(arr, src, n_walls=n_walls, order=order), strict=True))
-        caps = tuple(max(a, b) for a, b in zip(cfg.caps, jb.suggest_caps(
-            arr, mics, src, n_walls=n_walls, order=order, src_caps=src_caps), strict=True))
-    else:
-        raise ValueError(f"caps: {cfg.caps} slots overflowed")
-    state.update(src_caps=src_caps, caps=cfg.caps, n_arrivals=cfg.n_arrivals)
-    rirs = np.asarray(rirs, np.float32)
-    t_max = np.asarray(t_max)
-    out = []
-    for i, p in enumerate(plans):
-        s = len(p["positions"])
-        n = max_taps
-        if not use_tail:  # render()'s length policy: pyroomacoustics' ISM length
-            n = min(max_taps, int(math.ceil(float(t_max[i, :s].max()) * fs + _DELAY + 1)) + 1)
-        out.append(rirs[i, :s, :, :n])
-    return out
 
 
 # ----------------------------------------------------------------------------- build
@@ -201,8 +86,8 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
                    } if poly else {}
             # candidate slots learnt in this process for this wall count and order (they
             # only grow, and do not change the RIRs): later calls start from them
-            caps_state = _CAPS.setdefault((pad.get("n_walls", len(items[0][2][0]["geom"][0])),
-                                           repr(items[0][2][0]["settings"])), {})
+            caps_state = capacity_state(pad.get("n_walls", len(items[0][2][0]["geom"][0])),
+                                        items[0][2][0]["settings"])
             size = min(layout_batch, len(items))  # one shape per wall count: pad the last batch
             for b in range(0, len(items), size):
                 part = items[b : b + size]

@@ -3,6 +3,7 @@ room segmentation, the geometry feature, travel distances, random homes and plot
 
 Acoustic rendering lives in ``jaxssl.acoustics`` (not imported here)."""
 
+from jaxssl.scene.export import dumps_toml, plan_to_spec, scene_to_spec
 from jaxssl.scene.grid import (
     Occupancy,
     geodesic_distance,
@@ -20,20 +21,15 @@ from jaxssl.scene.random_homes import (
     random_home_spec,
 )
 from jaxssl.scene.rosmap import load_ros_map, read_pgm
-from jaxssl.scene.scene import (
-    Scene,
-    dumps_toml,
-    load_scene,
-    plan_to_spec,
-    scene_from_spec,
-    scene_to_spec,
-)
+from jaxssl.scene.scene import Scene, load_scene, scene_from_spec
 from jaxssl.scene.segmentation import label_iou, segment_rooms
 from jaxssl.scene.spec import (
     AcousticsSpec,
     ArraySpec,
+    DecayModel,
     Door,
     Furniture,
+    JaxOptions,
     Material,
     NoiseSpec,
     Room,
@@ -41,16 +37,19 @@ from jaxssl.scene.spec import (
     SceneError,
     SegmentationSpec,
     SpeechSpec,
+    TailCoherence,
 )
 
 __all__ = [
     "AcousticsSpec",
     "ArraySpec",
+    "DecayModel",
     "Door",
     "FloorPlan",
     "GeneratorSpec",
     "RandomHomeSettings",
     "Furniture",
+    "JaxOptions",
     "Material",
     "NoiseSpec",
     "Occupancy",
@@ -60,6 +59,7 @@ __all__ = [
     "SceneError",
     "SegmentationSpec",
     "SpeechSpec",
+    "TailCoherence",
     "dumps_toml",
     "geodesic_distance",
     "geometry_feature",

@@ -23,7 +23,15 @@ from pathlib import Path
 import numpy as np
 
 from jaxssl._checks import read_toml
-from jaxssl.scene.scene import Scene, _check_keys, _Ctx, _int, _num, _range, _spec_from_table
+from jaxssl.scene.checks import (
+    SpecContext,
+    check_keys,
+    spec_from_table,
+    spec_int,
+    spec_number,
+    spec_range,
+)
+from jaxssl.scene.scene import Scene
 from jaxssl.scene.scene import scene_from_spec as _scene_from_spec
 from jaxssl.scene.spec import AcousticsSpec, ArraySpec, NoiseSpec, SceneError, SpeechSpec
 
@@ -109,20 +117,20 @@ def load_random_homes(path) -> RandomHomeSettings:
 
     path = Path(path)
     d = read_toml(path, "settings file", SceneError)
-    ctx = _Ctx(path)
-    _check_keys(ctx, d, {"name", "description", "fs", "samples_per_spot", "n_layouts",
+    ctx = SpecContext(path)
+    check_keys(ctx, d, {"name", "description", "fs", "samples_per_spot", "n_layouts",
                          "generator", "spots", "resolution", "array", "speech", "noise",
                          "acoustics"}, "")
     g = d.get("generator", {})
     fields = {f.name: f for f in dataclasses.fields(GeneratorSpec)}
-    _check_keys(ctx, g, set(fields), "generator")
+    check_keys(ctx, g, set(fields), "generator")
     known = {m for group in pra.materials_data["absorption"].values() for m in group}
     gen = {}
     for k, v in g.items():
         key = f"generator.{k}"
         default = fields[k].default
         if k == "n_rooms":
-            lo, hi = (_int(ctx, x, key, lo=1) for x in (v if isinstance(v, list) else [v, v]))
+            lo, hi = (spec_int(ctx, x, key, lo=1) for x in (v if isinstance(v, list) else [v, v]))
             if hi < lo or hi > 12:
                 raise ctx.error(key, f"expected [lo, hi] with 1 <= lo <= hi <= 12, got {v!r}")
             gen[k] = (lo, hi)
@@ -139,13 +147,13 @@ def load_random_homes(path) -> RandomHomeSettings:
                     raise ctx.error(key, f"unknown pyroomacoustics material {m!r}")
             gen[k] = tuple(v)
         elif k in ("furniture_max", "spots_per_room", "max_tries"):
-            gen[k] = _int(ctx, v, key, lo=0 if k == "furniture_max" else 1)
+            gen[k] = spec_int(ctx, v, key, lo=0 if k == "furniture_max" else 1)
         elif k == "furniture_prob":
-            gen[k] = _num(ctx, v, key, lo=0.0, hi=1.0)
+            gen[k] = spec_number(ctx, v, key, lo=0.0, hi=1.0)
         elif k == "grid":
-            gen[k] = _num(ctx, v, key, positive=True)
+            gen[k] = spec_number(ctx, v, key, positive=True)
         else:
-            lo, hi = _range(ctx, v, key)
+            lo, hi = spec_range(ctx, v, key)
             if lo < 0 or ("absorption" in k or "scattering" in k) and hi > 1:
                 raise ctx.error(key, f"out of range: {v!r}")
             if k not in ("wall_absorption", "wall_scattering") and not lo > 0:
@@ -157,26 +165,26 @@ def load_random_homes(path) -> RandomHomeSettings:
         raise ctx.error("generator.door_width", "doors must fit in the narrowest room "
                         "(door_width + 2 * (wall_thickness + 0.1) <= room_width)")
     sp = d.get("spots", {})
-    _check_keys(ctx, sp, {"head_height", "jitter_radius", "head_height_range", "clearance",
+    check_keys(ctx, sp, {"head_height", "jitter_radius", "head_height_range", "clearance",
                           "min_spacing"}, "spots")
     out = dict(
         name=d.get("name", path.stem),
-        fs=_int(ctx, d.get("fs", 16000), "fs", lo=1),
-        samples_per_spot=_int(ctx, d.get("samples_per_spot", 4), "samples_per_spot", lo=1),
-        n_layouts=_int(ctx, d.get("n_layouts", 100), "n_layouts", lo=1),
-        resolution=_num(ctx, d.get("resolution", 0.05), "resolution", positive=True),
+        fs=spec_int(ctx, d.get("fs", 16000), "fs", lo=1),
+        samples_per_spot=spec_int(ctx, d.get("samples_per_spot", 4), "samples_per_spot", lo=1),
+        n_layouts=spec_int(ctx, d.get("n_layouts", 100), "n_layouts", lo=1),
+        resolution=spec_number(ctx, d.get("resolution", 0.05), "resolution", positive=True),
         generator=gen,
-        array=_spec_from_table(ctx, ArraySpec, d.get("array"), "array"),
-        speech=_spec_from_table(ctx, SpeechSpec, d.get("speech"), "speech"),
-        noise=_spec_from_table(ctx, NoiseSpec, d.get("noise"), "noise"),
-        acoustics=_spec_from_table(ctx, AcousticsSpec, d.get("acoustics"), "acoustics"),
+        array=spec_from_table(ctx, ArraySpec, d.get("array"), "array"),
+        speech=spec_from_table(ctx, SpeechSpec, d.get("speech"), "speech"),
+        noise=spec_from_table(ctx, NoiseSpec, d.get("noise"), "noise"),
+        acoustics=spec_from_table(ctx, AcousticsSpec, d.get("acoustics"), "acoustics"),
         path=str(path.resolve()),
     )
     for k in ("head_height", "jitter_radius", "clearance", "min_spacing"):
         if k in sp:
-            out[k] = _num(ctx, sp[k], f"spots.{k}", nonneg=True)
+            out[k] = spec_number(ctx, sp[k], f"spots.{k}", nonneg=True)
     if "head_height_range" in sp:
-        out["head_height_range"] = _range(ctx, sp["head_height_range"], "spots.head_height_range")
+        out["head_height_range"] = spec_range(ctx, sp["head_height_range"], "spots.head_height_range")
     if max(out.get("head_height", 1.6), out.get("head_height_range", (0, 1.75))[1]) >= \
             gen.ceiling_height[0]:
         raise ctx.error("spots.head_height", "heads must stay below the lowest ceiling")

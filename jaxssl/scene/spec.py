@@ -8,6 +8,7 @@ compare equal exactly when they describe the same scene.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 
 import numpy as np
@@ -22,6 +23,9 @@ __all__ = [
     "SpeechSpec",
     "NoiseSpec",
     "AcousticsSpec",
+    "DecayModel",
+    "TailCoherence",
+    "JaxOptions",
     "SegmentationSpec",
     "SceneError",
 ]
@@ -212,41 +216,148 @@ class NoiseSpec:
     sensor_noise_db: float = -60.0
 
 
+class DecayModel(enum.StrEnum):
+    """Late-tail decay model of the JAX backend (``acoustics.jax_decay``).
+
+    ``DIRECTIONAL`` (default): direction-averaged, non-exponential
+    (``jax_decay.directional_density``; with coupled rooms, direction-resolved rooms);
+    ``FITZROY`` / ``EYRING``: single exponentials (``jax_decay.decay_rates``; per room with
+    coupled rooms); ``LAYERED`` (``"2.5d"``): exact floor/ceiling image sum times the
+    in-plane direction-resolved (coupled) rooms (``jax_decay.layered_density``).
+    Members compare equal to their strings (``DecayModel.LAYERED == "2.5d"``).
+    """
+
+    DIRECTIONAL = "directional"
+    FITZROY = "fitzroy"
+    EYRING = "eyring"
+    LAYERED = "2.5d"
+
+
+class TailCoherence(enum.StrEnum):
+    """Inter-mic coherence of the JAX backend's diffuse tail (``acoustics.jax_tail_coherence``).
+
+    ``DIFFUSE`` (default): the diffuse-field ``sinc(k d)`` between mics; ``INDEPENDENT``:
+    one independent noise per mic, as pyroomacoustics 0.10.1 draws each (mic, source) tail.
+    """
+
+    DIFFUSE = "diffuse"
+    INDEPENDENT = "independent"
+
+
+def _choice(enum_cls, value, key):
+    try:
+        return enum_cls(value)
+    except ValueError:
+        raise ValueError(f"{key}: expected one of {[m.value for m in enum_cls]}, "
+                         f"got {value!r}") from None
+
+
+def _flag(value, key) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{key}: expected true or false, got {value!r}")
+    return bool(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class JaxOptions:
+    """The JAX backend's options, typed and validated (defaults here, and only here).
+
+    Built from the flat ``jax_*`` keys of an ``[acoustics]`` table, an
+    :class:`AcousticsSpec` or a dict by :meth:`from_settings`, which checks every value once
+    and names the key in its errors. Hashable, so it is a static argument of the jitted
+    kernels.
+
+    Attributes:
+      decay: :class:`DecayModel` of the late tail.
+      diffraction: add the Maekawa-attenuated path around door jambs for pairs without a
+        direct path (pyroomacoustics has no diffraction).
+      pra_hybrid: the tail follows pyroomacoustics 0.10.1's hybrid bookkeeping (ray-traced
+        paths from the ``ism_order``-th reflection on, its synthesis gain at ``t + t0``).
+      door_coupling: coupled rooms only: the array hears, and the source emits into, the
+        rooms it sees through the doors (door solid angles).
+      tail_coherence: :class:`TailCoherence` of the tail noise between mics.
+    """
+
+    decay: DecayModel = DecayModel.DIRECTIONAL
+    diffraction: bool = False
+    pra_hybrid: bool = False
+    door_coupling: bool = False
+    tail_coherence: TailCoherence = TailCoherence.DIFFUSE
+
+    #: Settings keys of the fields (``acoustics.<key>`` in a scene file).
+    KEYS = {"decay": "jax_decay", "diffraction": "jax_diffraction",
+            "pra_hybrid": "jax_pra_hybrid", "door_coupling": "jax_door_coupling",
+            "tail_coherence": "jax_tail_coherence"}
+
+    def __post_init__(self):
+        names = {f: f"JaxOptions.{f}" for f in self.KEYS}
+        for f, v in _parse_options({f: getattr(self, f) for f in self.KEYS}, names).items():
+            object.__setattr__(self, f, v)
+
+    def updated(self, **fields) -> JaxOptions:
+        """A copy with the fields given and not None replaced; errors name the field."""
+        fields = {f: v for f, v in fields.items() if v is not None}
+        unknown = set(fields) - set(self.KEYS)
+        if unknown:
+            raise TypeError(f"JaxOptions has no fields {sorted(unknown)}")
+        return dataclasses.replace(self, **_parse_options(fields, {f: f for f in fields}))
+
+    @classmethod
+    def from_settings(cls, settings, where: str = "settings") -> JaxOptions:
+        """The options of an :class:`AcousticsSpec`, a dict or ``None`` (absent keys take
+        the defaults); errors name ``<where>.<key>`` (e.g. ``acoustics.jax_decay``)."""
+        if isinstance(settings, cls):
+            return settings
+        if isinstance(settings, AcousticsSpec):
+            return settings.jax
+        out = {}
+        for f, key in cls.KEYS.items():
+            v = settings.get(key) if isinstance(settings, dict) else \
+                getattr(settings, key, None)
+            if v is not None:
+                out[f] = v
+        return cls(**_parse_options(out, {f: f"{where}.{k}" for f, k in cls.KEYS.items()}))
+
+
+def _parse_options(values: dict, names: dict) -> dict:
+    """``values`` (a subset of :class:`JaxOptions`' fields) checked and typed; errors name
+    ``names[field]``."""
+    out = {}
+    for f, v in values.items():
+        if f == "decay":
+            out[f] = _choice(DecayModel, v, names[f])
+        elif f == "tail_coherence":
+            out[f] = _choice(TailCoherence, v, names[f])
+        else:
+            out[f] = _flag(v, names[f])
+    return out
+
+
+_JAX_DEFAULTS = JaxOptions()
+
+
 @dataclasses.dataclass(frozen=True)
 class AcousticsSpec:
-    """Settings of the acoustic (RIR) backend.
+    """Settings of the acoustic (RIR) backend (the ``[acoustics]`` table of a scene).
 
     Attributes:
       backend: ``"pyroomacoustics"`` or ``"jax"``.
       ism_order: image-source order (hybrid with ray tracing when ``ray_tracing``).
-      ray_tracing: enable pyroomacoustics' hybrid ray tracer.
+      ray_tracing: enable pyroomacoustics' hybrid ray tracer (the JAX backend: its tail).
       n_rays: number of rays (``None`` = pyroomacoustics' default).
       air_absorption: enable air absorption.
       max_walls: upper bound on the number of walls of the acoustic polygon.
       rir_max_len_s: RIRs are truncated to this length in seconds.
-      jax_decay: late-tail decay model of the ``"jax"`` backend: ``"directional"``
-        (default; direction-averaged, non-exponential, ``jax_synth.directional_density``),
-        ``"fitzroy"`` or ``"eyring"`` (single exponentials, ``jax_synth.decay_rates``), or
-        ``"2.5d"`` (exact floor/ceiling image sum x in-plane direction-resolved coupled
-        rooms, ``jax_synth.layered_density``; closer to pyroomacoustics' DRR and T30,
-        BENCHMARKS.md). Part of the JAX RIR / bank cache keys; ignored by pyroomacoustics.
-      jax_pra_hybrid: ``"jax"`` backend only: the tail follows pyroomacoustics 0.10.1's hybrid
-        bookkeeping (ray-traced paths from the ``ism_order``-th reflection on, its synthesis
-        gain at ``t + t0``; ``jax_backend.make_config``). Opt-in: closer line-of-sight DRR
-        (73 % vs 27 % within 2 dB of converged pyroomacoustics, BENCHMARKS.md), +1.3 dB late
-        level for occluded sources. Part of the JAX RIR / bank cache keys only when on.
-      jax_door_coupling: ``"jax"`` backend, polygon plans only: the coupled-room tail also
-        lets the array hear the rooms it sees through the doors and the source emit straight
-        into the rooms it sees (door solid angles, ``jax_rooms.door_views``). Opt-in,
-        meant with ``jax_pra_hybrid`` (BENCHMARKS.md). Part of the JAX RIR / bank cache
-        keys only when on.
-      jax_tail_coherence: ``"jax"`` backend: inter-mic coherence of the diffuse tail,
-        ``"diffuse"`` (default: the diffuse-field ``sinc(k d)``, physical) or
-        ``"independent"`` (independent noise per mic, as pyroomacoustics draws each (mic,
-        source) tail; its GCC-PHAT features and first-hit rates, BENCHMARKS.md "Downstream").
-        Part of the JAX RIR / bank cache keys only when not ``"diffuse"``.
+      jax_decay, jax_diffraction, jax_pra_hybrid, jax_door_coupling, jax_tail_coherence: the
+        ``"jax"`` backend's options (:class:`JaxOptions`, typed as :attr:`jax`; ignored by
+        pyroomacoustics). ``jax_decay`` is part of the JAX RIR / bank cache keys; the
+        others only when not at their defaults. Measured effects (BENCHMARKS.md):
+        ``jax_pra_hybrid`` gives a closer line-of-sight DRR (73 % vs 27 % within 2 dB of
+        converged pyroomacoustics) and +1.3 dB late level for occluded sources;
+        ``jax_door_coupling`` is meant with ``jax_pra_hybrid``; ``jax_tail_coherence =
+        "independent"`` matches pyroomacoustics' GCC-PHAT features and first-hit rates.
       draw: acoustic realisation (both backends; default 0): draw ``d`` re-seeds
-        pyroomacoustics' ray tracer and tail (``seed + d * rirs.DRAW_STRIDE``) and the JAX
+        pyroomacoustics' ray tracer and tail (``seed + d * DRAW_STRIDE``) and the JAX
         tail noise (``PRNGKey(d)``); geometry, positions, speech and noise stay the same.
         Several draws give the recording-to-recording spread that an ordering bootstrap
         on one set of recordings cannot see (paper_figures/fig_backends_downstream.py).
@@ -260,36 +371,24 @@ class AcousticsSpec:
     air_absorption: bool = True
     max_walls: int = 40
     rir_max_len_s: float = 0.5
-    jax_decay: str = "directional"
-    jax_pra_hybrid: bool = False
-    jax_door_coupling: bool = False
-    jax_tail_coherence: str = "diffuse"
+    jax_decay: DecayModel = _JAX_DEFAULTS.decay
+    jax_pra_hybrid: bool = _JAX_DEFAULTS.pra_hybrid
+    jax_door_coupling: bool = _JAX_DEFAULTS.door_coupling
+    jax_tail_coherence: TailCoherence = _JAX_DEFAULTS.tail_coherence
     draw: int = 0
+    jax_diffraction: bool = _JAX_DEFAULTS.diffraction
 
     def __post_init__(self):
-        if self.jax_decay not in JAX_DECAYS:
-            raise ValueError(f"acoustics.jax_decay: expected one of {list(JAX_DECAYS)}, "
-                             f"got {self.jax_decay!r}")
-        if not isinstance(self.jax_pra_hybrid, bool):
-            raise ValueError(f"acoustics.jax_pra_hybrid: expected true or false, got "
-                             f"{self.jax_pra_hybrid!r}")
-        if not isinstance(self.jax_door_coupling, bool):
-            raise ValueError(f"acoustics.jax_door_coupling: expected true or false, got "
-                             f"{self.jax_door_coupling!r}")
-        if self.jax_tail_coherence not in JAX_TAIL_COHERENCES:
-            raise ValueError(f"acoustics.jax_tail_coherence: expected one of "
-                             f"{list(JAX_TAIL_COHERENCES)}, got {self.jax_tail_coherence!r}")
+        opts = JaxOptions.from_settings(self.__dict__, "acoustics")
+        for f, key in JaxOptions.KEYS.items():  # the typed values (enums, bools)
+            object.__setattr__(self, key, getattr(opts, f))
         if isinstance(self.draw, bool) or not isinstance(self.draw, int) or self.draw < 0:
             raise ValueError(f"acoustics.draw: expected an integer >= 0, got {self.draw!r}")
 
-
-#: Decay models of the JAX backend's tail (``AcousticsSpec.jax_decay``; the first is the
-#: default).
-JAX_DECAYS = ("directional", "fitzroy", "eyring", "2.5d")
-
-#: Inter-mic coherences of the JAX backend's tail (``AcousticsSpec.jax_tail_coherence``; the
-#: first is the default).
-JAX_TAIL_COHERENCES = ("diffuse", "independent")
+    @property
+    def jax(self) -> JaxOptions:
+        """The JAX backend's options as one :class:`JaxOptions`."""
+        return JaxOptions(**{f: getattr(self, key) for f, key in JaxOptions.KEYS.items()})
 
 
 @dataclasses.dataclass(frozen=True)

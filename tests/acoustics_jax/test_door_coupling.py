@@ -213,7 +213,9 @@ def test_door_coupling_gradients_finite():
 
 
 def test_jax_door_coupling_setting_parsed_keyed_only_when_on_and_rendered(tmp_path):
-    from jaxssl.acoustics.rirs import _settings_canon, door_coupling, rir_plan, scene_geometry
+    from jaxssl.acoustics.backends import cache_settings as _settings_canon
+    from jaxssl.acoustics.rirs import rir_plan, scene_geometry
+    from jaxssl.acoustics.settings import door_coupling
     from jaxssl.scene import load_scene
     from jaxssl.scene.spec import AcousticsSpec
 
@@ -259,7 +261,8 @@ def test_stack_layouts_pads_door_geometry():
 def test_door_coupling_on_a_single_volume_scene_warns_and_keeps_the_key():
     """thesis_lab (a segmented ROS map) is one acoustic volume for the JAX backend: the
     setting cannot act there, says so, and does not split the cache."""
-    from jaxssl.acoustics.rirs import _polygon_plan, rir_plan
+    from jaxssl.acoustics.rirs import rir_plan
+    from jaxssl.acoustics.samples import polygon_plan as _polygon_plan
     from jaxssl.scene import load_scene
 
     lab = load_scene("scenes/thesis_lab.toml")

@@ -11,7 +11,7 @@ import pytest
 import scipy.linalg
 
 from jaxssl.acoustics import jax_backend as jb
-from jaxssl.acoustics import jax_ism, jax_rooms, jax_synth
+from jaxssl.acoustics import jax_decay, jax_ism, jax_rooms, jax_synth
 
 C = 343.0
 FS = 16000
@@ -63,8 +63,8 @@ def _layered_box(alpha_w, alpha_f, alpha_c, src, mic, t, **kw):
     v, a = L[0] * L[1] * L[2], L[0] * L[1]
     areas, alphas = _box_groups(alpha_w, alpha_f, alpha_c)
     rho = jnp.arange(int(t[-1] * 1000) + 3) * (C / 1000)
-    g = jax_synth.direction_average(rho, jax_synth.plane_rates(v, areas, alphas)) / a
-    return np.asarray(jax_synth.layered_density(
+    g = jax_decay.direction_average(rho, jax_decay.plane_rates(v, areas, alphas)) / a
+    return np.asarray(jax_decay.layered_density(
         jnp.asarray(t), src[2], mic[2], L[2], g, C / 1000, jnp.asarray(alpha_f),
         jnp.asarray(alpha_c), jnp.zeros(len(alpha_w)), C, 60, **kw))
 
@@ -91,7 +91,7 @@ def test_layered_density_equals_box_image_sources_carpet_and_tile(x64):
     truth = _box_image_energy(aw, af, ac, src, mic, n, FS)
     new = 4 * np.pi * C / FS * _layered_box(aw, af, ac, src, mic, t)
     areas, alphas = _box_groups(aw, af, ac)
-    old = 4 * np.pi * C / FS * np.asarray(jax_synth.directional_density(
+    old = 4 * np.pi * C / FS * np.asarray(jax_decay.directional_density(
         jnp.asarray(t), L[0] * L[1] * L[2], None, areas, alphas, jnp.zeros(7), C, 512))
     for a, b in ((0.05, 0.08), (0.08, 0.12), (0.12, 0.25), (0.25, 0.39)):
         sl = slice(int(a * FS), int(b * FS))
@@ -105,7 +105,7 @@ def test_layered_density_limits(x64):
     """Nothing absorbs: the image sum is ``1 / V`` (0.5 % at 0.1-0.3 s); ``order`` only
     removes paths with at most ``order`` reflections: the weighted density is below the
     full one, under 1 % of it for paths shorter than 2 m, and equal to it late (0.1 %); every floor/ceiling image of ``jax_ism.vertical_images``
-    appears once in :func:`jax_synth.vertical_stack` with the same counts."""
+    appears once in :func:`jax_decay.vertical_stack` with the same counts."""
     n = int(0.3 * FS)
     t = np.arange(n) / FS
     src, mic = (4.1, 3.3, 1.4), (2.0, 2.2, 1.6)
@@ -120,7 +120,7 @@ def test_layered_density_limits(x64):
     near = (t * C > 0.3) & (t * C < 2.0)  # two metres: hardly any path has 4 reflections
     assert np.all(w3[near] < 0.01 * full[near])
     np.testing.assert_allclose(w3[t > 0.25], full[t > 0.25], rtol=1e-3)
-    k, sign, n_f, n_c = jax_synth.vertical_stack(5)
+    k, sign, n_f, n_c = jax_decay.vertical_stack(5)
     z, nf, nc = (np.asarray(x) for x in jax_ism.vertical_images(1.4, 2.7, 5))
     mine = sorted(zip(np.round(2 * 2.7 * k + sign * 1.4, 9), n_f, n_c, strict=True))
     theirs = sorted(zip(np.round(z, 9), nf, nc, strict=True))
@@ -140,8 +140,8 @@ def test_plane_modes_one_room_and_scipy_expm(x64):
     vol, _, areas, alphas = jax_rooms.room_groups(lay.rooms, lay.walls, lay.height,
                                                   lay.wall_alpha, lay.floor_alpha,
                                                   lay.ceil_alpha)
-    ref = np.asarray(jax_synth.direction_average(
-        rho, jax_synth.plane_rates(vol[0], areas[0], alphas[0]))) / 30.0
+    ref = np.asarray(jax_decay.direction_average(
+        rho, jax_decay.plane_rates(vol[0], areas[0], alphas[0]))) / 30.0
     np.testing.assert_allclose(got[:, :, 0], ref, rtol=1e-12)
 
     rooms = jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 1, 0.9)])
@@ -153,7 +153,7 @@ def test_plane_modes_one_room_and_scipy_expm(x64):
     vol, _, areas, alphas = jax_rooms.room_groups(lay.rooms, lay.walls, lay.height,
                                                   lay.wall_alpha, lay.floor_alpha,
                                                   lay.ceil_alpha)
-    b = np.stack([np.asarray(jax_synth.plane_rates(vol[i], areas[i], alphas[i], 8))
+    b = np.stack([np.asarray(jax_decay.plane_rates(vol[i], areas[i], alphas[i], 8))
                   for i in range(2)])  # [R, P, B]
     area, w = np.array([16.0, 15.6]), 0.9 / np.pi
     for band in (0, 4):
@@ -183,10 +183,10 @@ def test_pra_sequence_gain_matches_pyroomacoustics_tail_sequence():
             seq = directional_sequence(t0, times, np.ones((1, 1)), np.ones((1, 110)), 0.004,
                                        fs)
             e.append(np.sum(seq[int(0.1 * fs) : int(0.4 * fs)] ** 2) / 75.0)  # per 4 ms bin
-        gain = float(jax_synth.pra_sequence_gain(jnp.asarray([0.3]), 81.0, fs, C)[0])
+        gain = float(jax_decay.pra_sequence_gain(jnp.asarray([0.3]), 81.0, fs, C)[0])
         assert abs(10 * np.log10(gain) - expected_db) < 0.01
         assert abs(10 * np.log10(np.mean(e) / gain)) < 0.15, (fs, np.mean(e), gain)
-    assert float(jax_synth.pra_sequence_gain(jnp.asarray([0.0]), 81.0, FS, C)[0]) == \
+    assert float(jax_decay.pra_sequence_gain(jnp.asarray([0.0]), 81.0, FS, C)[0]) == \
         pytest.approx(1.0, abs=1e-5)
 
 
@@ -211,7 +211,7 @@ def test_rendered_layered_tail_level_one_room_coupled_equals_single_volume():
     dens = _layered_box(np.full(1, 0.05), np.full(1, 0.3), np.full(1, 0.6), src[0],
                         (1.0, 3.0, 1.4), np.clip(t, 0, None), order=1,
                         nu_plane=22.0 / (np.pi * 30.0))[:, 0] * (t > 0)
-    gain = np.asarray(jax_synth.pra_sequence_gain(jnp.asarray(t), 81.0, FS, C))
+    gain = np.asarray(jax_decay.pra_sequence_gain(jnp.asarray(t), 81.0, FS, C))
     w = int(0.05 * FS)
     for a in range(int(0.05 * FS) + 40, n - w, w):
         expected = 4 * np.pi * C / FS * dens[a : a + w].sum()
@@ -232,7 +232,7 @@ def test_layered_decay_in_cache_keys_and_settings():
     """'2.5d' is a decay of its own: accepted by ``tail_decay`` / ``make_config``, a cache
     key of its own (dict settings; ``AcousticsSpec`` accepts it once ``JAX_DECAYS`` lists
     it), and the jax-3 keys of the other modes are unchanged."""
-    from jaxssl.acoustics.rirs import _settings_canon
+    from jaxssl.acoustics.backends import cache_settings as _settings_canon
 
     assert jb.LAYERED in jb.DECAYS and jb.DEFAULT_DECAY == "directional"
     assert jb.tail_decay({"jax_decay": "2.5d"}) == "2.5d"

@@ -11,7 +11,7 @@ import numpy as np
 import scipy.stats
 
 from jaxssl.acoustics import jax_backend as jb
-from jaxssl.acoustics import jax_synth
+from jaxssl.acoustics import jax_decay
 
 C = 343.0
 FS = 16000
@@ -42,10 +42,10 @@ def test_poisson_sequence_rate_is_evaluated_at_t_plus_t0():
     t = np.linspace(0.001, 0.3, 50)
     mu = np.minimum(k * (t + t0) ** 2, 10000.0) / FS
     expected = mu / (1 - np.exp(-mu))  # E[N] / P(N > 0), N ~ Poisson(mu)
-    got = np.asarray(jax_synth.pra_sequence_gain(jnp.asarray(t), vol, FS, C, t0=t0))
+    got = np.asarray(jax_decay.pra_sequence_gain(jnp.asarray(t), vol, FS, C, t0=t0))
     np.testing.assert_allclose(got, expected, rtol=1e-5)
     mu0 = np.minimum(k * t**2, 10000.0) / FS  # default t0 = 0: the rate at t
-    np.testing.assert_allclose(np.asarray(jax_synth.pra_sequence_gain(jnp.asarray(t), vol, FS,
+    np.testing.assert_allclose(np.asarray(jax_decay.pra_sequence_gain(jnp.asarray(t), vol, FS,
                                                                       C)),
                                mu0 / (1 - np.exp(-mu0)), rtol=1e-5)
 

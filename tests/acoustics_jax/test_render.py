@@ -252,7 +252,7 @@ def test_tail_decay_follows_fitzroy_and_joins_early_part():
     mic, src, key = jnp.asarray(MIC[:1]), jnp.asarray([[3.6, 1.1, 1.7]]), jax.random.PRNGKey(4)
     hyb = jb.render_layout(lay, mic, src, key, _cfg(4, order=2, tail=True, n_taps=4000,
                                                     highpass=True))[0][0, 0]
-    vol, surf, delta = jb._room_stats(lay, _cfg(4, order=2, tail=True))
+    vol, surf, delta = jb.room_stats(lay, _cfg(4, order=2, tail=True))
     t60 = 6 * np.log(10) / float(delta[0])
     np.testing.assert_allclose(float(jb.t30(hyb, FS)), t60, rtol=0.10)
     deep = jb.render_layout(lay, mic, src, key, _cfg(4, order=6, tail=False, n_taps=800,

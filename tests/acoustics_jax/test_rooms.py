@@ -113,7 +113,7 @@ def test_coupled_tail_level_and_double_slope_for_source_behind_door():
     # single volume (no rooms): exp(-delta t) / V of the whole plan, above the coupled level
     single = jb.render(TWO_ROOMS, 2.7, [0.1] * 12, 0.3, 0.2, mic, srcs[:1], fs=FS,
                        settings=settings, highpass=False)
-    vol, _, delta = jb._room_stats(lay, jb.make_config(fs=FS, order=1, n_walls=12, n_bands=1,
+    vol, _, delta = jb.room_stats(lay, jb.make_config(fs=FS, order=1, n_walls=12, n_bands=1,
                                                        n_taps=64, tail=True, decay="fitzroy"))
     g_one = np.exp(-float(delta[0]) * t) / float(vol)
     e_single = float(np.sum(single[0, :, a:b] ** 2, axis=-1).mean())
@@ -132,10 +132,10 @@ def test_make_rooms_rejects_bad_input():
 
 def test_directional_coupled_one_room_equals_single_volume_directional():
     """A plan of one room: the direction-resolved coupled response is
-    ``jax_synth.directional_density`` (same directions) to float32 round-off, below Fitzroy's
+    ``jax_decay.directional_density`` (same directions) to float32 round-off, below Fitzroy's
     single exponential at 50-150 ms, and the rendered 'directional' tail with rooms carries
     ``4 pi c / fs`` times it per sample (within 1 dB per 50 ms window, flat materials)."""
-    from jaxssl.acoustics import jax_synth
+    from jaxssl.acoustics import jax_decay
 
     box = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
     rooms = jax_rooms.make_rooms([box], [30.0], [0, 0, 0, 0], [])
@@ -148,7 +148,7 @@ def test_directional_coupled_one_room_equals_single_volume_directional():
     t = (jnp.arange(n) - 40) / FS
     got = np.asarray(jax_rooms.directional_response(*jax_rooms.directional_modes(*lr), 0, t))
     _, _, areas, alphas = jax_rooms.room_groups(*lr[:-1])
-    ref = np.asarray(jax_synth.directional_density(t, 81.0, None, areas[0], alphas[0],
+    ref = np.asarray(jax_decay.directional_density(t, 81.0, None, areas[0], alphas[0],
                                                    lay.air, C, n_dir=128))
     np.testing.assert_allclose(got[41:, :, 0], ref[41:], rtol=2e-5)
     fitz = np.asarray(jax_rooms.coupled_response(*jax_rooms.coupled_modes(
@@ -171,7 +171,7 @@ def test_directional_modes_equal_scipy_expm_per_direction(x64):
     """Two rooms through a door, 7 bands, 8 directions: the direction-averaged response
     equals the mean over directions of SciPy ``expm`` of each direction's coupled ODE with
     ``A_i(u) = 4 V_i r_i(u) / c`` (1e-9 relative)."""
-    from jaxssl.acoustics import jax_synth
+    from jaxssl.acoustics import jax_decay
 
     rooms = jax_rooms.make_rooms(OUTLINES, [16.0, 15.6], WALL_ROOM, [(0, 1, 0.9)])
     lay = jb.as_arrays(jb.prepare_layout(TWO_ROOMS, 2.7, ["plasterboard"] * 12,
@@ -187,7 +187,7 @@ def test_directional_modes_equal_scipy_expm_per_direction(x64):
     for b in (0, 3, 6):
         ref = np.zeros((len(t), 2))
         for d in range(8):
-            r = np.array([float(jax_synth.directional_rates(vol[i], areas[i], alphas[i],
+            r = np.array([float(jax_decay.directional_rates(vol[i], areas[i], alphas[i],
                                                              lay.air, C, 8)[d, b])
                           for i in range(2)])
             for src in (0, 1):

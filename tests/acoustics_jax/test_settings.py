@@ -45,7 +45,8 @@ def test_cache_key_follows_jax_decay_not_pyroomacoustics():
 
 
 def test_jax_pra_hybrid_parsed_validated_and_keyed_only_when_on(tmp_path):
-    from jaxssl.acoustics.rirs import _settings_canon, pra_hybrid
+    from jaxssl.acoustics.backends import cache_settings as _settings_canon
+    from jaxssl.acoustics.settings import pra_hybrid
 
     assert AcousticsSpec().jax_pra_hybrid is False
     sc = load_scene(_write(tmp_path, "jax_pra_hybrid = true"))
@@ -98,7 +99,8 @@ def test_jax_pra_hybrid_setting_renders_as_the_argument():
 def test_acoustic_draw_parsed_keyed_only_when_set_and_reseeds_both_backends(tmp_path):
     import numpy as np
 
-    from jaxssl.acoustics.rirs import DRAW_STRIDE, _settings_canon, acoustic_draw
+    from jaxssl.acoustics.backends import cache_settings as _settings_canon
+    from jaxssl.acoustics.settings import DRAW_STRIDE, acoustic_draw
 
     assert AcousticsSpec().draw == 0
     assert load_scene(_write(tmp_path, "draw = 2")).acoustics.draw == 2

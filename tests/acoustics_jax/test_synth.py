@@ -7,7 +7,7 @@ import pyroomacoustics as pra
 import scipy.signal
 from pyroomacoustics import libroom
 
-from jaxssl.acoustics import jax_synth
+from jaxssl.acoustics import jax_decay, jax_synth
 
 
 def test_fractional_delay_kernel_equals_libroom_rir_builder():
@@ -85,7 +85,7 @@ def test_decay_rates_fitzroy_and_eyring_known_answer():
     t_fitz = 0.161 * v / s**2 * sum(-float(areas[i]) / np.log(1 - float(alphas[i, 0]))
                                     for i in range(3))
     for model, t_ref in (("eyring", t_eyring), ("fitzroy", t_fitz)):
-        rate = float(jax_synth.decay_rates(v, s, areas, alphas, air, 343.0, model)[0])
+        rate = float(jax_decay.decay_rates(v, s, areas, alphas, air, 343.0, model)[0])
         # 60 dB of energy decay: exp(-rate T) = 1e-6; 0.161 = 24 ln(10) / 343
         np.testing.assert_allclose(6 * np.log(10) / rate, t_ref, rtol=2e-3)
 
@@ -100,19 +100,19 @@ def test_directional_density_known_answers():
     air = jnp.zeros(1)
     eq = jnp.full((3, 1), 0.2)
     t = jnp.asarray([1e-5, 2e-5])
-    d = np.asarray(jax_synth.directional_density(t, v, s, areas, eq, air, 343.0, n_dir=4096))
+    d = np.asarray(jax_decay.directional_density(t, v, s, areas, eq, air, 343.0, n_dir=4096))
     slope = -np.log(d[1, 0] / d[0, 0]) / 1e-5
-    rate = float(jax_synth.decay_rates(v, s, areas, eq, air, 343.0, "eyring")[0])
+    rate = float(jax_decay.decay_rates(v, s, areas, eq, air, 343.0, "eyring")[0])
     np.testing.assert_allclose(slope, rate, rtol=2e-3)
     np.testing.assert_allclose(d[0, 0] * v, 1.0, rtol=1e-3)
     zonly = jnp.asarray([[0.0], [0.0], [0.5]])
     t = jnp.linspace(0.01, 0.5, 50)
-    d = np.asarray(jax_synth.directional_density(t, v, s, areas, zonly, air, 343.0,
+    d = np.asarray(jax_decay.directional_density(t, v, s, areas, zonly, air, 343.0,
                                                  n_dir=4096))[:, 0] * v
     k = 343.0 * -np.log(0.5) / lz
     np.testing.assert_allclose(d, (1 - np.exp(-k * np.asarray(t))) / (k * np.asarray(t)),
                                rtol=2e-3)
-    assert float(jax_synth.directional_density(jnp.asarray([-0.01]), v, s, areas, eq, air,
+    assert float(jax_decay.directional_density(jnp.asarray([-0.01]), v, s, areas, eq, air,
                                                343.0)[0, 0]) == 0.0
 
 
@@ -140,7 +140,7 @@ def test_compact_keeps_the_first_true_entries_in_order():
 
     ok = np.random.default_rng(2).uniform(size=5000) < 0.03
     for cap in (8, 64, 512, 6000):
-        ix, valid, ovf = (np.asarray(v) for v in jax_ism._compact(jnp.asarray(ok), cap))
+        ix, valid, ovf = (np.asarray(v) for v in jax_ism.compact(jnp.asarray(ok), cap))
         true = np.flatnonzero(ok)[:cap]
         assert valid.sum() == len(true) and bool(ovf) == (ok.sum() > cap)
         np.testing.assert_array_equal(ix[valid], true)

@@ -56,7 +56,9 @@ def test_independent_tail_is_uncorrelated_with_the_same_level(rirs):
 
 
 def test_setting_parsed_validated_and_keyed_only_when_independent():
-    from jaxssl.acoustics.rirs import _settings_canon, rir_plan, tail_coherence
+    from jaxssl.acoustics.backends import cache_settings as _settings_canon
+    from jaxssl.acoustics.rirs import rir_plan
+    from jaxssl.acoustics.settings import tail_coherence
     from jaxssl.scene.scene import load_scene
 
     assert AcousticsSpec().jax_tail_coherence == "diffuse"
