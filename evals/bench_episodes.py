@@ -104,7 +104,7 @@ def layouts_inputs(n_layouts, arm_names):
     Banks must be in the cache (raises FileNotFoundError naming the missing ones)."""
     from jaxssl.data.bank import bank_path, load_bank
     from jaxssl.eval.layouts import layout_scene, layout_settings
-    from jaxssl.eval.multi import stream_orders
+    from jaxssl.eval.homes import stream_orders
     from jaxssl.eval.spec import load_spec
     from jaxssl.eval.steps import arm_features, needed_bank_features
     from jaxssl.scene.random_homes import load_random_homes

@@ -190,14 +190,17 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
     return np.asarray(rirs[..., :n])
 
 
-def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
-    """RIRs of several layouts with the same wall count, one jitted ``vmap`` call.
+def render_layouts(plans, *, n_sources=None, n_walls=None, caps_state=None, rooms=None):
+    """RIRs of several layouts, one jitted ``vmap`` call.
 
     Args:
       plans: :func:`jaxssl.acoustics.rirs.rir_plan` dicts (backend ``'jax'``), all
-        with the same number of walls, mic array, fs and acoustic settings.
+        with the same mic array, fs and acoustic settings (and, without ``n_walls``, the
+        same number of walls).
       n_sources: pad every layout's sources to this count (default: the largest; the
         sources of a layout are padded by repeating its last one).
+      n_walls: pad every layout's walls to this count (masked walls; default: the wall
+        count they share), so layouts of different wall counts share one compile.
       rooms: per layout a ``jax_rooms.Rooms`` (coupled-room tail; all padded to one shape,
         see :func:`jaxssl.acoustics.rirs.jax_rooms`) or None (one volume).
       caps_state: optional dict kept between calls of one wall count (e.g.
@@ -213,11 +216,14 @@ def render_layouts(plans, *, n_sources=None, caps_state=None, rooms=None):
     """
     plans = list(plans)
     p0 = plans[0]
-    n_walls = len(p0["geom"][0])
+    same_walls = n_walls is None
+    n_walls = len(p0["geom"][0]) if same_walls else int(n_walls)
     for i, p in enumerate(plans):
-        if len(p["geom"][0]) != n_walls or p["fs"] != p0["fs"] or \
+        k = len(p["geom"][0])
+        if (k != n_walls if same_walls else k > n_walls) or p["fs"] != p0["fs"] or \
                 p["mic_xyz"].shape != p0["mic_xyz"].shape:
-            raise ValueError(f"plans[{i}]: wall count / fs / mic count differ from plans[0]")
+            raise ValueError(f"plans[{i}]: wall count ({k}; n_walls = {n_walls}) / fs / mic "
+                             f"count differ from plans[0]")
     fs, settings = int(p0["fs"]), p0["settings"]
     order, use_tail, air, max_taps = _simulation(settings, fs)
     opts = jax_options(settings)

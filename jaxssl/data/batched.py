@@ -54,6 +54,17 @@ def _now():
     return np.array([time.perf_counter(), time.process_time()])
 
 
+#: Layouts are rendered with their walls padded to a multiple of this (masked walls) and
+#: their distinct source positions to a multiple of :data:`SOURCE_BUCKET`, so homes of
+#: many shapes share a few compiled programs.
+WALL_BUCKET = 4
+SOURCE_BUCKET = 8
+
+
+def _round_up(n: int, step: int) -> int:
+    return -(-int(n) // step) * step
+
+
 def build_batched(todo, features, layout_batch, encoder=None, save=True):
     """Build the banks of ``todo = [(index, scene, (rir plan, params, key, path)), ...]``
     (JAX backend; ``encoder``: the auto-encoder of feature ``'ae'``), yielding
@@ -69,25 +80,24 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
     from jaxssl.data import bank as bank_mod
 
     groups = {}
-    for item in todo:
-        groups.setdefault(len(item[2][0]["geom"][0]), []).append(item)
+    for item in todo:  # wall counts padded to a bucket: fewer compiled shapes
+        groups.setdefault(_round_up(len(item[2][0]["geom"][0]), WALL_BUCKET), []).append(item)
     saver = cf.ThreadPoolExecutor(1)
     pending = []
     mixings = {}
     try:
-        for _, items in sorted(groups.items()):
-            s_max = max(len(np.unique(np.asarray(it[2][0]["positions"]), axis=0))
-                        for it in items)  # distinct positions (rendered once each)
+        for n_walls, items in sorted(groups.items()):
+            s_max = _round_up(max(len(np.unique(np.asarray(it[2][0]["positions"]), axis=0))
+                                  for it in items), SOURCE_BUCKET)  # distinct positions
             plans_w = [it[1].plan for it in items]  # coupled rooms: one padded shape per group
             poly = all(getattr(pl, "kind", None) == "polygon" for pl in plans_w)
-            pad = {"n_walls": int(len(items[0][2][0]["geom"][0])),
+            pad = {"n_walls": n_walls,
                    "n_rooms": max(len(pl.rooms) for pl in plans_w),
                    "n_vertices": max(len(r.polygon) for pl in plans_w for r in pl.rooms)
                    } if poly else {}
             # candidate slots learnt in this process for this wall count and order (they
             # only grow, and do not change the RIRs): later calls start from them
-            caps_state = capacity_state(pad.get("n_walls", len(items[0][2][0]["geom"][0])),
-                                        items[0][2][0]["settings"])
+            caps_state = capacity_state(n_walls, items[0][2][0]["settings"])
             size = min(layout_batch, len(items))  # one shape per wall count: pad the last batch
             for b in range(0, len(items), size):
                 part = items[b : b + size]
@@ -105,7 +115,8 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
                 plans_p = plans + [plans[-1]] * (size - len(plans))
                 rooms = [jax_rooms(it[1], **pad) for it in part]
                 rooms = rooms + [rooms[-1]] * (size - len(rooms))
-                rirs = render_layouts(plans_p, n_sources=s_max, caps_state=caps_state,
+                rirs = render_layouts(plans_p, n_sources=s_max, n_walls=n_walls,
+                                      caps_state=caps_state,
                                       rooms=None if rooms[0] is None else rooms)
                 t_rir = (_now() - t0) / len(part)
                 n_rendered = [len(h) for h in rirs[: len(part)]]

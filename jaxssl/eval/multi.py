@@ -292,6 +292,8 @@ def _summarize(out: Path, meta: dict, files, *, progress=True) -> dict:
         "n_rooms": (f"{room_counts[0]}-{room_counts[-1]}" if len(room_counts) > 1
                     else room_counts[0]),
         "layouts": homes, "batch_cpu_s": cpu,
+        # banks (with the auto-encoder's embeddings, feature 'ae') read from the cache
+        "embeddings": {"cached_layouts": sum(bool(h["bank_cache_hit"]) for h in homes)},
     }
 
 

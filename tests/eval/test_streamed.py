@@ -127,7 +127,12 @@ def _same(a: Path, b: Path):
     for f in FILES:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
-    assert sa["headline"] == sb["headline"] and sa["layouts"] == sb["layouts"]
+    assert sa["headline"] == sb["headline"]
+
+    def homes(s):  # a bank read from the cache instead of built: the same home
+        return [{k: v for k, v in h.items() if k != "bank_cache_hit"} for h in s["layouts"]]
+
+    assert homes(sa) == homes(sb)
 
 
 @pytest.fixture(scope="module")
@@ -168,10 +173,13 @@ def test_ranges_merge_to_one_run(reference, tmp_path):
     assert _run(b, "--layouts", "2:4")["range"] == [2, 4]
     assert main(["merge", str(m), str(b), str(a), "--quiet", "--no-figures"]) == 0
     _same(ref, m)
-    with pytest.raises(ValueError, match="overlapping"):
-        from jaxssl.eval.multi import merge_ranges
+    import shutil
 
-        merge_ranges(tmp_path / "m2", [a, a], figures=False, progress=False)
+    from jaxssl.eval.multi import merge_ranges
+
+    shutil.copytree(a, tmp_path / "a2")
+    with pytest.raises(ValueError, match="overlapping"):
+        merge_ranges(tmp_path / "m2", [a, tmp_path / "a2"], figures=False, progress=False)
 
 
 def test_kill_9_resumes_and_loses_nothing(reference, cache_env, tmp_path):
