@@ -103,8 +103,8 @@ def layouts_inputs(n_layouts, arm_names):
     sees them: ``(spec, arms, homes, feats {arm: [X per home]}, groups {R: [home index]})``.
     Banks must be in the cache (raises FileNotFoundError naming the missing ones)."""
     from jaxssl.data.bank import bank_path, load_bank
-    from jaxssl.eval.layouts import layout_scene, layout_settings
     from jaxssl.eval.homes import stream_orders
+    from jaxssl.eval.layouts import layout_scene, layout_settings
     from jaxssl.eval.spec import load_spec
     from jaxssl.eval.steps import arm_features, needed_bank_features
     from jaxssl.scene.random_homes import load_random_homes
