@@ -156,9 +156,9 @@ def _validate(path, s):
     c(len(set(so["speakers"])) == len(so["speakers"]), "sources.speakers", "repeated names")
     c(2 <= so["n_talkers"] <= len(so["speakers"]), "sources.n_talkers",
       f"expected 2..{len(so['speakers'])} (the number of speakers), got {so['n_talkers']}")
-    c(so["n_talkers"] + 1 <= n_mics - 1, "sources.n_talkers",
-      f"{so['n_talkers']} talkers + the TV need a {so['n_talkers'] + 1}-dimensional signal "
-      f"subspace; the {a['kind']} array ({n_mics} mics) resolves at most {n_mics - 1} sources")
+    c(so["n_talkers"] <= n_mics - 1, "sources.n_talkers",
+      f"{so['n_talkers']} talkers need a {so['n_talkers']}-dimensional signal subspace; the "
+      f"{a['kind']} array ({n_mics} mics) resolves at most {n_mics - 1} sources")
     c(so["keyword_speaker"] in ("",) + tuple(so["speakers"]), "sources.keyword_speaker",
       f"expected '' (random) or one of sources.speakers {so['speakers']}, "
       f"got {so['keyword_speaker']!r}")
