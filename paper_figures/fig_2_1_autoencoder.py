@@ -68,7 +68,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sample", type=int, default=0, help="index into the stream (not trained)")
     ap.add_argument("--channel", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="fig_2_1_autoencoder.png")
+    ap.add_argument("--out", default="fig_2_1_autoencoder.png",
+                    help="figure file; its suffix (.png, .pdf, .svg) sets the format")
+    ap.add_argument("--dpi", type=float, default=150)
     a = ap.parse_args(argv)
 
     import matplotlib
@@ -110,7 +112,7 @@ def main(argv=None) -> int:
     fig.colorbar(axes[1].images[0], ax=axes[:2], shrink=0.8)
     fig.suptitle(f"Fig. 2.1 - spectrum auto-encoder on {label} "
                  f"(stream sample {stream_idx[a.sample]}, channel {a.channel})")
-    fig.savefig(a.out, dpi=120)
+    fig.savefig(a.out, dpi=a.dpi)
     print(f"wrote {a.out}: {label}, {bad.mean():.1%} of pixels with relative error > 5 %")
     return 0
 

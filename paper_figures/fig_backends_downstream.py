@@ -1,12 +1,12 @@
-"""Issue 8 downstream check: first-hit curves of the same experiment with two acoustic backends.
+"""Downstream backend check: first-hit curves of the same experiment with two acoustic backends.
 
 Reads two run folders of twin specs that differ only in the acoustic backend (e.g.
 `jaxssl run evals/downstream_pra.toml` and `jaxssl run evals/downstream_jax.toml`) and, per arm
 in both, draws the cumulative first-hit rate (CIESSL-py definition) of each with its 95 %
 percentile-bootstrap band over orderings. It writes a markdown table with, per arm, the hit rates
 at 20 / 120 samples of each run, the largest |difference| of the curves, and the fraction of
-steps at which each run's mean lies inside the other run's 95 % band (the issue's criterion:
-"the difference stays inside the 95 % bands").
+steps at which each run's mean lies inside the other run's 95 % band (the criterion: the
+difference stays inside the 95 % bands).
 
 Multi-layout runs (twin random-homes specs, e.g. `jaxssl run evals/downstream_homes_pra.toml`
 and `jaxssl run evals/random_homes.toml --layouts 10 --arms HARAM+GCC,random`): the bands are
@@ -195,23 +195,23 @@ def main(argv=None):
     lines = ["| arm | metric | " + f"{la} @ 20 | {lb} @ 20 | {la} @ 120 | {lb} @ 120 | "
              "max abs diff | steps with " + f"{la} mean in {lb} band | steps with {lb} mean "
              f"in {la} band |", "|---|---|---|---|---|---|---|---|---|"]
-    plt = plots._plt()
+    plt = plots.pyplot()
     for metric in ("first_hit_cum", "first_hit"):
         res = compare(ra, rb, metric)
         if metric == "first_hit_cum":
             fig, axes = plt.subplots(1, len(res), figsize=(4.4 * len(res), 3.6), squeeze=False)
             for ax, (arm, r) in zip(axes[0], res.items(), strict=True):
-                plots._band(ax, r["a"], la)
-                plots._band(ax, r["b"], lb)
+                plots.band(ax, r["a"], la)
+                plots.band(ax, r["b"], lb)
                 ax.set_title(arm, fontsize=10)
-                ax.set_ylim(0, 1)
+                plots.percent_axis(ax)
                 ax.set_xlabel("number of samples")
             axes[0][0].set_ylabel(f"first-hit rate\n({plots.CUM_LABEL})", fontsize=9)
             axes[0][-1].legend(fontsize=8, loc="lower right")
             what = ("95 % t bands over acoustic draws" if drawn else
                     "95 % bootstrap bands over orderings")
             fig.suptitle(f"Same experiment, acoustics {la} vs {lb} ({what})", fontsize=10)
-            fig_path = plots._save(fig, out / "fig_backends_downstream.png")
+            fig_path = plots.save(fig, out / "fig_backends_downstream.png")
         for arm, r in res.items():
             n = r["n"]
             lines.append(f"| {arm} | {metric} | {_at(r['a'], 20, n)} | {_at(r['b'], 20, n)} | "
