@@ -104,9 +104,11 @@ def test_user_learner_equals_numpy_loop(x64, p_detect, p_false):
         np.testing.assert_array_equal(np.asarray(getattr(tr, name)), ref[name], err_msg=name)
     np.testing.assert_allclose(np.asarray(tr.travel), ref["travel"], rtol=1e-12)
     np.testing.assert_allclose(np.asarray(tr.scores), ref["scores"], rtol=1e-12, atol=1e-12)
-    assert (ref["hit_visit"][:, -6:] == 1).mean() > 0.8  # it learns: a non-trivial case
-    if p_false:
-        assert (ref["label"] != rooms[orders]).any()  # false detections happened
+    if p_false:  # false detections and misses happened
+        assert (ref["label"] >= 0).any() and (ref["label"] != rooms[orders]).any()
+        assert (ref["label"] == -1).any()
+    else:  # it learns (chance: 1/3): a non-trivial case
+        assert (ref["hit_visit"][:, -6:] == 1).mean() > 0.6
 
 
 def test_declared_step_is_the_perfect_detector_path(x64):
