@@ -1,7 +1,8 @@
 """Baseline rankers: a uniformly random ranking and the room-frequency prior.
 
-References: thesis seeds/000 section 4 (random guess: 10 wrong visits per 10
-samples with 3 rooms).
+References: Z. Zhang, "Sound Source Localization in Complex Indoor Environment:
+A Self-Supervised Incremental Learning Approach", M.S. thesis, UCLA, 2019,
+section 4 (random guess: 10 wrong visits per 10 samples with 3 rooms).
 """
 
 from __future__ import annotations

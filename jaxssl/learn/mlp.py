@@ -6,8 +6,10 @@ update, optionally on a mini-batch with the last ``replay`` samples (a ring
 buffer). Initialisation follows scikit-learn's ``MLPClassifier`` (Glorot
 uniform for weights and biases).
 
-References: thesis seeds/000 section 4 (sklearn ``MLPClassifier``, adam,
-lr 1e-4, hidden 100, one ``partial_fit`` per sample); Kingma & Ba, "Adam", 2015.
+References: Z. Zhang, "Sound Source Localization in Complex Indoor Environment:
+A Self-Supervised Incremental Learning Approach", M.S. thesis, UCLA, 2019,
+section 4 (sklearn ``MLPClassifier``, adam, lr 1e-4, hidden 100, one ``partial_fit``
+per sample); Kingma & Ba, "Adam: A Method for Stochastic Optimization", ICLR, 2015.
 """
 
 from __future__ import annotations
