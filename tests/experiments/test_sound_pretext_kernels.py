@@ -205,6 +205,23 @@ def test_render_frame_shows_the_drone_where_projected():
     assert abs(xs.mean() + 0.5 - 32) < 3 and abs(ys.mean() + 0.5 - 24) < 4
 
 
+def test_background_photos_show_on_the_wall_patches():
+    size = [8.0, 6.0, 3.0]
+    green = np.zeros((1, 4, 4, 3), np.float32)
+    green[..., 1] = 1.0
+    cam = cm.Camera(jnp.array([4.0, 3.0, 1.2]), jnp.asarray(0.0), jnp.asarray(0.0))
+    away = cm.Drone(jnp.array([1.0, 1.0, 1.0]), jnp.asarray(0.0), jnp.zeros(2))
+    kw = dict(width=48, height=32, hfov_deg=120.0, noise_std=0.0)
+    n_green = []
+    for atlas in (None, green):
+        look = cm.random_look(jax.random.PRNGKey(5), size, atlas=atlas)
+        look = look._replace(base=jnp.full((6, 3), 0.5), grating=look.grating * 0)
+        img = np.asarray(cm.render_frame(jax.random.PRNGKey(0), cam, away, look, **kw))
+        n_green.append(int(((img[..., 1] > 0.2) & (img[..., 0] < 0.05)
+                            & (img[..., 2] < 0.05)).sum()))
+    assert n_green[0] == 0 and n_green[1] > 20
+
+
 def test_depthwise_matches_lax_conv_and_param_count():
     rng = np.random.default_rng(1)
     x = jnp.asarray(rng.standard_normal((2, 16, 12, 5)), jnp.float32)

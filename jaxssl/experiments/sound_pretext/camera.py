@@ -64,7 +64,9 @@ class Look(NamedTuple):
     amplitude, hue shift, sharpness) per surface; ``patch [4, N_PATCHES, 7]``
     (centre a, b in m, half sizes in m, RGB) per wall; ``boxes [n_boxes, 9]``
     (min corner xyz, max corner xyz, RGB); ``light [5]`` (ambient gain, sun
-    direction azimuth, elevation, strength, colour temperature shift).
+    direction azimuth, elevation, strength, colour temperature shift);
+    ``atlas [n_tex, T, T, 3]`` background photographs and ``patch_tex [4, N_PATCHES]``
+    the photograph shown on each patch (``use_atlas`` 0: patches are plain colours).
     """
     size: jax.Array
     base: jax.Array
@@ -72,6 +74,9 @@ class Look(NamedTuple):
     patch: jax.Array
     boxes: jax.Array
     light: jax.Array
+    atlas: jax.Array
+    patch_tex: jax.Array
+    use_atlas: jax.Array
 
 
 class Drone(NamedTuple):
@@ -161,6 +166,14 @@ def _texture(look: Look, surf, a, b):
     idx = jnp.argmax(inside, axis=-1)
     any_in = inside.any(-1)
     pcol = jnp.take_along_axis(pt[..., 4:7], idx[..., None, None], axis=-2)[..., 0, :]
+    # a photograph on the patch: its texel at the hit point's place in the rectangle
+    sel = jnp.take_along_axis(pt, idx[..., None, None], axis=-2)[..., 0, :]
+    tex = jnp.take_along_axis(look.patch_tex[wall], idx[..., None], axis=-1)[..., 0]
+    n_t = look.atlas.shape[1]
+    col = jnp.clip(((a - sel[..., 0]) / (2 * sel[..., 2]) + 0.5) * n_t, 0, n_t - 1)
+    row = jnp.clip((0.5 - (b - sel[..., 1]) / (2 * sel[..., 3])) * n_t, 0, n_t - 1)
+    photo = look.atlas[tex, row.astype(jnp.int32), col.astype(jnp.int32)]
+    pcol = jnp.where(look.use_atlas > 0, photo, pcol)
     return jnp.where(any_in[..., None], pcol, rgb)
 
 
@@ -269,11 +282,13 @@ def render_frame(key, cam: Camera, drone: Drone, look: Look, *, width: int = 128
     return jnp.clip(rgb, 0.0, 1.0).astype(jnp.float32)
 
 
-def random_look(key, size, n_boxes: int = 8) -> Look:
+def random_look(key, size, n_boxes: int = 8, atlas=None) -> Look:
     """A random room appearance (textures, furniture, lights) for a room of ``size [3]`` m.
 
     Args:
-      key: PRNG key; size: ``[3]`` room size (m); n_boxes: furniture boxes (static).
+      key: PRNG key; size: ``[3]`` room size (m); n_boxes: furniture boxes (static);
+      atlas: optional ``[n_tex, T, T, 3]`` photographs in [0, 1] for the wall patches
+        (None: plain-coloured patches).
 
     Returns:
       :class:`Look`.
@@ -315,4 +330,8 @@ def random_look(key, size, n_boxes: int = 8) -> Look:
     ul = jax.random.uniform(ks[11], (5,))
     light = jnp.array([0.45 + 0.4 * ul[0], 2 * jnp.pi * ul[1], 0.3 + 1.0 * ul[2],
                        0.2 + 0.4 * ul[3], 0.15 * (ul[4] - 0.5)])
-    return Look(size=size, base=base, grating=grating, patch=patch, boxes=boxes, light=light)
+    use = jnp.asarray(0.0 if atlas is None else 1.0)
+    atlas = jnp.zeros((1, 2, 2, 3)) if atlas is None else jnp.asarray(atlas, jnp.float32)
+    patch_tex = jax.random.randint(jax.random.fold_in(key, 7), (4, N_PATCHES), 0, atlas.shape[0])
+    return Look(size=size, base=base, grating=grating, patch=patch, boxes=boxes, light=light,
+                atlas=atlas, patch_tex=patch_tex, use_atlas=use)

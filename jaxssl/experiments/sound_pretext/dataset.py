@@ -25,7 +25,11 @@ from jaxssl.experiments.sound_pretext import camera as cm
 from jaxssl.experiments.sound_pretext import features as ft
 from jaxssl.experiments.sound_pretext import flight as fl
 
-__all__ = ["RoomSpec", "SimConfig", "PairedData", "SPLITS", "simulate", "session_frames"]
+__all__ = ["RoomSpec", "SimConfig", "PairedData", "SPLITS", "simulate", "session_frames",
+           "load_backgrounds", "IMAGE_SUFFIXES"]
+
+#: Photograph files read from a background folder.
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 #: Split codes of :attr:`PairedData.split`.
 SPLITS = {"T_u": 0, "T_l": 1, "V": 2, "Q": 3}
@@ -60,6 +64,44 @@ class SimConfig(NamedTuple):
     audio: au.AudioParams
     flight: fl.FlightParams
     n_boxes: int = 8
+    backgrounds: str = ""
+
+
+def load_backgrounds(folder, texels: int = 64) -> np.ndarray:
+    """Photographs of a folder as wall-patch textures.
+
+    Args:
+      folder: a directory of PNG/JPEG images (any size; RGB, grey or RGBA).
+      texels: side of the square texture each image is resampled to (nearest texel).
+
+    Returns:
+      float32 ``[n_images, texels, texels, 3]`` in [0, 1], in file-name order.
+
+    Raises:
+      FileNotFoundError: the folder does not exist; ValueError: it holds no image.
+    """
+    from pathlib import Path
+
+    import matplotlib.image as mpimg
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"backgrounds: no such folder {folder}")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise ValueError(f"backgrounds: {folder} holds no {'/'.join(IMAGE_SUFFIXES)} image")
+    out = []
+    for f in files:
+        im = np.asarray(mpimg.imread(f), np.float32)
+        if im.max() > 1.0:
+            im = im / 255.0
+        if im.ndim == 2:
+            im = np.repeat(im[..., None], 3, axis=-1)
+        im = im[..., :3]
+        r = (np.arange(texels) * im.shape[0] / texels).astype(int)
+        c = (np.arange(texels) * im.shape[1] / texels).astype(int)
+        out.append(im[r][:, c])
+    return np.stack(out).astype(np.float32)
 
 
 class PairedData(NamedTuple):
@@ -112,13 +154,14 @@ def _frames(keys, motion, times, look, room_ac, cfg: SimConfig):
 
 
 def session_frames(key, room: RoomSpec, n_frames: int, cfg: SimConfig, *, chunk: int = 64,
-                   progress=None):
+                   progress=None, atlas=None):
     """Simulate one session: the first ``n_frames`` frames with the quadrotor in view.
 
     Args:
       key: PRNG key of the session (motion, appearance, noise).
       room: its lab; n_frames: frames to keep; cfg: :class:`SimConfig`.
-      chunk: frames rendered per compiled call; progress: optional callable(n) per chunk.
+      chunk: frames rendered per compiled call; progress: optional callable(n) per chunk;
+      atlas: optional background photographs (:func:`load_backgrounds`).
 
     Returns:
       ``(images, pos, band, mono, mel, times)`` NumPy arrays, ``n_frames`` long.
@@ -130,7 +173,7 @@ def session_frames(key, room: RoomSpec, n_frames: int, cfg: SimConfig, *, chunk:
     km, kl, kf = jax.random.split(key, 3)
     motion = fl.random_motion(km)
     room_ac = room.acoustics()
-    look = cm.random_look(kl, room_ac.size, cfg.n_boxes)
+    look = cm.random_look(kl, room_ac.size, cfg.n_boxes, atlas)
     n_raw = int(n_frames * 10)
     times = np.arange(n_raw, dtype=np.float32) / cfg.fps
     _, vis = _scan_visible(motion, jnp.asarray(times), room_ac.size, cfg)
@@ -166,13 +209,14 @@ def simulate(cfg: SimConfig, progress=None) -> PairedData:
     Returns:
       :class:`PairedData`.
     """
+    atlas = load_backgrounds(cfg.backgrounds) if cfg.backgrounds else None
     root = jax.random.PRNGKey(cfg.seed)
     k_train, k_test = jax.random.split(root)
     parts, splits, sess = [], [], []
     fu, fl_, _ = cfg.split
     for i in range(cfg.train_sessions):
         res = session_frames(jax.random.fold_in(k_train, i), cfg.train_room,
-                             cfg.frames_per_session, cfg, progress=progress)
+                             cfg.frames_per_session, cfg, progress=progress, atlas=atlas)
         n = cfg.frames_per_session
         n_u, n_l = int(round(fu * n)), int(round(fl_ * n))
         code = np.full(n, SPLITS["V"], np.int8)
@@ -183,7 +227,7 @@ def simulate(cfg: SimConfig, progress=None) -> PairedData:
         sess.append(np.full(n, i, np.int16))
     for j in range(cfg.test_sessions):
         res = session_frames(jax.random.fold_in(k_test, j), cfg.test_room, cfg.test_frames, cfg,
-                             progress=progress)
+                             progress=progress, atlas=atlas)
         parts.append(res)
         splits.append(np.full(cfg.test_frames, SPLITS["Q"], np.int8))
         sess.append(np.full(cfg.test_frames, cfg.train_sessions + j, np.int16))

@@ -47,7 +47,14 @@ def parse_args(argv):
 
 def load_data(spec: Spec, *, cache_dir=None, progress: bool = True) -> PairedData:
     """The simulated instances of a spec, from the cache when present."""
-    key = cache.hash_key("sound_pretext-data-v1", repr(spec.sim))
+    photos = ""
+    if spec.sim.backgrounds:  # the photographs' content, not only the folder's name
+        import hashlib
+
+        from jaxssl.experiments.sound_pretext.dataset import load_backgrounds
+
+        photos = hashlib.sha1(load_backgrounds(spec.sim.backgrounds).tobytes()).hexdigest()
+    key = cache.hash_key("sound_pretext-data-v1", repr(spec.sim), photos)
     path = cache.entry_path("sound_pretext", key, ".npz", cache_dir)
     if path.is_file():
         return PairedData(**cache.load_npz(path))

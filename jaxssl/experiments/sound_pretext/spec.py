@@ -6,7 +6,9 @@ Layout (every key optional; defaults in :data:`DEFAULTS`)::
     out = "evals/results/sound_pretext"
     seed = 0            # simulation seed
     seeds = 5           # training seeds (vmapped)
-    [camera]  width, height (px, multiples of 16, >= 32), hfov_deg
+    [camera]  width, height (px, multiples of 16, >= 32), hfov_deg,
+              backgrounds = "procedural" or a folder of PNG/JPEG photographs for the
+              wall patches (relative to the spec's folder)
     [data]    fps, train_sessions, frames_per_session, test_sessions, test_frames,
               split = [T_u, T_l, V] fractions (sum 1)
     [rooms.train], [rooms.test]   size = [x, y, z] m, absorption = [walls, floor, ceiling]
@@ -24,7 +26,7 @@ from typing import NamedTuple
 
 from jaxssl.experiments.sound_pretext import audio as au
 from jaxssl.experiments.sound_pretext import flight as fl
-from jaxssl.experiments.sound_pretext.dataset import RoomSpec, SimConfig
+from jaxssl.experiments.sound_pretext.dataset import IMAGE_SUFFIXES, RoomSpec, SimConfig
 from jaxssl.experiments.sound_pretext.models import MIN_SIZE
 from jaxssl.experiments.sound_pretext.train import TrainConfig, arm_names
 
@@ -34,14 +36,14 @@ DEFAULTS: dict = {
     "out": "evals/results/sound_pretext",
     "seed": 0,
     "seeds": 5,
-    "camera": {"width": 128, "height": 80, "hfov_deg": 90.0},
-    "data": {"fps": 10.0, "train_sessions": 6, "frames_per_session": 400, "test_sessions": 1,
+    "camera": {"width": 128, "height": 80, "hfov_deg": 90.0, "backgrounds": "procedural"},
+    "data": {"fps": 10.0, "train_sessions": 6, "frames_per_session": 300, "test_sessions": 1,
              "test_frames": 400, "split": [0.7, 0.1, 0.2]},
     "rooms": {"train": {"size": [9.0, 7.0, 3.0], "absorption": [0.15, 0.10, 0.40]},
               "test": {"size": [7.0, 6.0, 2.8], "absorption": [0.25, 0.05, 0.30]}},
     "audio": {"ism_order": 3, "late_order": 12, "drone_db": 68.0, "room_db": 40.0,
               "ego_db": 52.0},
-    "train": {"steps": 600, "batch": 32, "lr": 1e-3, "lam": 1.0, "width": 0.35,
+    "train": {"steps": 400, "batch": 16, "lr": 1e-3, "lam": 1.0, "width": 0.25,
               "label_fractions": [0.6, 0.3, 0.1], "arms": "all"},
     "full": {},
 }
@@ -93,6 +95,21 @@ def _vec(path, key, v, n, lo=None, hi=None):
     return tuple(float(_num(path, f"{key}[{i}]", x, lo=lo, hi=hi)) for i, x in enumerate(v))
 
 
+def _backgrounds(path: Path, value) -> str:
+    """'' for procedural patches, else the resolved folder of photographs."""
+    if value == "procedural":
+        return ""
+    if not isinstance(value, str) or not value:
+        raise SpecError(f"{path}: camera.backgrounds: expected \"procedural\" or a folder path, "
+                        f"got {value!r}")
+    folder = Path(value) if Path(value).is_absolute() else path.parent / value
+    if not folder.is_dir():
+        raise SpecError(f"{path}: camera.backgrounds: no such folder {folder}")
+    if not any(p.suffix.lower() in IMAGE_SUFFIXES for p in folder.iterdir()):
+        raise SpecError(f"{path}: camera.backgrounds: {folder} holds no PNG/JPEG image")
+    return str(folder.resolve())
+
+
 def _room(path, key, t) -> RoomSpec:
     _check_keys(path, t, DEFAULTS["rooms"]["train"], f"{key}.")
     size = _vec(path, f"{key}.size", t["size"], 3, lo=2.0, hi=50.0)
@@ -119,6 +136,7 @@ def _parse(path: Path, doc: dict, full: bool) -> Spec:
                             f"(its decoder upsamples by 16; its encoder takes >= {MIN_SIZE}), "
                             f"got {v}")
     hfov = _num(path, "camera.hfov_deg", cam["hfov_deg"], lo=10.0, hi=170.0)
+    backgrounds = _backgrounds(path, cam["backgrounds"])
     split = _vec(path, "data.split", data["split"], 3, lo=0.0, hi=1.0)
     if abs(sum(split) - 1.0) > 1e-6 or split[0] <= 0 or split[1] <= 0:
         raise SpecError(f"{path}: data.split: expected [T_u, T_l, V] fractions with T_u, T_l > 0 "
@@ -158,7 +176,8 @@ def _parse(path: Path, doc: dict, full: bool) -> Spec:
         test_sessions=_num(path, "data.test_sessions", data["test_sessions"], lo=1, integer=True),
         test_frames=_num(path, "data.test_frames", data["test_frames"], lo=10, integer=True),
         split=split, train_room=_room(path, "rooms.train", rooms["train"]),
-        test_room=_room(path, "rooms.test", rooms["test"]), audio=ap, flight=fl.FlightParams())
+        test_room=_room(path, "rooms.test", rooms["test"]), audio=ap, flight=fl.FlightParams(),
+        backgrounds=backgrounds)
     train = TrainConfig(
         steps=_num(path, "train.steps", tr["steps"], lo=2, integer=True),
         batch=_num(path, "train.batch", tr["batch"], lo=2, integer=True),

@@ -61,11 +61,11 @@ def arm_names(fracs) -> dict[str, Arm]:
 class TrainConfig(NamedTuple):
     """``steps`` (Adam steps), ``batch`` (per loss), ``lr``, ``lam`` (end-loss weight),
     ``width`` (CNN width multiplier), ``chunk`` (steps per compiled call)."""
-    steps: int = 600
-    batch: int = 32
+    steps: int = 400
+    batch: int = 16
     lr: float = 1e-3
     lam: float = 1.0
-    width: float = 0.35
+    width: float = 0.25
     chunk: int = 50
 
 
@@ -178,6 +178,11 @@ def _example(arm: Arm, images, audio):
     return (x,)
 
 
+def _shape_of(arm: Arm) -> Arm:
+    """The part of an arm the compiled programs depend on (label sets are data)."""
+    return arm._replace(label_frac=1.0, all_labels=False)
+
+
 def _pad(idx, n):
     out = np.zeros(n, np.int32)
     out[:idx.size] = idx
@@ -202,10 +207,10 @@ def train_arm(keys, arm: Arm, cfg: TrainConfig, images, targets, audio, aux, lab
       ``(state, losses [S, steps])`` with ``state`` stacked over seeds.
     """
     n_aux = int(aux.shape[1]) if arm.pretext not in (None, "image") else 0
-    init, run, _ = _programs(arm, cfg, n_aux)
+    init, run, _ = _programs(_shape_of(arm), cfg, n_aux)
     k_init, k_steps = jax.vmap(jax.random.split, out_axes=1)(keys)
     state = init(k_init, images, audio)
-    n = max(lab_idx.size, pre_idx.size)
+    n = int(images.shape[0])  # one padded length for every arm: one program per shape
     lab, n_lab = _pad(np.asarray(lab_idx), n)
     pre, n_pre = _pad(np.asarray(pre_idx if pre_idx.size else lab_idx), n)
     losses = []
@@ -222,7 +227,8 @@ def train_arm(keys, arm: Arm, cfg: TrainConfig, images, targets, audio, aux, lab
 def predict(state, arm: Arm, cfg: TrainConfig, images, audio, idx, n_aux: int, *,
             batch: int = 128):
     """Standardised position predictions ``[S, len(idx), 3]`` of a trained arm."""
-    _, _, pred = _programs(arm, cfg, n_aux if arm.pretext not in (None, "image") else 0)
+    _, _, pred = _programs(_shape_of(arm), cfg,
+                           n_aux if arm.pretext not in (None, "image") else 0)
     idx = np.asarray(idx)
     out = []
     for s in range(0, idx.size, batch):
