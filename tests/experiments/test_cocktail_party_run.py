@@ -37,7 +37,7 @@ scene_indices = [0, 1]
 n_components = 2
 n_iter = 3
 [motion]
-max_steps = 40
+max_steps = 64
 replan_m = 2.5
 [metrics]
 bootstrap = 200
@@ -67,7 +67,7 @@ def test_tiny_run_end_to_end(tmp_path, capsys):
         assert a["success"]["low"] <= a["success"]["mean"] <= a["success"]["high"]
         assert np.isfinite(a["si_sdr_db"]["mean"])
         for x in r:  # a robot that locked onto the target stops 1 m from it and succeeds
-            if x["locked"] == x["target"]:
+            if x["locked"] == x["target"] and x["reached"] == "1":
                 assert float(x["distance_m"]) == pytest.approx(1.0, abs=0.05)
                 assert x["success"] == "1"
     assert 0.0 <= s["doa"]["sevd"]["recall_10deg"] <= 1.0

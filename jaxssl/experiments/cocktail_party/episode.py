@@ -7,9 +7,10 @@ Per episode (all arms share the scene and the first recording):
 2. SEVD-MUSIC and GSVD-MUSIC (noise covariance from the TV-only lead-in) give up to
    ``max_sources`` active directions each;
 3. the arms choose a direction: a random or the highest peak (MUSIC arms), or the
-   speaker-ID + face pipeline (``id_*`` arms: the keyword's voiceprint names the target,
-   delay-and-sum beams toward the candidates are scored by the target's GMM, the robot turns
-   to the best one and verifies the face, else the next);
+   speaker-ID + face pipeline (``id_*`` arms: the target is the registered user, or the
+   keyword's voiceprint on mic 0 names them; delay-and-sum beams toward the candidates are
+   scored by the target's GMM, the robot turns to the best one and verifies the face, else
+   the next);
 4. it turns there and locks onto the person its camera sees nearest that direction (none:
    it drives ``blind_travel_m`` toward it), then drives to ``stop_distance_m`` of them,
    straight or with the motion module (SEVD DoAs re-measured every ``replan_m``);
@@ -182,10 +183,13 @@ def _goal(setup, ep, pos, rel, heading, order):
 
 
 def _id_goal(setup, ep, pos, rel, heading, active, res, rng):
-    """The ID + face pipeline's goal: voice-ranked candidates, face-verified."""
+    """The ID + face pipeline's goal: voice-ranked candidates, face-verified.
+
+    The target's identity is the registered user's (``voice.identity = 'registered'``) or
+    the closed-set ID of the keyword heard on mic 0 (``'keyword'``)."""
     vi = setup.spec.vision
-    kw = res["kw_scores"]
-    who = int(np.argmax(kw))  # the keyword's voiceprint names the target
+    kw_who = int(np.argmax(res["kw_scores"]))
+    who = kw_who if setup.spec.voice["identity"] == "keyword" else int(ep.speakers[ep.target])
     bs = res["beam_scores"]
     rival = np.max(np.where(np.arange(bs.shape[1])[None] == who, -np.inf, bs), axis=1)
     score = np.where(active, bs[:, who] - rival, -np.inf)
@@ -206,11 +210,11 @@ def _id_goal(setup, ep, pos, rel, heading, active, res, rng):
                                               max_range=vi["max_range_m"])
             is_target = ep.speakers[p] == who
             if rng.random() < (hit if is_target else vi["false_accept"]):
-                return ep.talkers[p], setup.spec.motion["stop_distance_m"], p, who
+                return ep.talkers[p], setup.spec.motion["stop_distance_m"], p, kw_who
     if seen:  # nobody verified: follow the voice
-        return ep.talkers[seen[0]], setup.spec.motion["stop_distance_m"], seen[0], who
+        return ep.talkers[seen[0]], setup.spec.motion["stop_distance_m"], seen[0], kw_who
     g, s, p = _goal(setup, ep, pos, rel, heading, order)
-    return g, s, p, who
+    return g, s, p, kw_who
 
 
 def _drive_batch(setup, poses, goals, stops, people, iaz, ion, zt, zi, w_i, n_steps):
@@ -272,7 +276,7 @@ def run_batch(setup: Setup, episodes: list[int], eps: list[scene.Episode]) -> di
         goals["id_motion"].append((g, s, p))
     people = np.stack([np.vstack([e.talkers, e.tv[None]]) for e in eps])
     K = spec.doa["max_sources"]
-    final, locked, paths, trails = {}, {}, {}, {}
+    final, locked, paths, trails, reached = {}, {}, {}, {}, {}
     for arm in ARMS:
         G = np.stack([g[0] for g in goals[arm]])
         S = np.array([g[1] for g in goals[arm]])
@@ -288,7 +292,7 @@ def run_batch(setup: Setup, episodes: list[int], eps: list[scene.Episode]) -> di
                                   spec.motion["max_steps"])
         else:
             st, tr = _motion_arm(setup, eps, episodes, poses, G, S, ppl, res, starts)
-        final[arm], paths[arm], trails[arm] = st.pose, st.path, tr
+        final[arm], paths[arm], trails[arm], reached[arm] = st.pose, st.path, tr, st.done
     out.update(_final_scores(setup, eps, episodes, final))
     for arm in ARMS:
         tgt = np.stack([e.talkers[e.target] for e in eps])
@@ -297,7 +301,8 @@ def run_batch(setup: Setup, episodes: list[int], eps: list[scene.Episode]) -> di
         ok = (dist <= spec.metrics["success_radius_m"]) & (face <= setup.fov / 2)
         out[arm] = {"success": ok.astype(float), "distance_m": dist,
                     "si_sdr_db": out.pop(f"sisdr_{arm}"), "locked": locked[arm],
-                    "path_m": paths[arm], "final": final[arm], "trail": trails[arm]}
+                    "path_m": paths[arm], "final": final[arm], "trail": trails[arm],
+                    "reached": np.asarray(reached[arm], bool)}
     out["who_correct"] = np.array([e.speakers[e.target] for e in eps]) == who
     return out
 

@@ -68,13 +68,14 @@ def write_outputs(out: Path, results: dict, summary: dict, meta: dict, *,
     with p.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["episode", "arm", "success", "distance_m", "si_sdr_db", "path_m",
-                    "locked", "target", "final_x", "final_y", "final_heading"])
+                    "locked", "target", "reached", "final_x", "final_y", "final_heading"])
         for arm in ARMS:
             r = results[arm]
             for i, ep in enumerate(results["episode"]):
                 w.writerow([int(ep), arm, int(r["success"][i]), f"{r['distance_m'][i]:.3f}",
                             f"{r['si_sdr_db'][i]:.2f}", f"{r['path_m'][i]:.3f}",
                             int(r["locked"][i]), int(results["target"][i]),
+                            int(r["reached"][i]),
                             *(f"{v:.3f}" for v in r["final"][i])])
     files.append(p)
     p = out / "doa.csv"

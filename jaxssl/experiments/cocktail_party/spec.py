@@ -35,7 +35,7 @@ DEFAULTS: dict[str, dict] = {
             "grid_deg": 10.0, "t_r": 16, "window_hop": 8, "threshold": 1.2,
             "recording_s": 1.0, "lead_in_s": 0.25},
     "voice": {"train_indices": [10, 50], "scene_indices": [0, 10], "n_components": 16,
-              "n_iter": 30},
+              "n_iter": 30, "identity": "registered"},
     "vision": {"fov_deg": 60.0, "p_max": 0.95, "max_yaw_deg": 90.0, "full_range_m": 3.0,
                "max_range_m": 8.0, "false_accept": 0.02},
     "motion": {"speed_mps": 0.5, "dt_s": 0.25, "turn_rate_rps": 1.5, "stop_distance_m": 1.0,
@@ -188,6 +188,8 @@ def _validate(path, s):
     c(vo["train_indices"][1] <= vo["scene_indices"][0]
       or vo["scene_indices"][1] <= vo["train_indices"][0], "voice.scene_indices",
       "must not overlap voice.train_indices (the GMMs would hear their training words)")
+    c(vo["identity"] in ("registered", "keyword"), "voice.identity",
+      f"expected 'registered' or 'keyword', got {vo['identity']!r}")
     c(vo["n_components"] >= 1 and vo["n_iter"] >= 1, "voice.n_components", "must be >= 1")
     c(0 < vi["fov_deg"] < 360, "vision.fov_deg", f"expected (0, 360), got {vi['fov_deg']}")
     for k in ("p_max", "false_accept"):
