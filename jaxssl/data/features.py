@@ -101,20 +101,27 @@ def _pair_rows(a, b, fn):
 
 def gcc_all_pairs(x, *, max_lag: int):
     """:func:`jaxssl.doa.gcc_features` of ``x [..., M, T]`` for all pairs
-    (``jaxssl.arrays.mic_pairs(M)``): ``[..., M (M-1) / 2, 2 max_lag + 1]`` in [0, 1]."""
+    (``jaxssl.arrays.mic_pairs(M)``): ``[..., M (M-1) / 2, 2 max_lag + 1]`` in [0, 1].
+
+    The ``2 T - 1``-point spectra by :func:`jaxssl.signal.rfft_any` (that length has a
+    large prime factor); per pair the cross-spectrum's real and imaginary parts, each
+    times its half of the lag DFT (two GEMMs, no concatenated ``[pairs, 2F]`` copy).
+    """
     import jax.numpy as jnp
 
-    from jaxssl.doa.gcc import _minmax, phat
+    from jaxssl.doa.gcc import minmax_unit, phat
+    from jaxssl.signal.bluestein import rfft_any
 
     n = 2 * x.shape[-1] - 1
-    p = phat(jnp.fft.rfft(x, n=n, axis=-1))  # [..., M, F]
-    e = jnp.asarray(_lag_dft(n, max_lag), x.dtype)  # [2F, D]
+    p = phat(rfft_any(x, n))  # [..., M, F]
+    e = _lag_dft(n, max_lag)
+    n_f = n // 2 + 1
+    ec, es = jnp.asarray(e[:n_f], x.dtype), jnp.asarray(e[n_f:], x.dtype)  # [F, D] each
 
     def lags(ai, bi, aj, bj):  # Y = P_i conj(P_j): Re = ai aj + bi bj, Im = bi aj - ai bj
-        y = jnp.concatenate([ai * aj + bi * bj, bi * aj - ai * bj], axis=-1)
-        return y @ e
+        return (ai * aj + bi * bj) @ ec + (bi * aj - ai * bj) @ es
 
-    return _minmax(_pair_rows(p.real, p.imag, lags))
+    return minmax_unit(_pair_rows(p.real, p.imag, lags))
 
 
 @functools.lru_cache(maxsize=8)

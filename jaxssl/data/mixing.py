@@ -11,22 +11,47 @@ Per sample (key ``k``): source ``s = draw_speech(sample_rng(k, TAG_SPEECH))``
 FFT, + Habets diffuse noise (:func:`diffuse_noise_jax`) at ``noise.snr_db`` below the
 speech power over the excerpt, + white sensor noise at ``noise.sensor_noise_db``, an
 input gain to a peak of ``AGC_PEAK``, the WebRTC VAD onset on mic 0 and a cut of
-``speech.segment_s`` from there at every mic.
+``speech.segment_s`` from there at every mic. The convolution skips the source's
+``LEAD_S`` of leading zeros (an FFT of ``excerpt + taps - 1`` points, not of the whole
+recording).
+
+Two noise generators (``draws=``):
+
+* ``'numpy'`` (default, the per-sample path's): NumPy normals of ``sample_rng(k,
+  TAG_NOISE)`` drawn on the host, STFT-domain Habets mixing, equal to
+  :func:`jaxssl.data.bank.mix_sample` to float32 round-off;
+* ``'counter'``: one pass on the device. Per sample a counter-based generator (a keyed
+  32-bit integer hash of the bin index, Box-Muller) draws the complex Gaussian spectrum
+  ``Z [M, N/2 + 1]`` of ``M`` white noises of ``N = fast_len(T)`` points; per bin
+  ``Y = B(f) Z`` with ``B Bᵀ = g_d Γ(f) + g_s I`` (:func:`jaxssl.scene.noise.noise_mixing`:
+  diffuse field at ``snr_db`` and sensor noise at ``sensor_noise_db`` in one product);
+  one inverse FFT per mic. The mics' cross-spectra are exactly ``g_d Γ(f) + g_s I`` at
+  every bin (a circular, stationary field; no STFT smearing), in expectation — the
+  diffuse part is not rescaled to its realised power. A different random stream from
+  ``'numpy'`` (other numbers, same distribution); it depends only on the sample key, so
+  any batching, range or worker gives bit-identical recordings.
 
 References: E. A. P. Habets, S. Gannot, "Generating sensor signals in isotropic noise
-fields", JASA 122(6), 2007.
+fields", JASA 122(6), 2007; G. E. P. Box, M. E. Muller, "A note on the generation of
+random normal deviates", Ann. Math. Statist. 29(2), 1958; C. Wellons, "Prospecting for
+hash functions" (2018, the ``lowbias32`` integer hash).
 """
 
 from __future__ import annotations
 
 import functools
-import math
 from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Mixed", "mix_batch", "mix_chunk", "diffuse_noise_jax", "host_draws",
-           "vad_starts", "MIX_CHUNK", "MIX_CHUNK_MIN"]
+from jaxssl.signal.bluestein import fast_len
+
+__all__ = ["Mixed", "mix_batch", "mix_chunk", "diffuse_noise_jax", "counter_normal",
+           "counter_noise", "noise_keys",
+           "host_draws", "vad_starts", "MIX_CHUNK", "MIX_CHUNK_MIN", "DRAWS"]
+
+#: Noise generators of :func:`mix_batch` (see the module docstring).
+DRAWS = ("numpy", "counter")
 
 #: Samples per jitted mixing call (one compile per chunk size; a shorter last chunk is
 #: padded to a multiple of :data:`MIX_CHUNK_MIN`, so at most 4 sizes).
@@ -110,47 +135,175 @@ def diffuse_noise_jax(white, mixing, n_samples: int):
     return out.reshape(lead + (m, n_samples))
 
 
-def _fast_len(n: int) -> int:
-    """Smallest ``2^a 3^b 5^c >= n`` (an FFT size without large prime factors)."""
-    best = 2 ** math.ceil(math.log2(n))
-    p5 = 1
-    while p5 < best:
-        p35 = p5
-        while p35 < best:
-            q = p35 * 2 ** max(0, math.ceil(math.log2(n / p35)))
-            best = min(best, q)
-            p35 *= 3
-        p5 *= 5
-    return best
+def _hash32(x):
+    """``lowbias32`` (Wellons 2018): a bijective, well-mixing hash of uint32 ``x``."""
+    import jax.numpy as jnp
+
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
 
 
-@functools.lru_cache(maxsize=16)
-def _mix_fn(n_src: int, n_taps: int, seg_n: int, onset: int, diffuse: bool, sensor: bool,
-            agc_peak: float):
+def _sincos_2pi(u):
+    """``(cos 2πu, sin 2πu)`` of ``u`` in [0, 1): quadrant + Taylor on [-π/4, π/4]
+    (abs. error < 1e-7; XLA's CPU sin/cos cost ~4x more)."""
+    import jax.numpy as jnp
+
+    q = jnp.floor(4 * u + 0.5)  # nearest quarter turn, 0..4
+    t = (2 * jnp.pi) * (u - q / 4)  # [-π/4, π/4]
+    t2 = t * t
+    c = 1 + t2 * (-1 / 2 + t2 * (1 / 24 + t2 * (-1 / 720 + t2 / 40320)))
+    s = t * (1 + t2 * (-1 / 6 + t2 * (1 / 120 + t2 * (-1 / 5040 + t2 / 362880))))
+    k = q.astype(jnp.int32) % 4
+    cos = jnp.where(k == 0, c, jnp.where(k == 1, -s, jnp.where(k == 2, -c, s)))
+    sin = jnp.where(k == 0, s, jnp.where(k == 1, c, jnp.where(k == 2, -s, -c)))
+    return cos, sin
+
+
+def counter_normal(key, shape, dtype=None):
+    """Standard complex normals ``x + jy`` (``x, y ~ N(0, 1)`` independent) from a key.
+
+    Counter-based: element ``i`` is a pure function of ``(key, i)`` — two keyed
+    ``lowbias32`` hashes of ``i`` give two 24-bit uniforms, Box-Muller turns them into
+    ``r e^{jθ}``. Jittable and vmappable; the same key gives the same numbers in any
+    batch.
+
+    Args:
+      key: uint32 ``[2]`` (e.g. a sample key folded with a consumer tag).
+      shape: static output shape.
+      dtype: real float dtype (default float32).
+
+    Returns:
+      ``(x, y)`` two real arrays of ``shape``.
+
+    References: Box & Muller (1958); Wellons, "Prospecting for hash functions" (2018).
+    """
     import jax
     import jax.numpy as jnp
 
-    n_rev = n_src + n_taps - 1
-    n_fft = _fast_len(n_rev)
+    dtype = jnp.float32 if dtype is None else dtype
+    key = jnp.asarray(key, jnp.uint32)
+    i = jnp.arange(int(np.prod(shape)), dtype=jnp.uint32)
+    a = _hash32(_hash32(i ^ key[0]) + key[1])
+    b = _hash32(_hash32(i + key[1]) ^ (key[0] + jnp.uint32(0x9E3779B9)))
+    u1 = ((a >> 8).astype(dtype) + 1) * 2.0**-24  # (0, 1]: log is finite
+    u2 = (b >> 8).astype(dtype) * 2.0**-24  # [0, 1)
+    # materialised once: fused into both outputs, the hashes would run twice
+    u1, u2 = jax.lax.optimization_barrier((u1, u2))
+    r = jnp.sqrt(-2 * jnp.log(u1))
+    cos, sin = _sincos_2pi(u2)
+    return (r * cos).reshape(shape), (r * sin).reshape(shape)
 
-    def rev_one(src, rir):
-        s = jnp.fft.rfft(src, n=n_fft)
-        h = jnp.fft.rfft(rir, n=n_fft, axis=-1)
-        rev = jnp.fft.irfft(s[None] * h, n=n_fft, axis=-1)[:, :n_rev]
-        return rev, jnp.mean(rev[:, onset : onset + seg_n] ** 2)
 
-    def chunk(src, rir, white, sens, snr_gain, sensor_gain, mixing):
-        rec, p_speech = jax.vmap(rev_one)(src, rir)  # [C, M, T], [C]
-        p = p_speech[:, None, None]
+#: Consumer tag of the counter noise (folded into the sample key; the NumPy path's
+#: ``TAG_NOISE`` names another stream).
+_TAG_COUNTER = 0x6E6F6973
+
+
+def counter_noise(key, mixing, n_out: int):
+    """Diffuse + sensor noise of one sample in one pass: ``irfft(B(f) Z(f))``.
+
+    ``Z`` are the complex normal spectra (:func:`counter_normal`) of ``M`` white unit
+    noises of ``N = 2 (F - 1)`` points (DC and Nyquist real), so ``irfft(Z)`` is white
+    ``N(0, 1)`` and the output's per-bin cross-spectrum is ``N B(f) B(f)ᵀ``: per mic
+    power ``g_d + g_s``, diffuse coherence ``Γ(f)`` (a circular, stationary field).
+
+    Args:
+      key: uint32 ``[2]``.
+      mixing: ``[F, M, M]`` :func:`jaxssl.scene.noise.noise_mixing` at ``N`` points.
+      n_out: samples kept (static, ``<= N``).
+
+    Returns:
+      ``[M, n_out]`` in ``mixing``'s dtype.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    n_f, m = mixing.shape[0], mixing.shape[1]
+    n = 2 * (n_f - 1)
+    zr, zi = counter_normal(key, (m, n_f), mixing.dtype)
+    edge = (jnp.arange(n_f) == 0) | (jnp.arange(n_f) == n_f - 1)
+    zr = jnp.where(edge, zr * np.sqrt(2.0), zr)
+    zi = jnp.where(edge, 0.0, zi)
+    # materialise the draws: fused into the mixing sum they are recomputed M times
+    zr, zi = jax.lax.optimization_barrier((zr, zi))
+    y = _mix_sum(jnp.transpose(mixing, (1, 2, 0)), zr, zi)  # [M, F]
+    return jnp.fft.irfft(y, n=n, axis=-1)[:, :n_out] * np.sqrt(n / 2)
+
+
+def noise_keys(keys):
+    """The counter noise's keys ``[..., 2]`` of sample keys ``[..., 2]`` (uint32; a tag
+    hashed in, so the noise stream differs from any other use of the sample key)."""
+    import jax.numpy as jnp
+
+    keys = jnp.asarray(keys, jnp.uint32)
+    return jnp.stack([_hash32(keys[..., 0] ^ jnp.uint32(_TAG_COUNTER)),
+                      _hash32(keys[..., 1] + jnp.uint32(_TAG_COUNTER))], axis=-1)
+
+
+def _reverb(src, rir, n_fft, n_out):
+    """``src ⊛ rir`` at every mic, ``[M, n_out]``, by one FFT of ``n_fft`` points."""
+    import jax.numpy as jnp
+
+    s = jnp.fft.rfft(src, n=n_fft)
+    h = jnp.fft.rfft(rir, n=n_fft, axis=-1)
+    return jnp.fft.irfft(s[None] * h, n=n_fft, axis=-1)[:, :n_out]
+
+
+def _mix_sum(a, zr, zi):
+    """``y_m = Σ_n a[m, n, f] z_n`` per bin (unrolled over ``n``: one fused loop on the CPU,
+    cheaper than a batched ``[M, M]`` product per bin)."""
+    import jax
+
+    m = zr.shape[-2]
+    return jax.lax.complex(sum(a[:, n] * zr[..., n : n + 1, :] for n in range(m)),
+                           sum(a[:, n] * zi[..., n : n + 1, :] for n in range(m)))
+
+
+@functools.lru_cache(maxsize=16)
+def _mix_fn(n_ex: int, n_taps: int, lead: int, seg_n: int, diffuse: bool, sensor: bool,
+            agc_peak: float, draws: str, n_noise: int):
+    import jax
+    import jax.numpy as jnp
+
+    n_conv = n_ex + n_taps - 1
+    n_rev = lead + n_conv
+    n_fft = fast_len(n_conv)
+
+    def gain_of(rec):
+        peak = jnp.max(jnp.abs(rec), axis=(-2, -1))
+        return jnp.where(peak > 0, agc_peak / jnp.where(peak > 0, peak, 1.0), 1.0)
+
+    def numpy_one(ex, rir, white, sens, snr_gain, sensor_gain, mixing):
+        rev = _reverb(ex, rir, n_fft, n_conv)
+        p = jnp.mean(rev[:, :seg_n] ** 2)  # the excerpt starts at `lead`
+        rec = jnp.pad(rev, ((0, 0), (lead, 0)))
         if diffuse:
             rec = rec + diffuse_noise_jax(white, mixing, n_rev) * jnp.sqrt(p * snr_gain)
         if sensor:
             rec = rec + sens * jnp.sqrt(p * sensor_gain)
-        peak = jnp.max(jnp.abs(rec), axis=(-2, -1))
-        gain = jnp.where(peak > 0, agc_peak / jnp.where(peak > 0, peak, 1.0), 1.0)
-        return rec * gain[:, None, None], p_speech, gain
+        gain = gain_of(rec)
+        return rec * gain, p, gain
 
-    return jax.jit(chunk)
+    def counter_one(key, ex, rir, bmix):
+        rev = _reverb(ex, rir, n_fft, n_conv)
+        p = jnp.mean(rev[:, :seg_n] ** 2)
+        rec = jnp.pad(rev, ((0, 0), (lead, 0)))
+        if diffuse or sensor:
+            rec = rec + counter_noise(key, bmix, n_rev) * jnp.sqrt(p)
+        gain = gain_of(rec)
+        return rec * gain, p, gain
+
+    if draws == "numpy":
+        return jax.jit(jax.vmap(numpy_one, in_axes=(0, 0, 0, 0, None, None, None)))
+
+    def counter_chunk(keys, ex, rir, bmix):
+        keys = noise_keys(keys)
+        return jax.vmap(counter_one, in_axes=(0, 0, 0, None))(keys, ex, rir, bmix)
+
+    return jax.jit(counter_chunk)
 
 
 @functools.lru_cache(maxsize=16)
@@ -165,17 +318,39 @@ def _cut_fn(seg_n: int):
     return jax.jit(jax.vmap(one))
 
 
-def mix_chunk(sources, rirs, whites, sensors, mixing, scene):
+def _levels(scene):
+    """``(diffuse power gain, sensor power gain)`` relative to the speech power."""
+    nspec = scene.noise
+    kind = getattr(nspec, "kind", "diffuse")
+    if kind not in ("diffuse", "none"):
+        raise ValueError(f"noise.kind: expected 'diffuse' or 'none', got {kind!r}")
+    sensor_db = getattr(nspec, "sensor_noise_db", None)
+    g_d = 10 ** (-float(getattr(nspec, "snr_db", 0.0)) / 10) if kind == "diffuse" else 0.0
+    return g_d, (10 ** (float(sensor_db) / 10) if sensor_db is not None else 0.0)
+
+
+def _noise_len(n_rev):
+    """FFT length of the counter noise of a recording of ``n_rev`` samples."""
+    return fast_len(n_rev)
+
+
+def mix_chunk(sources, rirs, scene, mixing, *, lead, draws="numpy", keys=None, whites=None,
+              sensors=None):
     """Recordings of one chunk of samples with the same signal lengths (one jitted call).
 
     Args:
-      sources: ``[N, T_s]`` source signals (``draw_speech``; excerpt at ``LEAD_S``).
+      sources: ``[N, T_s]`` source signals (``draw_speech``: ``lead`` zeros, then the
+        excerpt; the zeros are checked, not convolved).
       rirs: ``[N, M, taps]``.
-      whites: ``[N, M, T_s + taps - 1 + nfft]`` diffuse-noise white draws (ignored when
-        ``noise.kind = 'none'``); sensors: ``[N, M, T_s + taps - 1]`` sensor-noise draws
-        (ignored without ``noise.sensor_noise_db``), see :func:`host_draws`.
-      mixing: :func:`jaxssl.scene.noise.diffuse_mixing` of the array.
       scene: the scene (``fs``, ``speech``, ``noise``).
+      mixing: ``draws='numpy'``: :func:`jaxssl.scene.noise.diffuse_mixing` of the array;
+        ``'counter'``: :func:`jaxssl.scene.noise.noise_mixing` at ``fast_len(T_s + taps -
+        1)`` points with the scene's levels.
+      lead: leading zeros of every source (``round(LEAD_S fs)``).
+      draws: ``'numpy'`` or ``'counter'`` (module docstring).
+      keys: ``'counter'``: uint32 ``[N, 2]`` sample keys.
+      whites, sensors: ``'numpy'``: :func:`host_draws` (``[N, M, T_s + taps - 1 + nfft]``,
+        ``[N, M, T_s + taps - 1]``; ignored where the scene has no such noise).
 
     Returns:
       ``(rec [N, M, T_s + taps - 1] (device array, after the input gain),
@@ -184,24 +359,32 @@ def mix_chunk(sources, rirs, whites, sensors, mixing, scene):
     import jax.numpy as jnp
 
     from jaxssl.data.bank import AGC_PEAK
-    from jaxssl.scene.sources import LEAD_S
 
+    if draws not in DRAWS:
+        raise ValueError(f"draws: expected one of {DRAWS}, got {draws!r}")
+    sources = np.asarray(sources)
+    lead = int(lead)
+    if lead < 0 or lead >= sources.shape[-1] or np.any(sources[:, :lead]):
+        raise ValueError(f"sources: expected {lead} leading zeros (the LEAD_S silence) in "
+                         f"every row of shape {sources.shape}")
     fs = int(scene.fs)
-    nspec = scene.noise
-    kind = getattr(nspec, "kind", "diffuse")
-    if kind not in ("diffuse", "none"):
-        raise ValueError(f"noise.kind: expected 'diffuse' or 'none', got {kind!r}")
-    sensor_db = getattr(nspec, "sensor_noise_db", None)
+    g_d, g_s = _levels(scene)
     seg_n = int(round(float(scene.speech.segment_s) * fs))
-    fn = _mix_fn(int(sources.shape[-1]), int(rirs.shape[-1]), seg_n, int(round(LEAD_S * fs)),
-                 kind == "diffuse", sensor_db is not None, float(AGC_PEAK))
-    snr_gain = 10 ** (-float(getattr(nspec, "snr_db", 0.0)) / 10) if kind == "diffuse" else 0.0
-    sensor_gain = 10 ** (float(sensor_db) / 10) if sensor_db is not None else 0.0
+    n_ex, taps = sources.shape[-1] - lead, int(rirs.shape[-1])
+    n_rev = sources.shape[-1] + taps - 1
+    fn = _mix_fn(n_ex, taps, lead, seg_n, g_d > 0, g_s > 0, float(AGC_PEAK), draws,
+                 _noise_len(n_rev) if draws == "counter" else 0)
     f32 = jnp.float32
-    rec, p, g = fn(jnp.asarray(sources, f32), jnp.asarray(rirs, f32), jnp.asarray(whites, f32),
-                   jnp.asarray(sensors, f32), f32(snr_gain), f32(sensor_gain),
-                   jnp.asarray(mixing, f32))
-    return rec, p, g
+    ex = jnp.asarray(sources[:, lead:], f32)
+    if draws == "counter":
+        if keys is None:
+            raise ValueError("keys: draws='counter' needs the [N, 2] sample keys")
+        return fn(jnp.asarray(keys, jnp.uint32), ex, jnp.asarray(rirs, f32),
+                  jnp.asarray(mixing, f32))
+    if whites is None or sensors is None:
+        raise ValueError("whites, sensors: draws='numpy' needs host_draws(...)")
+    return fn(ex, jnp.asarray(rirs, f32), jnp.asarray(whites, f32), jnp.asarray(sensors, f32),
+              f32(g_d), f32(g_s), jnp.asarray(mixing, f32))
 
 
 def vad_starts(ch0, scene):
@@ -274,7 +457,7 @@ def _alloc(n, m, n_rev):
     return (np.zeros((n, m, n_rev + nfft), np.float32), np.zeros((n, m, n_rev), np.float32))
 
 
-def _mix_layouts(layouts, mixing, chunk):
+def _mix_layouts(layouts, mixing, chunk, draws):
     """:func:`mix_batch` of layouts with one scene recipe (fs, speech, noise, mic array,
     RIR length), ``layouts = [(scene, keys [n_l, 2], rirs [n_l, M, taps])]``: one
     :class:`Mixed` per layout; chunks of ``chunk`` samples run across the layouts."""
@@ -294,33 +477,38 @@ def _mix_layouts(layouts, mixing, chunk):
     speech = [draw_speech(sample_rng(k, TAG_SPEECH), sc.speech, fs, scene_path=sc.path)
               for (sc, _, _), k in zip([layouts[li] for li, _ in owner], keys, strict=True)]
     lengths = np.array([len(x) for x, _ in speech])
-    # samples with one source length share a fixed shape; chunks of `chunk` samples
-    batches = [idx[s : s + chunk] for ln in np.unique(lengths)
-               for idx in [np.flatnonzero(lengths == ln)] for s in range(0, len(idx), chunk)]
+    leads = np.array([info["onset"] for _, info in speech])
+    # samples with one source length and lead share a fixed shape; chunks of `chunk`
+    batches = [idx[s : s + chunk] for ln in sorted(set(zip(lengths, leads, strict=True)))
+               for idx in [np.flatnonzero((lengths == ln[0]) & (leads == ln[1]))]
+               for s in range(0, len(idx), chunk)]
     cuts, starts, cut_fn = {}, {}, _cut_fn(seg_n)
     bufs = {}
 
     def size(idx):  # a short last chunk is padded to a multiple of MIX_CHUNK_MIN only
         return min(chunk, -(-len(idx) // MIX_CHUNK_MIN) * MIX_CHUNK_MIN)
 
-    def draws(idx):
+    def inputs(idx):
+        n = size(idx)
+        src = _pad_rows(np.stack([speech[i][0] for i in idx]), n)
+        h = _pad_rows(np.stack([rirs[owner[i][0]][owner[i][1]] for i in idx]), n)
+        kw = {"lead": int(leads[idx[0]]), "draws": draws}
+        if draws == "counter":
+            return src, h, kw | {"keys": _pad_rows(keys[idx], n)}
         n_rev = int(lengths[idx[0]]) + taps - 1
         if n_rev not in bufs:  # two sets of buffers: one filled while the other is in use
             bufs[n_rev] = [_alloc(chunk, m, n_rev) for _ in range(2)]
         buf = bufs[n_rev].pop(0)
         bufs[n_rev].append(buf)
         w, s_ = host_draws(keys[idx], scene, m, n_rev, out=buf)
-        src = np.stack([speech[i][0] for i in idx])
-        h = np.stack([rirs[owner[i][0]][owner[i][1]] for i in idx])
-        n = size(idx)
-        return _pad_rows(src, n), _pad_rows(h, n), _pad_rows(w, n), _pad_rows(s_, n)
+        return src, h, kw | {"whites": _pad_rows(w, n), "sensors": _pad_rows(s_, n)}
 
-    nxt = draws(batches[0]) if batches else None
+    nxt = inputs(batches[0]) if batches else None
     for b, idx in enumerate(batches):
-        src, h, w, s_ = nxt
-        rec, _, _ = mix_chunk(src, h, w, s_, mixing, scene)
+        src, h, kw = nxt
+        rec, _, _ = mix_chunk(src, h, scene, mixing(src.shape[-1] + taps - 1), **kw)
         if b + 1 < len(batches):  # host draws of the next chunk while the device mixes
-            nxt = draws(batches[b + 1])
+            nxt = inputs(batches[b + 1])
         res = vad_starts(np.asarray(rec[: len(idx), 0]), scene)
         st = np.array([0 if r[0] is None else r[0] for r in res] + [0] * (size(idx) - len(idx)))
         cut = np.asarray(cut_fn(rec, jnp.asarray(st, jnp.int32)))
@@ -345,7 +533,8 @@ def _signature(scene, mic_xyz, rirs):
             np.asarray(mic_xyz).tobytes(), rirs.shape[1:])
 
 
-def mix_batch(scenes, keys, mic_xyz, rirs, *, mixings=None, chunk=MIX_CHUNK):
+def mix_batch(scenes, keys, mic_xyz, rirs, *, mixings=None, chunk=MIX_CHUNK,
+              draws="numpy"):
     """The VAD cuts of every sample of a batch of layouts (:func:`jaxssl.data.bank.mix_sample`
     per sample, batched).
 
@@ -358,15 +547,21 @@ def mix_batch(scenes, keys, mic_xyz, rirs, *, mixings=None, chunk=MIX_CHUNK):
       keys: per layout uint32 ``[n_l, 2]`` sample keys (the RIR plan's ``keys``).
       mic_xyz: per layout ``[M, 3]`` mic positions (m).
       rirs: per layout float ``[n_l, M, taps]`` RIRs at ``scene.fs``.
-      mixings: optional dict ``{(mic bytes, fs): diffuse_mixing}`` kept between calls
-        (filled here), so the eigendecompositions are done once per array.
+      mixings: optional dict kept between calls (filled here) of the noise mixing
+        matrices per (array, fs, levels, length), so the eigendecompositions are done
+        once per array.
       chunk: samples per jitted call.
+      draws: noise generator, ``'numpy'`` (the per-sample path's numbers) or
+        ``'counter'`` (one pass on the device; another random stream), see the module
+        docstring.
 
     Returns:
       list of ``L`` :class:`Mixed` (cuts float32 ``[n_kept, M, round(segment_s fs)]``).
     """
     from jaxssl.scene import noise as noise_mod
 
+    if draws not in DRAWS:
+        raise ValueError(f"draws: expected one of {DRAWS}, got {draws!r}")
     scenes, keys, mic_xyz, rirs = list(scenes), list(keys), list(mic_xyz), list(rirs)
     if not len(scenes) == len(keys) == len(mic_xyz) == len(rirs):
         raise ValueError(f"mix_batch: scenes, keys, mic_xyz and rirs must have one entry per "
@@ -381,12 +576,23 @@ def mix_batch(scenes, keys, mic_xyz, rirs, *, mixings=None, chunk=MIX_CHUNK):
         groups.setdefault(_signature(scene, mic, h), []).append(j)
     out = [None] * len(scenes)
     for js in groups.values():
-        scene, mic = scenes[js[0]], mic_xyz[js[0]]
-        mk = (np.asarray(mic).tobytes(), int(scene.fs))
-        if mk not in mixings:
-            mixings[mk] = noise_mod.diffuse_mixing(mic, int(scene.fs),
-                                                   int(noise_mod.NOISE_DEFAULTS["nfft"]))
-        res = _mix_layouts([(scenes[j], keys[j], rirs[j]) for j in js], mixings[mk], chunk)
+        scene, mic = scenes[js[0]], np.asarray(mic_xyz[js[0]], np.float64)
+        fs, levels = int(scene.fs), _levels(scene)
+
+        def mixing(n_rev, scene=scene, mic=mic, fs=fs, levels=levels):
+            if draws == "numpy":
+                mk = ("numpy", mic.tobytes(), fs)
+                if mk not in mixings:
+                    mixings[mk] = noise_mod.diffuse_mixing(
+                        mic, fs, int(noise_mod.NOISE_DEFAULTS["nfft"]))
+                return mixings[mk]
+            n = _noise_len(n_rev)
+            mk = ("counter", mic.tobytes(), fs, levels, n)
+            if mk not in mixings:
+                mixings[mk] = noise_mod.noise_mixing(mic, fs, n, *levels)
+            return mixings[mk]
+
+        res = _mix_layouts([(scenes[j], keys[j], rirs[j]) for j in js], mixing, chunk, draws)
         for j, r in zip(js, res, strict=True):
             out[j] = r
     return out

@@ -10,7 +10,7 @@ import numpy as np
 
 from jaxssl.doa import _validate as v
 
-__all__ = ["gcc_phat", "tdoa", "pair_azimuth", "gcc_features", "gccfb", "phat"]
+__all__ = ["gcc_phat", "tdoa", "pair_azimuth", "gcc_features", "gccfb", "phat", "minmax_unit"]
 
 
 def phat(X, axis=-1):
@@ -140,7 +140,8 @@ def _pair_azimuth(tau, d, *, c):
     return jnp.arcsin(jnp.clip(c * tau / d, -1.0, 1.0))
 
 
-def _minmax(r, axis=-1):
+def minmax_unit(r, axis=-1):
+    """``(r - min r) / (max r - min r)`` along ``axis``; a flat ``r`` maps to zeros."""
     lo = jnp.min(r, axis=axis, keepdims=True)
     hi = jnp.max(r, axis=axis, keepdims=True)
     span = hi - lo
@@ -153,8 +154,10 @@ def _gcc_features(x, pairs, *, max_lag):
     # Same numbers as gcc_phat per pair, but each channel's whitened spectrum is
     # computed once and only the 2*max_lag+1 lags are evaluated (a DFT matmul
     # instead of one full-length inverse FFT per pair).
+    from jaxssl.signal.bluestein import rfft_any
+
     n = 2 * x.shape[-1] - 1
-    P = phat(jnp.fft.rfft(x, n=n, axis=-1))  # [M, F]
+    P = phat(rfft_any(x, n))  # [M, F]; 2T - 1 often has a large prime factor
     Y = P[pairs[:, 0]] * jnp.conj(P[pairs[:, 1]])  # [n_pairs, F]
     k = np.arange(n // 2 + 1)
     lags = np.arange(-max_lag, max_lag + 1)
@@ -164,7 +167,7 @@ def _gcc_features(x, pairs, *, max_lag):
     cos = jnp.asarray(w * np.cos(ang), dt)
     sin = jnp.asarray(w * np.sin(ang), dt)
     r = Y.real @ cos - Y.imag @ sin  # Re[Y e^{+j2πkl/n}] summed over the one-sided bins
-    return _minmax(r)
+    return minmax_unit(r)
 
 
 def gcc_features(x, pairs, *, max_lag):

@@ -26,7 +26,7 @@ import numpy as np
 from jaxssl._checks import check_array, check_finite
 
 __all__ = ["diffuse_coherence", "diffuse_mixing", "diffuse_noise", "sensor_noise",
-           "noise_setting", "NOISE_DEFAULTS"]
+           "noise_mixing", "noise_setting", "NOISE_DEFAULTS"]
 
 NOISE_DEFAULTS = {"snr_db": 20.0, "sensor_snr_db": 50.0, "color": "white", "nfft": 1024,
                   "sound_speed": 343.0}
@@ -54,6 +54,38 @@ def diffuse_mixing(mic_xyz, fs: int, nfft: int = 1024, c: float = 343.0) -> np.n
     gamma = diffuse_coherence(mic_xyz, freqs, c)
     w, v = np.linalg.eigh(gamma)
     return v * np.sqrt(np.clip(w, 0.0, None))[:, None, :] @ np.swapaxes(v, 1, 2)
+
+
+def noise_mixing(mic_xyz, fs: int, n_fft: int, diffuse_gain: float, sensor_gain: float,
+                 c: float = 343.0) -> np.ndarray:
+    """Per-bin mixing ``B [n_fft//2+1, M, M]`` of diffuse + sensor noise in one product.
+
+    ``B(f) B(f)ᵀ = g_d Γ(f) + g_s I`` (``B = V (g_d Λ₊ + g_s)^{1/2} Vᵀ`` with ``Γ = V Λ Vᵀ``,
+    negative eigenvalues clipped), so ``B z`` of white unit spectra ``z`` has the diffuse
+    field's coherence at power ``g_d`` plus independent sensor noise at power ``g_s`` per
+    mic (``jaxssl.data.mixing``'s ``'counter'`` generator).
+
+    Args:
+      mic_xyz: ``[M, 3]`` metres.
+      fs: sample rate (Hz).
+      n_fft: FFT length of the noise (bins ``k fs / n_fft``).
+      diffuse_gain, sensor_gain: ``g_d``, ``g_s`` >= 0 (powers relative to the speech).
+      c: speed of sound (m/s).
+
+    References: Habets & Gannot, JASA 2007.
+    """
+    mic_xyz = check_array("mic_xyz", mic_xyz, ndim=2, shape=(None, 3), dtype_kind="fiu")
+    check_finite("mic_xyz", mic_xyz)
+    if not (diffuse_gain >= 0 and sensor_gain >= 0):
+        raise ValueError(f"diffuse_gain, sensor_gain: expected >= 0, got {diffuse_gain}, "
+                         f"{sensor_gain}")
+    n_fft = int(n_fft)
+    if n_fft < 2:
+        raise ValueError(f"n_fft: expected >= 2, got {n_fft}")
+    gamma = diffuse_coherence(mic_xyz, np.fft.rfftfreq(n_fft, 1.0 / fs), c)
+    w, v = np.linalg.eigh(gamma)
+    d = np.sqrt(float(diffuse_gain) * np.clip(w, 0.0, None) + float(sensor_gain))
+    return v * d[:, None, :] @ np.swapaxes(v, 1, 2)
 
 
 def _color_gain(freqs, color):

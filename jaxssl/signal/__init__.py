@@ -1,10 +1,12 @@
-"""Signal kernels: STFT, the thesis log spectrum, mel/gammatone filterbanks, MFCC/GFCC.
+"""Signal kernels: STFT, the thesis log spectrum, mel/gammatone filterbanks, MFCC/GFCC, VAD,
+real FFTs of any length (Bluestein).
 
 Kernels take one example (any leading axes are allowed where noted) and are
 jit/vmap-able; sizes and sample rates are static Python numbers. Filterbanks
 are NumPy float64 constants.
 """
 
+from jaxssl.signal.bluestein import fast_len, is_fast_len, rfft_any
 from jaxssl.signal.cepstral import dct_matrix, deltas, gfcc, mfcc, power_frames
 from jaxssl.signal.filterbanks import (
     erb,
@@ -45,5 +47,12 @@ __all__ = [
     "deltas",
     "power_frames",
     "dct_matrix",
+    "rfft_any",
+    "fast_len",
+    "is_fast_len",
+    "NoSpeechError",
+    "speech_onset",
+    "vad_frames",
+    "vad_segment",
 ]
-from jaxssl.signal.vad import NoSpeechError, speech_onset, vad_frames, vad_segment  # noqa: E402, F401  (engineer E)
+from jaxssl.signal.vad import NoSpeechError, speech_onset, vad_frames, vad_segment  # noqa: E402
