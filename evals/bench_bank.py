@@ -167,14 +167,16 @@ def _stored_meta(path):
 
 
 def vad_share(scene, n=16):
-    """Seconds per sample of the host WebRTC VAD vs the jitted mixing, one chunk of n."""
+    """Seconds per sample of the host draws, the jitted mixing (both noise generators of
+    :func:`jaxssl.data.mixing.mix_chunk`) and the host WebRTC VAD, one chunk of n."""
     import jax
     import numpy as np
 
     from jaxssl.acoustics.rirs import TAG_SPEECH, rir_plan, sample_rng
     from jaxssl.data import mixing as mixing_mod
     from jaxssl.scene import noise as noise_mod
-    from jaxssl.scene.sources import draw_speech
+    from jaxssl.scene.sources import LEAD_S, draw_speech
+    from jaxssl.signal import fast_len
 
     plan = rir_plan(scene)
     keys = np.resize(plan["keys"], (n, 2))
@@ -185,19 +187,28 @@ def vad_share(scene, n=16):
     rirs[:, :, 40] += 1.0
     src = np.stack([draw_speech(sample_rng(k, TAG_SPEECH), scene.speech, scene.fs,
                                 scene_path=scene.path)[0] for k in keys])
+    n_rev = src.shape[1] + taps - 1
+    lead = int(round(LEAD_S * scene.fs))
     mixing = noise_mod.diffuse_mixing(plan["mic_xyz"], scene.fs, 1024)
     c = time.process_time()
-    w, s_ = mixing_mod.host_draws(keys, scene, len(plan["mic_xyz"]), src.shape[1] + taps - 1)
+    w, s_ = mixing_mod.host_draws(keys, scene, len(plan["mic_xyz"]), n_rev)
     t_draw = time.process_time() - c
-    rec = jax.block_until_ready(mixing_mod.mix_chunk(src, rirs, w, s_, mixing, scene)[0])  # compile
-    c = time.process_time()
-    rec = jax.block_until_ready(mixing_mod.mix_chunk(src, rirs, w, s_, mixing, scene)[0])
-    t_mix = time.process_time() - c
+
+    def timed(*args, **kw):
+        jax.block_until_ready(mixing_mod.mix_chunk(*args, **kw)[0])  # compile
+        c = time.process_time()
+        rec = jax.block_until_ready(mixing_mod.mix_chunk(*args, **kw)[0])
+        return rec, time.process_time() - c
+
+    rec, t_mix = timed(src, rirs, scene, mixing, lead=lead, whites=w, sensors=s_)
+    levels = (10 ** (-scene.noise.snr_db / 10), 10 ** (scene.noise.sensor_noise_db / 10))
+    bmix = noise_mod.noise_mixing(plan["mic_xyz"], scene.fs, fast_len(n_rev), *levels)
+    _, t_counter = timed(src, rirs, scene, bmix, lead=lead, draws="counter", keys=keys)
     ch0 = np.asarray(rec[:, 0])
     c = time.process_time()
     mixing_mod.vad_starts(ch0, scene)
     t_vad = time.process_time() - c
-    return {"draws": t_draw / n, "mix": t_mix / n, "vad": t_vad / n}
+    return {"draws": t_draw / n, "mix": t_mix / n, "counter": t_counter / n, "vad": t_vad / n}
 
 
 def check_paths(scene, features):
@@ -295,10 +306,10 @@ def homes(a):
             ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             t, c = time.perf_counter(), time.process_time()
             if a.from_cache:  # only the layouts already built (timings stored in their meta)
-                from jaxssl.data.bank import _check_features, _plan_bank
+                from jaxssl.data.bank import check_features, plan_bank
 
-                fl = _check_features(feats)
-                plans = [_plan_bank(sc, fl, "jax", cache_dir)[3] for sc in scenes]
+                fl = check_features(feats)
+                plans = [plan_bank(sc, fl, "jax", cache_dir)[3] for sc in scenes]
                 sel = [(sd, str(p)) for sd, p in zip(seeds, plans, strict=True) if p.exists()]
                 if not sel:
                     raise SystemExit(f"--from-cache: none of the layouts is in {cache_dir}")
@@ -326,7 +337,8 @@ def homes(a):
                           f"{cp['features']:.2f} | {sum(tm.values()):.1f} | {first} |")
     share = vad_share(scenes[0])
     print(f"\nmixing split (one chunk of 16, CPU ms per sample): host NumPy draws "
-          f"{share['draws'] * 1e3:.1f}, jitted mixing {share['mix'] * 1e3:.1f}, "
+          f"{share['draws'] * 1e3:.1f}, jitted mixing {share['mix'] * 1e3:.1f} (draws='numpy'; "
+          f"draws='counter', nothing on the host: {share['counter'] * 1e3:.1f}), "
           f"WebRTC VAD (mic 0) {share['vad'] * 1e3:.2f}")
     if a.check:
         r = check_paths(scenes[0], variants[0])

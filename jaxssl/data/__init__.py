@@ -12,12 +12,12 @@ from jaxssl.data.bank import (
     StackedBank,
     bank_path,
     build_bank,
-    build_banks,
     feature_params,
     load_bank,
     mix_sample,
     stack_banks,
 )
+from jaxssl.data.many import build_banks
 
 __all__ = [
     "DEFAULT_FEATURES",

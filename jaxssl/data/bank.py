@@ -68,8 +68,9 @@ import numpy as np
 from jaxssl import cache
 
 __all__ = ["SampleBank", "StackedBank", "FEATURES", "DEFAULT_FEATURES", "build_bank",
-           "build_banks", "stack_banks", "load_bank", "bank_path", "mix_sample",
-           "feature_params"]
+           "stack_banks", "load_bank", "save_bank", "load_cached", "bank_path", "plan_bank",
+           "mix_sample", "feature_params", "check_features", "host_encoder", "check_kept",
+           "assemble_bank"]
 
 #: Every bank feature, in the order they are stored and concatenated.
 FEATURES = ("spectrum", "ae", "gcc", "gccfb", "geometry")
@@ -164,7 +165,9 @@ def feature_params(mic_xyz, fs: int, c: float = 343.0) -> dict:
                                           "hop": nperseg // 2}}
 
 
-def _check_features(features, encoder=None):
+def check_features(features, encoder=None):
+    """``features`` as a tuple of known bank features in :data:`FEATURES` order (a string is
+    one feature); ``'ae'`` needs ``encoder``. Raises ValueError naming the bad name."""
     if isinstance(features, str):
         features = tuple(f.strip() for f in features.split(",") if f.strip())
     features = tuple(features)
@@ -202,7 +205,7 @@ def _encoder_params(params, features, encoder):
 _ENCODER_ID = [None, None]
 
 
-def _host_encoder(encoder):
+def host_encoder(encoder):
     """``encoder`` with NumPy leaves (pickles cheaply into worker processes)."""
     if encoder is None:
         return None
@@ -391,10 +394,10 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
     from jaxssl.acoustics.rirs import render_rirs
     from jaxssl.scene import noise as noise_mod
 
-    features = _check_features(features, encoder)
-    rplan, params, key, path = _plan_bank(scene, features, backend, cache_dir, encoder)
+    features = check_features(features, encoder)
+    rplan, params, key, path = plan_bank(scene, features, backend, cache_dir, encoder)
     if path.exists():
-        return _cached(path)
+        return load_cached(path)
     mic_xyz = rplan["mic_xyz"]
     fs = int(scene.fs)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -413,7 +416,7 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
         cuts.append(cut)
         kept.append(i)
         clips.append(info["clip"])
-    _check_kept(scene, kept, dropped, len(rb.rirs))
+    check_kept(scene, kept, dropped, len(rb.rirs))
     cuts = np.stack(cuts)
     t2, c2 = time.perf_counter(), time.process_time()
     feats = _compute_features(cuts, features, scene, mic_xyz, params, progress,
@@ -428,14 +431,14 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
         "rir_render_seconds": rb.meta["render_seconds"], "n_rirs_rendered": rb.meta["n_rendered"],
         "n_taps": int(rb.rirs.shape[-1]),
     }
-    bank = _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, extra)
+    bank = assemble_bank(scene, features, rplan, params, key, feats, kept, dropped, clips, extra)
     save_bank(path, bank)
     bank.meta["path"] = str(path)
     bank.meta["cache_hit"] = False
     return bank
 
 
-def _plan_bank(scene, features, backend, cache_dir, encoder=None):
+def plan_bank(scene, features, backend, cache_dir, encoder=None):
     """``(rir plan, feature params, bank key, cache path)`` of a scene's bank."""
     from jaxssl.acoustics.rirs import rir_plan
 
@@ -449,17 +452,19 @@ def bank_path(scene, features=DEFAULT_FEATURES, *, backend=None, cache_dir=None,
               encoder=None):
     """The cache file (``pathlib.Path``) of ``scene``'s bank with ``features``; it exists once
     :func:`build_bank` / :func:`build_banks` has built it."""
-    return _plan_bank(scene, _check_features(features, encoder), backend, cache_dir,
+    return plan_bank(scene, check_features(features, encoder), backend, cache_dir,
                       encoder)[3]
 
 
-def _cached(path):
+def load_cached(path):
+    """:func:`load_bank` of a cache entry, marked ``meta['cache_hit'] = True``."""
     bank = load_bank(path)
     bank.meta["cache_hit"] = True
     return bank
 
 
-def _check_kept(scene, kept, dropped, n):
+def check_kept(scene, kept, dropped, n):
+    """Warn about the samples the VAD dropped; raise if it kept none of the ``n``."""
     if dropped:
         import warnings
 
@@ -469,7 +474,7 @@ def _check_kept(scene, kept, dropped, n):
         raise ValueError(f"{scene.name}: the VAD found speech in none of the {n} samples")
 
 
-def _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, extra):
+def assemble_bank(scene, features, rplan, params, key, feats, kept, dropped, clips, extra):
     """The :class:`SampleBank` of the kept samples (``extra``: timings etc. for ``meta``)."""
     kept = np.asarray(kept)
     meta = {
@@ -490,175 +495,6 @@ def _assemble(scene, features, rplan, params, key, feats, kept, dropped, clips, 
         fs=int(scene.fs),
         meta=meta,
     )
-
-
-def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=None,
-                progress=True, jobs=None, layout_batch=None, keep=True, encoder=None,
-                save=True) -> list:
-    """Build (or load from the cache) the SampleBanks of many scenes (e.g. random layouts).
-
-    Each scene is its own cache entry, the one :func:`build_bank` reads and writes
-    (atomically, after the layout is done), so an interrupted run keeps every finished
-    layout and the next run builds only the rest. With the ``'jax'`` backend the layouts
-    are built together (:mod:`jaxssl.data.batched`: RIRs of ``layout_batch`` layouts per
-    vmapped call, layouts grouped by wall count, batched mixing and features; layouts are
-    planned and built :data:`PLAN_CHUNK` ``* layout_batch`` at a time, so work starts
-    early); other backends loop over :func:`build_bank`.
-
-    Args:
-      scenes: iterable of :class:`jaxssl.scene.Scene` (e.g. ``random_home(settings, i)``).
-      features, cache_dir, backend, encoder: as in :func:`build_bank`.
-      jobs: RIR worker processes of the pyroomacoustics backend; with the JAX backend,
-        ``jobs > 1`` builds the layouts in that many worker processes (default 1: XLA
-        runs one program at a time, so one process uses about one core).
-      progress: one tqdm bar over the layouts.
-      layout_batch: layouts per vmapped RIR call (JAX backend; default
-        :data:`LAYOUT_BATCH`).
-      keep: return the banks; ``False`` returns only their cache paths (``str``) and never
-        loads cached layouts (for many layouts that do not fit in memory together:
-        ~1 MB per sample with the spectrum).
-      save: write the built banks to the cache (JAX backend in one process; cached banks
-        are read either way). ``False`` with ``keep``: the banks live only in memory.
-
-    Returns:
-      ``list[SampleBank]`` (or ``list[str]`` paths with ``keep=False``) in the order of
-      ``scenes`` (stack with :func:`stack_banks`); ``meta['timings']`` of a built layout
-      is its share of its batch's seconds.
-    """
-    from tqdm.auto import tqdm
-
-    features = _check_features(features, encoder)
-    scenes = list(scenes)
-    if not scenes:
-        raise ValueError("scenes: need at least one scene")
-    layout_batch = LAYOUT_BATCH if layout_batch is None else int(layout_batch)
-    if layout_batch < 1:
-        raise ValueError(f"layout_batch: must be >= 1, got {layout_batch}")
-    if jobs is not None and int(jobs) < 1:
-        raise ValueError(f"jobs: must be >= 1, got {jobs}")
-    if jobs is not None and int(jobs) > 1 and len(scenes) > 1 and all(
-            (backend or s.acoustics.backend) == "jax" for s in scenes):
-        return _build_banks_procs(scenes, features, backend, cache_dir, progress, int(jobs),
-                                  layout_batch, keep, encoder)
-    banks = [None] * len(scenes)
-    step = PLAN_CHUNK * layout_batch  # plan (positions, keys, travel) this many, then build
-    with tqdm(total=len(scenes), desc="layouts", unit="layout", disable=not progress) as bar:
-        for s0 in range(0, len(scenes), step):
-            todo = []
-            for i in range(s0, min(s0 + step, len(scenes))):
-                plan = _plan_bank(scenes[i], features, backend, cache_dir, encoder)
-                if plan[3].exists():
-                    banks[i] = _cached(plan[3]) if keep else str(plan[3])
-                    bar.update()
-                elif plan[0]["backend"] == "jax":
-                    todo.append((i, scenes[i], plan))
-                else:
-                    b = build_bank(scenes[i], features, jobs=jobs, cache_dir=cache_dir,
-                                   backend=backend, progress=False, encoder=encoder)
-                    banks[i] = b if keep else b.meta["path"]
-                    bar.update()
-            if todo:
-                from jaxssl.data.batched import build_batched
-
-                for i, bank in build_batched(todo, features, layout_batch, encoder=encoder,
-                                             save=save):
-                    banks[i] = bank if keep else bank.meta["path"]
-                    bar.update()
-    return banks
-
-
-def _worker_init():
-    """Worker processes run XLA's Eigen ops single-threaded (one worker per core; and a
-    multi-threaded Eigen pool was seen to wedge materialising a vmapped RIR batch, all
-    threads idle, cf. PyAutoLabs/PyAutoFit#1530)."""
-    import os
-
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_multi_thread_eigen=false".strip()
-
-
-enable_compile_cache = cache.enable_compile_cache
-
-
-def _banks_worker(scenes, features, backend, cache_dir, layout_batch, encoder=None):
-    enable_compile_cache(cache_dir)
-    return build_banks(scenes, features, backend=backend, cache_dir=cache_dir, progress=False,
-                       jobs=1, layout_batch=layout_batch, keep=False, encoder=encoder)
-
-
-def _build_banks_procs(scenes, features, backend, cache_dir, progress, jobs, layout_batch,
-                       keep, encoder=None):
-    """:func:`build_banks` (JAX backend) split over ``jobs`` worker processes: XLA runs one
-    program at a time per process, mostly on one core, so layouts are built side by side
-    in separate processes (spawned; each compiles its own programs, once per wall count).
-    The layouts are ordered by wall count and cut into ``jobs`` contiguous ranges of about
-    equal estimated cost (samples x (1 + walls / 40)), so each worker compiles only the
-    wall counts of its range; a range goes to its worker in blocks of 4-8 layout batches
-    (progress). Layouts already in the cache are read from it, not sent to a worker."""
-    out = [None] * len(scenes)
-    todo = []  # layouts already in the cache are not sent to a worker
-    for i, s in enumerate(scenes):
-        path = bank_path(s, features, backend=backend, cache_dir=cache_dir, encoder=encoder)
-        if path.exists():
-            out[i] = str(path)
-        else:
-            todo.append(i)
-    if todo:
-        built = _spawn_builds([scenes[i] for i in todo], features, backend, cache_dir,
-                              progress, jobs, layout_batch, n_cached=len(scenes) - len(todo),
-                              encoder=encoder)
-        for i, path in zip(todo, built, strict=True):
-            out[i] = path
-    return [_cached(p) for p in out] if keep else out
-
-
-def _spawn_builds(scenes, features, backend, cache_dir, progress, jobs, layout_batch,
-                  n_cached=0, encoder=None):
-    """Build the (uncached) layouts ``scenes`` in ``jobs`` spawned worker processes;
-    returns their bank paths in order."""
-    import concurrent.futures as cf
-    import multiprocessing
-
-    from tqdm.auto import tqdm
-
-    from jaxssl.acoustics.rirs import scene_geometry
-
-    n = len(scenes)
-    walls = [len(scene_geometry(s)[0]) for s in scenes]
-    order = sorted(range(n), key=lambda i: (walls[i], i))
-    cost = np.cumsum([int(scenes[i].n_samples) * (1 + walls[i] / 40) for i in order])
-    cuts = [0] + [int(np.searchsorted(cost, cost[-1] * k / jobs)) for k in range(1, jobs)] + [n]
-    ranges = [order[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
-    ctx = multiprocessing.get_context("spawn")
-    out = [None] * n
-    encoder = _host_encoder(encoder)
-    pools = [cf.ProcessPoolExecutor(1, mp_context=ctx, initializer=_worker_init)
-             for _ in ranges]
-    try:
-        futs = {}
-        for pool, idx in zip(pools, ranges, strict=True):
-            block = max(4 * layout_batch, min(-(-len(idx) // 4), 8 * layout_batch))
-            for s0 in range(0, len(idx), block):
-                part = idx[s0 : s0 + block]
-                futs[pool.submit(_banks_worker, [scenes[i] for i in part], features, backend,
-                                 cache_dir, layout_batch, encoder)] = part
-        with tqdm(total=n + n_cached, initial=n_cached, desc="layouts", unit="layout",
-                  disable=not progress) as bar:
-            for f in cf.as_completed(futs):
-                for i, path in zip(futs[f], f.result(), strict=True):
-                    out[i] = path
-                bar.update(len(futs[f]))
-    finally:
-        for pool in pools:
-            pool.shutdown(cancel_futures=True)
-    return out
-
-
-#: Layouts per vmapped RIR call in :func:`build_banks` (JAX backend).
-LAYOUT_BATCH = 4
-#: :func:`build_banks` plans ``PLAN_CHUNK * layout_batch`` layouts, builds them, then the next.
-PLAN_CHUNK = 32
 
 
 #: Deflate the uint8 spectra in the bank's ``.npz``? They shrink only to ~72 % (~0.74 of

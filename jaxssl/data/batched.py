@@ -30,6 +30,8 @@ import time
 import numpy as np
 
 from jaxssl.acoustics.jax_driver import capacity_state, render_layouts
+from jaxssl.acoustics.rirs import jax_rooms
+from jaxssl.data.bank import assemble_bank, check_kept, save_bank
 from jaxssl.data.features import features_batch
 from jaxssl.data.mixing import (  # noqa: F401  (re-exported: the batched path's mixing)
     MIX_CHUNK,
@@ -75,9 +77,6 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
     Sources at the same position (e.g. every sample of a spot, with no per-sample jitter)
     share one rendered RIR: only the distinct positions of a layout are rendered."""
     import concurrent.futures as cf
-
-    from jaxssl.acoustics.rirs import jax_rooms
-    from jaxssl.data import bank as bank_mod
 
     groups = {}
     for item in todo:  # wall counts padded to a bucket: fewer compiled shapes
@@ -125,7 +124,7 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
                 mixed = mix_batch([it[1] for it in part], [it[2][0]["keys"] for it in part],
                                   [it[2][0]["mic_xyz"] for it in part], rirs, mixings=mixings)
                 for (_, scene, _), h, mx in zip(part, rirs, mixed, strict=True):
-                    bank_mod._check_kept(scene, mx[1], mx[2], len(h))
+                    check_kept(scene, mx[1], mx[2], len(h))
                 t2 = _now()
                 feats_all = features_batch([it[1] for it in part],
                                            [it[2][0]["mic_xyz"] for it in part],
@@ -152,7 +151,7 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
                         "n_taps": int(h.shape[-1]), "layout_batch": len(part),
                         "n_walls": int(len(rplan["geom"][0])), "batch_first": b == 0,
                     }
-                    bank = bank_mod._assemble(scene, features, rplan, params, key, feats, kept,
+                    bank = assemble_bank(scene, features, rplan, params, key, feats, kept,
                                               dropped, clips, extra)
                     if save:
                         for f in [f for f in pending if f.done()]:
@@ -160,7 +159,7 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
                         pending = [f for f in pending if not f.done()]
                         while len(pending) > 2:  # bounded memory: wait for the oldest save
                             pending.pop(0).result()
-                        pending.append(saver.submit(bank_mod.save_bank, path,
+                        pending.append(saver.submit(save_bank, path,
                                                     bank._replace(meta=dict(bank.meta))))
                     bank.meta["path"] = str(path) if save else None
                     bank.meta["cache_hit"] = False

@@ -67,7 +67,8 @@ def _mb(n_bytes):
 
 
 def main(args) -> int:
-    from jaxssl.data.bank import _check_features, build_bank, build_banks
+    from jaxssl.data.bank import build_bank, check_features
+    from jaxssl.data.many import build_banks
 
     encoder = None
     if args.autoencoder is not None:
@@ -76,7 +77,7 @@ def main(args) -> int:
         if not Path(args.autoencoder).is_file():
             raise FileNotFoundError(f"--autoencoder: {args.autoencoder} is not a file")
         encoder = ae.load(args.autoencoder)
-    features = _check_features(args.features, encoder)
+    features = check_features(args.features, encoder)
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f"--jobs: must be >= 1, got {args.jobs}")
     scenes, n = _scenes(Path(args.scene), args.layouts)
@@ -84,7 +85,7 @@ def main(args) -> int:
         import time
 
         t = time.perf_counter()
-        from jaxssl.data.bank import enable_compile_cache
+        from jaxssl.cache import enable_compile_cache
 
         enable_compile_cache(args.cache_dir)  # compiles per wall count, kept across runs
         jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)

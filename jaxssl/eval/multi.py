@@ -49,7 +49,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from jaxssl import cache
-from jaxssl.data.bank import bank_path, build_banks, load_bank
+from jaxssl.data import bank_path, build_banks, load_bank
 from jaxssl.eval import metrics as M
 from jaxssl.eval import plots
 from jaxssl.eval.cluster import batch_results, parse_scheduler
@@ -142,7 +142,9 @@ def pretrained_autoencoder(spec, banks, *, cache_dir=None, progress=True):
                       batch_size=a.batch_size, steps=a.steps, val_fraction=a.val_fraction,
                       patience=a.patience, eval_every=a.eval_every,
                       freq_cutoff_hz=a.freq_cutoff_hz, fs=banks[0].fs, groups=groups,
-                      cache_dir=cache_dir, progress=progress, max_time_s=a.max_time_s)
+                      cache_dir=cache_dir, progress=progress, max_time_s=a.max_time_s,
+                      schedule=a.schedule, warmup_steps=a.warmup_steps, noise_std=a.noise_std,
+                      max_shift=a.max_shift)
     return params, {"train": [[int(b), int(i)] for b, i in chosen],
                     "n_spectra": int(len(spectra))} | autoencoder_info(
                         ae.train.last_summary, ae.to_bytes(params))

@@ -191,7 +191,7 @@ def test_bank_file_stores_spectra_uncompressed(built, monkeypatch, tmp_path):
     assert kinds and set(kinds.values()) == {zipfile.ZIP_DEFLATED}
     monkeypatch.setattr(bank_mod, "COMPRESS_SPECTRA", True)
     path = tmp_path / "deflated.npz"
-    bank_mod._save_bank(path, b)
+    bank_mod.save_bank(path, b)
     assert {i.compress_type for i in zipfile.ZipFile(path).infolist()} == {zipfile.ZIP_DEFLATED}
     for x in (load_bank(path), load_bank(b.meta["path"])):
         for k in b.features:

@@ -211,7 +211,7 @@ def test_ae_feature_is_the_encoded_spectrum(pair, tmp_path):
     import jax
 
     from jaxssl.data import bank_path
-    from jaxssl.data.bank import _host_encoder
+    from jaxssl.data.bank import host_encoder
     from jaxssl.nn import autoencoder as ae
 
     scenes, _, new, _ = pair
@@ -237,7 +237,7 @@ def test_ae_feature_is_the_encoded_spectrum(pair, tmp_path):
     other = ae.init(jax.random.key(1), "compact")
     p0 = bank_path(scenes[0], ("ae", "geometry"), cache_dir=tmp_path, encoder=enc)
     assert p0 != bank_path(scenes[0], ("ae", "geometry"), cache_dir=tmp_path, encoder=other)
-    host = pickle.loads(pickle.dumps(_host_encoder(enc)))
+    host = pickle.loads(pickle.dumps(host_encoder(enc)))
     assert p0 == bank_path(scenes[0], ("ae", "geometry"), cache_dir=tmp_path, encoder=host)
     assert p0.exists()
 
