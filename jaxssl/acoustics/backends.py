@@ -21,7 +21,9 @@ import warnings
 from collections.abc import Callable
 
 import numpy as np
+import pyroomacoustics as pra
 
+from jaxssl.acoustics.pyroom import render_pyroomacoustics
 from jaxssl.acoustics.samples import polygon_plan
 from jaxssl.acoustics.settings import JaxOptions, jax_options, settings_key
 
@@ -60,16 +62,12 @@ class Backend:
 
 def _pra_render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz,
                 src_xyz, *, fs, settings, seed=0, rooms=None):
-    from jaxssl.acoustics.pyroom import render_pyroomacoustics
-
     return render_pyroomacoustics(corners, height, wall_materials, floor_material,
                                   ceiling_material, mic_xyz, src_xyz, fs=fs, settings=settings,
                                   seed=seed)
 
 
 def _pra_version(scene) -> str:
-    import pyroomacoustics as pra
-
     return pra.__version__
 
 
@@ -191,8 +189,6 @@ def render_polygon(corners, height, wall_materials, floor_material, ceiling_mate
     if kwargs:
         if be.name != "pyroomacoustics":
             raise ValueError(f"{sorted(kwargs)}: only for backend 'pyroomacoustics'")
-        from jaxssl.acoustics.pyroom import render_pyroomacoustics
-
         return render_pyroomacoustics(corners, height, wall_materials, floor_material,
                                       ceiling_material, mic_xyz, src_xyz, fs=fs,
                                       settings=settings, seed=seed, **kwargs)

@@ -106,7 +106,7 @@ def render(corners, height, wall_materials, floor_material, ceiling_material, mi
       fs: sample rate (Hz).
       settings: ``AcousticsSpec``-like (``ism_order``, ``ray_tracing`` → the
         diffuse tail, ``air_absorption``, ``rir_max_len_s``); missing fields
-        take ``pyroom.DEFAULTS``.
+        take :data:`jaxssl.acoustics.settings.DEFAULTS`.
       key: PRNG key of the tail noise (default ``PRNGKey(settings.draw)``, i.e.
         ``PRNGKey(0)`` unless an acoustic draw is set).
       caps: slots per horizontal order for candidate images passing the hit
