@@ -167,11 +167,11 @@ def bench_speed(settings, seed, n_layouts, n_pra, reps=5, decays=("directional",
 #: Fidelity variants: name -> (coupled rooms?, tail decay[, pyroomacoustics' tail level[,
 #: pyroomacoustics' hybrid bookkeeping[, door coupling]]]).
 #: 'coupled-fitzroy' is what VERSION jax-2 rendered for polygon plans, 'coupled-directional'
-#: the jax-3 default, 'coupled-2.5d' the session-4 option (exact floor/ceiling images,
+#: the jax-3 default, 'coupled-2.5d' the '2.5d' option (exact floor/ceiling images,
 #: pyroomacoustics' tail-synthesis gain), '-phys' without that gain; '-pra': ``pra_hybrid``
-#: (session 7: the tail counts paths from the K-th reflection on and carries pyroomacoustics'
+#: (the tail counts paths from the K-th reflection on and carries pyroomacoustics'
 #: synthesis gain at its own rate argument, ``jax_backend.make_config``); '-door': with
-#: ``door_coupling`` too (session 8: the array hears the rooms it sees through the doors, the
+#: ``door_coupling`` too (the array hears the rooms it sees through the doors, the
 #: source emits into the rooms it sees, ``jax_rooms.door_views``).
 VARIANTS = {"coupled-directional": (True, "directional"), "coupled-fitzroy": (True, "fitzroy"),
             "single-directional": (False, "directional"), "single-fitzroy": (False, "fitzroy"),

@@ -42,7 +42,8 @@ class Backend:
       cache_key: ``(settings, scene | None) -> dict``, the settings its RIRs depend on.
       check: ``(scene, settings) -> None``, plan-time checks and warnings.
       render: ``render_polygon``'s positional arguments plus ``fs``, ``settings``,
-        ``seed`` and ``rooms`` (coupled rooms of the scene, or None) → ``[S, M, taps]``.
+        ``seed``, ``rooms`` (coupled rooms of the scene, or None) and the backend's own
+        options (pyroomacoustics: ``guard``, ``all_at_once``) → ``[S, M, taps]``.
     """
 
     name: str
@@ -61,10 +62,10 @@ class Backend:
 # ----------------------------------------------------------------------------- pyroomacoustics
 
 def _pra_render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz,
-                src_xyz, *, fs, settings, seed=0, rooms=None):
+                src_xyz, *, fs, settings, seed=0, rooms=None, **options):
     return render_pyroomacoustics(corners, height, wall_materials, floor_material,
                                   ceiling_material, mic_xyz, src_xyz, fs=fs, settings=settings,
-                                  seed=seed)
+                                  seed=seed, **options)
 
 
 def _pra_version(scene) -> str:
@@ -98,7 +99,10 @@ def _jax_module():
 
 
 def _jax_render(corners, height, wall_materials, floor_material, ceiling_material, mic_xyz,
-                src_xyz, *, fs, settings, seed=0, rooms=None):
+                src_xyz, *, fs, settings, seed=0, rooms=None, **options):
+    if options:
+        raise ValueError(f"{sorted(options)}: not options of backend 'jax' (its options are "
+                         "settings keys, jaxssl.scene.JaxOptions)")
     out = _jax_module().render(corners, height, wall_materials, floor_material,
                                ceiling_material, mic_xyz, src_xyz, fs=fs, settings=settings,
                                rooms=rooms)
@@ -179,18 +183,12 @@ def render_polygon(corners, height, wall_materials, floor_material, ceiling_mate
       backend: a name in :data:`BACKENDS` (``'pyroomacoustics'`` or ``'jax'``).
       seed: pyroomacoustics' random seed (ray tracing, tail noise); the JAX tail's key
         comes from ``settings.draw``.
-      kwargs: more arguments of the pyroomacoustics renderer
-        (:func:`.pyroom.render_pyroomacoustics`: ``guard``, ``all_at_once``).
+      kwargs: the backend's own options (pyroomacoustics: ``guard``, ``all_at_once`` of
+        :func:`.pyroom.render_pyroomacoustics`; the JAX backend has none).
 
     Returns:
       ``[S, M, taps]`` float32 (conventions and length policy in :mod:`.pyroom`).
     """
     be = get_backend(backend)
-    if kwargs:
-        if be.name != "pyroomacoustics":
-            raise ValueError(f"{sorted(kwargs)}: only for backend 'pyroomacoustics'")
-        return render_pyroomacoustics(corners, height, wall_materials, floor_material,
-                                      ceiling_material, mic_xyz, src_xyz, fs=fs,
-                                      settings=settings, seed=seed, **kwargs)
     return be.render(corners, height, wall_materials, floor_material, ceiling_material,
-                     mic_xyz, src_xyz, fs=fs, settings=settings, seed=seed)
+                     mic_xyz, src_xyz, fs=fs, settings=settings, seed=seed, **kwargs)

@@ -276,7 +276,9 @@ def geometry_feature(occupancy: Occupancy, robot_xy, *, shape=(12, 11), decay_le
     Returns:
       float32 ``[shape[0] * shape[1]]`` in [0, 1] (row-major), and the map if requested.
 
-    References: the thesis (seeds/000) geometry feature; the original BFS flood code.
+    References: Z. Zhang, "Sound Source Localization in Complex Indoor Environment: A
+    Self-Supervised Incremental Learning Approach", M.S. thesis, UCLA, 2019 (the geometry
+    feature; its breadth-first flood from the robot).
     """
     if len(shape) != 2:
         raise ValueError(f"shape: expected (rows, cols), got {shape!r}")

@@ -1,4 +1,4 @@
-"""The opt-in ``pra_hybrid`` tail (session 7): pyroomacoustics 0.10.1's hybrid bookkeeping.
+"""The opt-in ``pra_hybrid`` tail: pyroomacoustics 0.10.1's hybrid bookkeeping.
 
 Checked against independent computations: pyroomacoustics' own ``poisson_sequence`` (the
 rate argument ``t + t0``), scipy's Poisson CDF (paths from the K-th reflection on) and a
