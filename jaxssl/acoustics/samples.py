@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import numpy as np
 
 __all__ = ["sample_keys", "sample_rng", "sample_positions", "samples_per_spot", "head_range",
@@ -26,8 +27,6 @@ WALL_MARGIN = 0.15
 
 def sample_keys(seed: int, n: int) -> np.ndarray:
     """``uint32 [n, 2]``: ``fold_in(PRNGKey(seed), i)`` for ``i < n``."""
-    import jax
-
     base = jax.random.PRNGKey(int(seed))
     return np.asarray(_fold_in_many()(base, np.arange(n, dtype=np.uint32)), dtype=np.uint32)
 
@@ -36,8 +35,6 @@ def sample_keys(seed: int, n: int) -> np.ndarray:
 def _fold_in_many():
     """Jitted ``vmap(fold_in)`` (integer ops: the same keys as the eager call, without its
     per-call tracing; one compile per key count)."""
-    import jax
-
     return jax.jit(jax.vmap(jax.random.fold_in, in_axes=(None, 0)))
 
 
