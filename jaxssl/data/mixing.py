@@ -548,8 +548,8 @@ def mix_batch(scenes, keys, mic_xyz, rirs, *, mixings=None, chunk=MIX_CHUNK,
       mic_xyz: per layout ``[M, 3]`` mic positions (m).
       rirs: per layout float ``[n_l, M, taps]`` RIRs at ``scene.fs``.
       mixings: optional dict kept between calls (filled here) of the noise mixing
-        matrices per (array, fs, levels, length), so the eigendecompositions are done
-        once per array.
+        matrices per (array, fs, levels, length), as float32 device arrays: the
+        eigendecompositions and the transfer are done once per array, not per chunk.
       chunk: samples per jitted call.
       draws: noise generator, ``'numpy'`` (the per-sample path's numbers) or
         ``'counter'`` (one pass on the device; another random stream), see the module
@@ -558,6 +558,8 @@ def mix_batch(scenes, keys, mic_xyz, rirs, *, mixings=None, chunk=MIX_CHUNK,
     Returns:
       list of ``L`` :class:`Mixed` (cuts float32 ``[n_kept, M, round(segment_s fs)]``).
     """
+    import jax.numpy as jnp
+
     from jaxssl.scene import noise as noise_mod
 
     if draws not in DRAWS:
@@ -579,17 +581,19 @@ def mix_batch(scenes, keys, mic_xyz, rirs, *, mixings=None, chunk=MIX_CHUNK,
         scene, mic = scenes[js[0]], np.asarray(mic_xyz[js[0]], np.float64)
         fs, levels = int(scene.fs), _levels(scene)
 
-        def mixing(n_rev, scene=scene, mic=mic, fs=fs, levels=levels):
+        def mixing(n_rev, mic=mic, fs=fs, levels=levels):
+            """The chunk's mixing matrices, float32 on the device, made once per recipe."""
             if draws == "numpy":
                 mk = ("numpy", mic.tobytes(), fs)
                 if mk not in mixings:
-                    mixings[mk] = noise_mod.diffuse_mixing(
-                        mic, fs, int(noise_mod.NOISE_DEFAULTS["nfft"]))
+                    mixings[mk] = jnp.asarray(noise_mod.diffuse_mixing(
+                        mic, fs, int(noise_mod.NOISE_DEFAULTS["nfft"])), jnp.float32)
                 return mixings[mk]
             n = _noise_len(n_rev)
             mk = ("counter", mic.tobytes(), fs, levels, n)
             if mk not in mixings:
-                mixings[mk] = noise_mod.noise_mixing(mic, fs, n, *levels)
+                mixings[mk] = jnp.asarray(noise_mod.noise_mixing(mic, fs, n, *levels),
+                                          jnp.float32)
             return mixings[mk]
 
         res = _mix_layouts([(scenes[j], keys[j], rirs[j]) for j in js], mixing, chunk, draws)
