@@ -14,6 +14,12 @@ samples, vmapped channels) vs ``scipy.signal.stft`` per sample (16 channels at
 once) as the thesis code does it, and vs scipy on only the samples the crop
 uses (the same shortcut jaxssl takes).
 
+GCC-PHAT features (the HARAM+GCC bank feature): 16 mics x 8000 samples (0.5 s at 16 kHz),
+all 120 pairs, lags -8..8, min-max scaled per pair: ``jaxssl.data.features.gcc_all_pairs``
+(jitted, chunks of 8 samples; its ``2T - 1 = 15999``-point spectra by Bluestein) vs
+``pyroomacoustics.correlate(x_i, x_j, phat=True)`` per pair (the lags cut out, the same
+scaling), and vs ``jaxssl.doa.gcc_features`` (one sample per call).
+
 Prints per-example times, ratios and agreement. Run:
 ``JAX_PLATFORMS=cpu .venv/bin/python evals/bench_doa.py`` (``--quick`` for a smoke run).
 """
@@ -158,6 +164,51 @@ def bench_spectra(n_samples, repeat):
     return t_sp / t_jx, t_sp_crop / t_jx, err
 
 
+def bench_gcc(n_samples, repeat, max_lag=8):
+    from jaxssl.arrays import mic_pairs
+    from jaxssl.data.features import gcc_all_pairs
+
+    rng = np.random.default_rng(0)
+    src = rng.standard_normal((n_samples, 8000 + 64))
+    x = np.stack([[np.roll(s, int(d))[:8000] for d in rng.integers(-max_lag, max_lag + 1, 16)]
+                  for s in src]) + 0.3 * rng.standard_normal((n_samples, 16, 8000))
+    x = x.astype(np.float32)
+    pairs = mic_pairs(16)
+
+    def run_pra():
+        out = np.empty((n_samples, len(pairs), 2 * max_lag + 1))
+        for n in range(n_samples):
+            for p, (i, j) in enumerate(pairs):
+                full = pra.correlate(x[n, i].astype(np.float64), x[n, j].astype(np.float64),
+                                     phat=True)
+                r = full[7999 - max_lag : 7999 + max_lag + 1]
+                out[n, p] = (r - r.min()) / (r.max() - r.min())
+        return out
+
+    chunk = jax.jit(lambda v: gcc_all_pairs(v, max_lag=max_lag))
+    t = time.perf_counter()
+    jax.block_until_ready(chunk(x[:8]))
+    t_compile = time.perf_counter() - t
+
+    def run_jax():
+        return np.concatenate([np.asarray(chunk(x[s : s + 8])) for s in range(0, n_samples, 8)])
+
+    one = jax.jit(lambda v: doa.gcc_features(v, pairs, max_lag=max_lag))
+    jax.block_until_ready(one(x[0]))
+    tp = timeit(run_pra, 1)
+    tj = timeit(run_jax, 2 * repeat)
+    t1 = timeit(lambda: [jax.block_until_ready(one(v)) for v in x], 2 * repeat)
+    err = float(np.abs(run_jax() - run_pra()).max())
+    print(f"\nGCC-PHAT features: {n_samples} samples x 120 pairs x {2 * max_lag + 1} lags, "
+          "16 mics x 8000 samples")
+    print(f"{'method':<34}{'ms/sample':>10}{'speed-up vs pra':>17}")
+    for name, tt in (("pyroomacoustics.correlate per pair", tp), ("jaxssl gcc_features", t1),
+                     ("jaxssl gcc_all_pairs (chunks of 8)", tj)):
+        print(f"{name:<34}{tt / n_samples * 1e3:>10.2f}{tp / tt:>16.1f}x")
+    print(f"jaxssl compile {t_compile:.1f} s; max |jaxssl - pyroomacoustics| = {err:.2e} "
+          "(float32 vs float64)")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small smoke run")
@@ -168,6 +219,7 @@ def main(argv=None):
           f"pyroomacoustics {pra.__version__}")
     bench_doa(n_batch, n_pra, repeat)
     bench_spectra(n_spec, repeat)
+    bench_gcc(8 if args.quick else 32, repeat)
 
 
 if __name__ == "__main__":
