@@ -182,13 +182,16 @@ def test_ranges_merge_to_one_run(reference, tmp_path):
         merge_ranges(tmp_path / "m2", [a, tmp_path / "a2"], figures=False, progress=False)
 
 
-def test_kill_9_resumes_and_loses_nothing(reference, cache_env, tmp_path):
+def test_kill_9_resumes_and_loses_nothing(reference, cache_env, tmp_path, monkeypatch):
     ref, _ = reference
     out = tmp_path / "killed"
+    fresh = tmp_path / "cache"  # banks not cached: batches take a while; compiled programs shared
+    fresh.mkdir()
+    (fresh / "xla").symlink_to(cache_env / "xla", target_is_directory=True)
     cmd = [sys.executable, "-c", "import sys; from jaxssl.cli import main; "
            "sys.exit(main(sys.argv[1:]))", "run", str(SPEC), "--out", str(out), "--quiet",
            "--no-figures"]
-    env = dict(os.environ, JAXSSL_CACHE=str(cache_env))
+    env = dict(os.environ, JAXSSL_CACHE=str(fresh))
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     first = out / "homes" / "batch_0000000.npz"
     t0 = time.time()
@@ -197,6 +200,7 @@ def test_kill_9_resumes_and_loses_nothing(reference, cache_env, tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert first.exists() and not (out / "summary.json").exists()
+    monkeypatch.setenv("JAXSSL_CACHE", str(fresh))
     s = _run(out)
     assert s["homes_resumed"] >= 2
     _same(ref, out)
