@@ -233,7 +233,8 @@ def bands_caption(summary, arms) -> str:
 
 
 def _caption(fig, text, width_in):
-    fig.text(0.0, -0.3 / fig.get_figheight(), textwrap.fill(text, int(width_in * 15)), ha="left", va="top",
+    text = textwrap.fill(text, int(width_in * 15), break_on_hyphens=False)
+    fig.text(0.0, -0.3 / fig.get_figheight(), text, ha="left", va="top",
              fontsize=8, color="0.25", transform=fig.transFigure)
 
 
