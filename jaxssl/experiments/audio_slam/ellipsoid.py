@@ -15,8 +15,10 @@ consistent with the bounded noises:
   ``s`` the half-width of the landmark-robot offset), intersected with the
   ellipsoid by the one-parameter outer bound
   ``Q+ = (1 + rho)(1 - delta^2) (Q - Q H^T H Q / (H Q H^T + gamma^2 / rho))``,
-  ``rho >= 0`` chosen on a grid to minimise the volume (``rho = 0`` keeps the
-  prior, so the volume never grows).
+  ``rho >= 0`` chosen on a grid to minimise the trace (the sum of squared
+  semi-axes; ``rho = 0`` keeps the prior, so the trace never grows). The
+  volume criterion of Fogel & Huang inflates the directions orthogonal to a
+  single strip in this 3 + 2N-dimensional state, so the trace is used.
 
 References: Schweppe, "Recursive state estimation: unknown but bounded errors
 and system inputs", IEEE TAC 1968; Fogel & Huang, "On the value of
@@ -57,7 +59,7 @@ def outer_sum(q1, q2):
     return jnp.where(t2 <= 0, q1, jnp.where(t1 <= 0, q2, out))
 
 
-def strip_update(c, q, h, y, gamma, dim):
+def strip_update(c, q, h, y, gamma, weight=None):
     """Outer ellipsoid of ``E(c, q) ∩ {x : |y - h.x| <= gamma}`` (``h [n]``, ``y`` = innovation + h.c).
 
     Args:
@@ -65,7 +67,8 @@ def strip_update(c, q, h, y, gamma, dim):
       h: ``[n]`` measurement row.
       y: scalar measurement (of ``h.x``).
       gamma: noise bound (> 0).
-      dim: dimension of the non-degenerate part (for the volume criterion).
+      weight: optional ``[n]`` weights of the trace criterion (default all 1),
+        e.g. 1 on the coordinates the measurement involves and 0 elsewhere.
 
     Returns:
       ``(c+, q+, empty)``: the new ellipsoid (the prior if the strip misses it,
@@ -77,10 +80,12 @@ def strip_update(c, q, h, y, gamma, dim):
     r = gamma * gamma
     rho = _RHO
     delta2 = rho * e * e / ((1.0 + rho) * (r + rho * g))
-    logvol = (dim * jnp.log((1.0 + rho) * jnp.clip(1.0 - delta2, 1e-300, None))
-              - jnp.log1p(rho * g / r))
-    logvol = jnp.where(delta2 < 1.0, logvol, jnp.inf)
-    best = jnp.argmin(logvol)
+    wt = jnp.ones_like(c) if weight is None else weight
+    shrink = jnp.sum(wt * qh * qh) / (g + r / jnp.maximum(rho, 1e-300))
+    size = (1.0 + rho) * (1.0 - delta2) * (jnp.sum(wt * jnp.diagonal(q))
+                                           - jnp.where(rho > 0, shrink, 0.0))
+    size = jnp.where(delta2 < 1.0, size, jnp.inf)
+    best = jnp.argmin(size)
     rb, d2 = rho[best], delta2[best]
     denom = g + r / jnp.maximum(rb, 1e-300)
     k = qh / denom
@@ -127,9 +132,9 @@ def ell_drive(s: EllipsoidState, dist, bound) -> EllipsoidState:
     a = jnp.eye(n, dtype=s.center.dtype).at[:2, 2].set(dist * jnp.array([-u[1], u[0]]))
     dth = _theta_halfwidth(s.shape)
     lin = 0.5 * jnp.abs(dist) * dth * dth + bound * dth  # remainder of the linearisation
-    q = a @ s.shape @ a.T
-    w_d = jnp.zeros((n, n), s.center.dtype).at[:2, :2].set(bound * bound * jnp.outer(u, u))
-    q = outer_sum(outer_sum(q, w_d), _ball(n, 0, lin, s.center.dtype))
+    # one Minkowski sum (each sum inflates every axis): the along-track error and the
+    # remainder together lie in a disc of radius bound + lin
+    q = outer_sum(a @ s.shape @ a.T, _ball(n, 0, bound + lin, s.center.dtype))
     return s._replace(center=s.center.at[:2].add(dist * u), shape=q)
 
 
@@ -163,9 +168,9 @@ def ell_bearing(s: EllipsoidState, j, z, bound, active) -> EllipsoidState:
     r = jnp.sqrt(jnp.sum(d * d))
     ok = active & s.placed[j] & (half < 0.5 * r)
     gamma = bound + 0.5 * half * half / jnp.maximum(r - half, 1e-9) ** 2
-    dim = 3 + 2 * jnp.sum(s.placed)
     y = wrap(z - h) + jac @ s.center
-    c, q, _ = strip_update(s.center, s.shape, jac, y, gamma, dim)
+    robot = (jnp.arange(n) < 3).astype(s.center.dtype)  # criterion: the robot pose's trace
+    c, q, _ = strip_update(s.center, s.shape, jac, y, gamma, robot)
     return s._replace(center=jnp.where(ok, c, s.center), shape=jnp.where(ok, q, s.shape))
 
 
