@@ -187,12 +187,14 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--rt60", type=float, nargs="+", default=[0.3, 0.6, 0.9])
+    p.add_argument("--talkers", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--quick", action="store_true", help="2 trials, batch 4")
     args = p.parse_args()
     if args.quick:
         args.trials, args.batch = 2, 4
     speed(args.batch, reps=3 if args.quick else 5)
-    accuracy(args.trials, [0.3, 0.6, 0.9], [1, 2, 3])
+    accuracy(args.trials, args.rt60, args.talkers)
 
 
 if __name__ == "__main__":

@@ -51,6 +51,8 @@ def _parser():
     p.add_argument("--batch", type=int, help="episodes rendered together (spec: batch)")
     p.add_argument("--backend", choices=["jax", "pyroomacoustics"], help="room.backend")
     p.add_argument("--array", choices=sorted(scene.ARRAYS), help="array.kind")
+    p.add_argument("--checkpoint-every", type=int, default=4, metavar="K",
+                   help="write the outputs of the episodes done so far every K batches")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -111,16 +113,35 @@ def _draw(spec: Spec, setup: Setup, k: int) -> scene.Episode:
         target_speaker=so["speakers"].index(tgt) if tgt else None)
 
 
-def run(spec: Spec, *, progress: bool = True) -> tuple[dict, dict]:
-    """Run every episode of ``spec``; returns (summary, concatenated per-episode results)."""
+def run(spec: Spec, *, progress: bool = True, checkpoint=None,
+        checkpoint_every: int = 0) -> tuple[dict, dict]:
+    """Run every episode of ``spec``; returns (summary, concatenated per-episode results).
+
+    ``checkpoint(summary, results)`` is called every ``checkpoint_every`` batches with the
+    episodes done so far (so a long run leaves readable results while it goes)."""
     from tqdm import tqdm
 
     t0 = time.time()
     setup = prepare(spec)
     n, B = spec.top["episodes"], spec.top["batch"]
+    e0 = _draw(spec, setup, 0)
+    rir = setup.renderer(np.repeat(setup.mic_world(e0.start)[None], B, 0),
+                         np.repeat(setup.sources_xyz(e0)[None], B, 0), np.arange(B))
+    room = {"rt60_sabine_s": spec.room["rt60_s"],
+            "absorption": setup.renderer.material["absorption"],
+            "t30_measured_s": setup.renderer.t30(rir[0, 0, 0]), "backend": spec.room["backend"]}
     parts, examples = [], []
     bar = tqdm(total=n, desc="cocktail_party episodes", disable=not progress, unit="ep")
-    for lo in range(0, n, B):
+
+    def summary_of(parts):
+        res = _concat(parts)
+        res["examples"] = examples
+        s = report.summarize(res, n_boot=spec.metrics["bootstrap"], seed=spec.top["seed"])
+        s["room"] = room
+        s["runtime_s"] = round(time.time() - t0, 1)
+        return s, res
+
+    for j, lo in enumerate(range(0, n, B)):
         ks = list(range(lo, min(n, lo + B)))
         eps = [_draw(spec, setup, k) for k in ks]
         r = run_batch(setup, ks, eps)
@@ -132,19 +153,11 @@ def run(spec: Spec, *, progress: bool = True) -> tuple[dict, dict]:
             examples += _examples(eps, ks, r, 2 - len(examples))
         parts.append(r)
         bar.update(len(ks))
+        if checkpoint is not None and checkpoint_every and (j + 1) % checkpoint_every == 0 \
+                and lo + B < n:
+            checkpoint(*summary_of(parts))
     bar.close()
-    res = _concat(parts)
-    res["examples"] = examples
-    summary = report.summarize(res, n_boot=spec.metrics["bootstrap"], seed=spec.top["seed"])
-    e0 = _draw(spec, setup, 0)
-    rir = setup.renderer(np.repeat(setup.mic_world(e0.start)[None], B, 0),
-                         np.repeat(setup.sources_xyz(e0)[None], B, 0), np.arange(B))
-    summary["room"] = {"rt60_sabine_s": spec.room["rt60_s"],
-                       "absorption": setup.renderer.material["absorption"],
-                       "t30_measured_s": setup.renderer.t30(rir[0, 0, 0]),
-                       "backend": spec.room["backend"]}
-    summary["runtime_s"] = round(time.time() - t0, 1)
-    return summary, res
+    return summary_of(parts)
 
 
 def _examples(eps, ks, r, k):
@@ -180,10 +193,12 @@ def main(spec_path: Path, argv: list[str]) -> int:
                               ("array.kind", args.array)) if v is not None}
     spec = load_spec(spec_path, over)
     out = Path(args.out) if args.out else spec.resolve(spec.top["out"])
-    summary, res = run(spec, progress=not args.quiet)
     meta = {"name": spec.top["name"], "spec": str(spec_path), "seed": spec.top["seed"],
             "array": spec.array["kind"], "room_size": spec.room["size"],
-            "speakers": list(spec.sources["speakers"])}
+            "speakers": list(spec.sources["speakers"]), "episodes_requested": spec.top["episodes"]}
+    summary, res = run(spec, progress=not args.quiet,
+                       checkpoint=lambda s, r: report.write_outputs(out, r, s, meta),
+                       checkpoint_every=args.checkpoint_every)
     files = report.write_outputs(out, res, summary, meta)
     s = summary["arms"]
     print(f"{'arm':<13} {'success':>22} {'distance m':>20} {'SI-SDR dB':>22}")

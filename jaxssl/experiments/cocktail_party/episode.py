@@ -105,12 +105,16 @@ class Setup:
         pad = lambda x: np.concatenate([x, np.repeat(x[:1], B - len(x), 0)])  # noqa: E731
         mics = np.stack([self.mic_world(p) for p in poses])
         srcs = np.stack([self.sources_xyz(e) for e in eps])
-        rirs = self.renderer(pad(mics), pad(srcs), pad(np.asarray(tags)))[:n]
-        imgs = np.asarray(jax.vmap(render.convolve)(jnp.asarray(rirs), jnp.asarray(sigs)))
+        # every batch is padded to B rows: one compiled program per shape, whatever n is
+        rirs = self.renderer(pad(mics), pad(srcs), pad(np.asarray(tags)))
+        imgs = np.asarray(_convolve_batch(jnp.asarray(rirs), jnp.asarray(pad(sigs))))[:n]
         rng = np.random.default_rng([seed, int(tags[0]) if n else 0, 7])
         mix = imgs.sum(axis=1) + self.noise_rms * rng.standard_normal(imgs.shape[:1]
                                                                        + imgs.shape[2:])
         return mix.astype(np.float32), imgs
+
+
+_convolve_batch = jax.jit(jax.vmap(render.convolve))
 
 
 @partial(jax.jit, static_argnames=("nfft", "hop", "n_lead_frames", "max_src", "t_r",
@@ -147,7 +151,10 @@ def _analyse_batch(setup: Setup, mix):
         n_lead_frames=setup.n_lead // d["hop"], max_src=d["max_sources"], t_r=d["t_r"],
         win_hop=d["window_hop"], num_sub=n_sub, threshold=d["threshold"], fs=setup.fs,
         n_lead=setup.n_lead))
-    return jax.tree_util.tree_map(np.asarray, f(jnp.asarray(mix)))
+    B = setup.spec.top["batch"]
+    n = len(mix)
+    full = np.concatenate([mix, np.repeat(mix[:1], B - n, 0)]) if n < B else mix
+    return jax.tree_util.tree_map(lambda v: np.asarray(v)[:n], f(jnp.asarray(full)))
 
 
 def _world_candidates(setup, az_rel, heading):
