@@ -1,6 +1,5 @@
 """GCC-PHAT, TDOA, pair_azimuth and gcc_features against pyroomacoustics and NumPy loops."""
 
-import gcc_reference as ref
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,6 +8,7 @@ import pytest
 from scipy.signal import fftconvolve
 
 from jaxssl import doa
+from tests.reference import gcc_reference as ref
 
 
 @pytest.mark.parametrize("n1,n2,max_lag,interp", [(100, 100, 30, 1), (64, 41, 40, 3),
@@ -79,7 +79,7 @@ def test_pair_azimuth_known_angles():
 
 def test_gcc_features_range_and_reference(x64):
     rng = np.random.default_rng(5)
-    x = rng.standard_normal((4, 300))
+    x = rng.standard_normal((4, 300))  # 2T - 1 = 599 is prime: the spectra by Bluestein
     x[2] = np.roll(x[0], 3)
     pairs = np.array([[0, 1], [0, 2], [1, 3]])
     f = np.asarray(doa.gcc_features(x, pairs, max_lag=10))
