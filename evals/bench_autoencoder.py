@@ -8,6 +8,9 @@ Modes (run one at a time; the machine is small and shared):
                       error > 5 %, next to the mean-training-spectrum baseline.
   --main-job          the replicate job's auto-encoder cost: train 'compact' with default steps on
                       35 samples x 16 channels = 560 spectra, then encode 155 x 16 spectra.
+  --encode            encode ms per sample (16 spectra) at batch sizes 16/64/256, the encoder
+                      against the same network built from flax.linen.Conv (the stock layer;
+                      outputs checked to agree), with GFLOP/s next to the dense matmul rate.
   --bench             encode throughput and training-step time for both configs, GFLOP/s
                       achieved (2 flops per MAC, training = 3 x forward) next to the measured
                       dense float32 matmul GFLOP/s in JAX, and the time to encode 155 x 16 spectra.
@@ -24,6 +27,7 @@ import time
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+import flax.linen as nn  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -107,6 +111,67 @@ def main_job():
                       "encode_155x16_s": round(t_enc, 2), "embeddings": list(z.shape)}, indent=1))
 
 
+class _FlaxConvEncoder(nn.Module):
+    """The encoder with ``flax.linen.Conv`` in every layer (the peer of ``--encode``)."""
+
+    cfg: ae.AEConfig
+
+    @nn.compact
+    def __call__(self, x):
+        n = len(self.cfg.layers)
+        for i, (k, s, c) in enumerate(self.cfg.layers):
+            x = nn.Conv(c, (k, k), strides=(s, s), padding="VALID", use_bias=False,
+                        name=f"conv{i}")(x)
+            x = nn.BatchNorm(use_running_average=True, momentum=self.cfg.bn_momentum,
+                             name=f"bn{i}")(x)
+            x = nn.sigmoid(x) if i == n - 1 else nn.leaky_relu(x, self.cfg.slope)
+        return x.reshape(x.shape[:-3] + (x.shape[-1],))
+
+
+def _best(f, *a, reps=5):
+    _sync(f(*a))
+    best = np.inf
+    for _ in range(reps):
+        t = time.perf_counter()
+        _sync(f(*a))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def encode_bench(config="compact-std", mics=16):
+    peak = matmul_gflops()
+    p = ae.init(jax.random.key(0), config)
+    ref_model = _FlaxConvEncoder(p.config)
+    v = {"params": p.params["encoder"], "batch_stats": p.batch_stats["encoder"]}
+
+    @jax.jit
+    def peer(x):
+        return ref_model.apply(v, x[..., None])
+
+    @jax.jit
+    def ours(x):
+        return ae.encode_batch(p, x)
+
+    mmac = ae.macs(config)["encoder"] / 1e6
+    print(f"nproc {os.cpu_count()}  load {os.getloadavg()[0]:.1f}  dense matmul {peak:.1f} GFLOP/s"
+          f"  encoder {mmac:.1f} MMAC/spectrum, {mics} spectra per sample", flush=True)
+    print("| batch (spectra) | jaxssl ms/sample | flax.linen.Conv ms/sample | ratio | "
+          "jaxssl GFLOP/s | max abs diff |")
+    print("|---|---|---|---|---|---|")
+    base = synthetic_spectra(5, 4, n_mics=16).reshape(-1, 255, 255)  # 64 spectra, uint8
+    for b in (16, 64, 256):
+        x_u8 = np.concatenate([base] * max(1, b // len(base)))[:b]
+        x = jnp.asarray(ae.normalize_input(p, x_u8))  # the peer gets the model's input
+        t_ours = _best(ours, jnp.asarray(x_u8))
+        t_peer = _best(peer, x)
+        diff = float(jnp.max(jnp.abs(ours(jnp.asarray(x_u8)) - peer(x))))
+        if diff > 1e-4:
+            raise SystemExit(f"outputs disagree: max abs diff {diff}")
+        ms = 1000 * mics / b
+        print(f"| {b} | {t_ours * ms:.1f} | {t_peer * ms:.1f} | {t_peer / t_ours:.2f} | "
+              f"{2 * mmac * 1e6 * b / t_ours / 1e9:.2f} | {diff:.1e} |", flush=True)
+
+
 def bench(thesis_steps: int = 2):
     peak = matmul_gflops()
     print(f"nproc {os.cpu_count()}  load {os.getloadavg()[0]:.1f}  dense matmul "
@@ -124,15 +189,16 @@ def bench(thesis_steps: int = 2):
         t = time.perf_counter()
         _sync(ae.encode(p, x[:n_enc]))
         enc_rate = n_enc / (time.perf_counter() - t)
-        tx, step, _ = ae._make_step(p.config, 1e-4, w)
+        tx, step, _ = ae.make_step(p.config, 1e-4, w)
         o = tx.init(p.params)
         pp, bs = p.params, p.batch_stats
         data, idx = jnp.asarray(x), jnp.arange(4)
-        pp, bs, o, loss = _sync(step(pp, bs, o, data, idx))
+        k = jax.random.key(0)
+        pp, bs, o, loss = _sync(step(pp, bs, o, data, idx, k))
         reps = 10 if name == "compact" else thesis_steps
         t = time.perf_counter()
         for _ in range(reps):
-            pp, bs, o, loss = step(pp, bs, o, data, idx)
+            pp, bs, o, loss = step(pp, bs, o, data, idx, k)
         _sync(loss)
         t_step = (time.perf_counter() - t) / reps
         enc_gf = enc_rate * 2 * m["encoder"] / 1e9
@@ -148,6 +214,8 @@ if __name__ == "__main__":
     ap.add_argument("--lr", type=float, default=1e-4)
     ap.add_argument("--main-job", action="store_true")
     ap.add_argument("--bench", action="store_true")
+    ap.add_argument("--encode", action="store_true")
+    ap.add_argument("--config", default="compact-std")
     ap.add_argument("--thesis-steps", type=int, default=2)
     a = ap.parse_args()
     if a.compare:
@@ -156,3 +224,5 @@ if __name__ == "__main__":
         main_job()
     if a.bench:
         bench(a.thesis_steps)
+    if a.encode:
+        encode_bench(a.config)

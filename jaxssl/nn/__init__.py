@@ -1,4 +1,5 @@
-"""The spectrum auto-encoder (flax + optax): 255 x 255 log spectra -> 256-d embeddings in [0, 1]."""
+"""The spectrum auto-encoder (flax + optax): 255 x 255 log spectra -> 256-d embeddings in [0, 1],
+and its linear reference (PCA)."""
 
 from jaxssl.nn import autoencoder, pca
 from jaxssl.nn.autoencoder import (

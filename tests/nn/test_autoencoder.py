@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from jaxssl.nn import autoencoder as ae
+from jaxssl.nn import training
 
 # A tiny configuration with the thesis geometry, for the training tests (fast on 2 cores).
 TINY = ae.AEConfig("tiny", tuple((k, s, c) for (k, s), c in
-                                 zip(ae._GEOMETRY, (2, 2, 4, 4, 8, 8, 16, 256), strict=True)))
+                                 zip(ae.GEOMETRY, (2, 2, 4, 4, 8, 8, 16, 256), strict=True)))
 
 
 def _toy_spectra(seed, n):
@@ -55,7 +56,7 @@ def test_thesis_param_count_and_shapes():
     dec_bias = 1  # the output layer (no BatchNorm) has a bias
     assert ae.param_count(p) == enc_w + enc_bn + dec_w + dec_bn + dec_bias == 20_989_697
     assert ae.param_count(p, include_batch_stats=True) == 20_989_697 + enc_bn + dec_bn
-    out = jax.eval_shape(lambda p, x: ae._AutoEncoder(p.config).apply(
+    out = jax.eval_shape(lambda p, x: ae.AutoEncoder(p.config).apply(
         {"params": p.params, "batch_stats": p.batch_stats}, x), p,
         jax.ShapeDtypeStruct((2, 255, 255, 1), jnp.float32))
     assert out.shape == (2, 255, 255)
@@ -73,7 +74,7 @@ def test_compact_param_count_and_shapes():
     assert ae.param_count(p) == 2 * enc_w + enc_bn + dec_bn + 1 == 383_217
     z = jax.eval_shape(ae.encode, p, jax.ShapeDtypeStruct((2, 5, 255, 255), jnp.uint8))
     assert z.shape == (2, 5, 256)
-    r = jax.eval_shape(lambda p, z: ae._decode_flat(p, z), p,
+    r = jax.eval_shape(lambda p, z: ae.decode_batch(p, z), p,
                        jax.ShapeDtypeStruct((4, 256), jnp.float32))
     assert r.shape == (4, 255, 255)
 
@@ -85,7 +86,7 @@ def test_thesis_encoder_spatial_sizes():
     p = jax.eval_shape(lambda: ae.init(jax.random.key(0), "thesis"))
 
     def inter(p, x):
-        _, st = ae._AutoEncoder(cfg).apply({"params": p.params, "batch_stats": p.batch_stats}, x,
+        _, st = ae.AutoEncoder(cfg).apply({"params": p.params, "batch_stats": p.batch_stats}, x,
                                            method="encode", capture_intermediates=True,
                                            mutable=["intermediates"])
         return st["intermediates"]
@@ -116,7 +117,7 @@ def test_macs_agree_with_xla_cost_analysis(name):
     # XLA's HLO cost analysis (no compile) counts 2 flops per multiply-accumulate of a
     # convolution, plus small BatchNorm/activation terms.
     p = jax.eval_shape(lambda: ae.init(jax.random.key(0), name))
-    ca = ae._encode_flat.lower(p, jax.ShapeDtypeStruct((1, 255, 255), jnp.float32)).cost_analysis()
+    ca = ae.encode_batch.lower(p, jax.ShapeDtypeStruct((1, 255, 255), jnp.float32)).cost_analysis()
     ca = ca[0] if isinstance(ca, (list, tuple)) else ca
     two_macs = 2 * ae.macs(name)["encoder"]
     assert two_macs <= ca["flops"] <= 1.1 * two_macs
@@ -164,7 +165,7 @@ def test_training_beats_mean_spectrum(trained):
     p, x, summary = trained
     assert summary["best_val_loss"] < 0.7 * summary["mean_spectrum_val_loss"]
     # recompute the baseline independently on the same split
-    from jaxssl.nn.autoencoder import _split
+    from jaxssl.nn.splits import validation_split as _split
     k_init, k_split, _ = jax.random.split(jax.random.key(0), 3)
     tr, va = _split(k_split, len(x), 0.25, None)
     xf = x.astype(np.float64) / 255
@@ -203,7 +204,7 @@ def test_cache_hit_reuses_checkpoint(tmp_cache, monkeypatch):
 
     def boom(*a, **k):
         raise AssertionError("retrained despite a cache hit")
-    monkeypatch.setattr(ae, "_train_loop", boom)
+    monkeypatch.setattr(training, "init", boom)  # training starts from a fresh init
     p2 = ae.train(jax.random.key(5), x, **kw)
     assert p2.config == p1.config
     for a, b in zip(jax.tree_util.tree_leaves(p1), jax.tree_util.tree_leaves(p2), strict=True):
@@ -412,10 +413,10 @@ def test_minmax_configs_keep_their_cache_keys():
     for name in ("compact", "thesis"):
         cfg = ae.CONFIGS[name]
         legacy = AEConfig(cfg.name, cfg.layers, cfg.slope, cfg.bn_momentum)
-        assert cache.hash_key(ae._hash_part(cfg)) == cache.hash_key(legacy)
+        assert cache.hash_key(ae.config_key(cfg)) == cache.hash_key(legacy)
         assert "input_norm" not in cfg.to_dict()
     std = ae.CONFIGS["compact-std"]
-    assert cache.hash_key(ae._hash_part(std)) != cache.hash_key(ae._hash_part(ae.CONFIGS["compact"]))
+    assert cache.hash_key(ae.config_key(std)) != cache.hash_key(ae.config_key(ae.CONFIGS["compact"]))
     assert ae.AEConfig.from_dict(std.to_dict()) == std
 
 
