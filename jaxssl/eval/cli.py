@@ -38,6 +38,11 @@ def _common(p):
     p.add_argument("--draw", type=int, default=None,
                    help="acoustic realisation (scene acoustics.draw): re-seed the ray tracer / "
                         "tail noise, same homes, samples and orderings (default: the spec's)")
+    p.add_argument("--autoencoders", type=int, default=None,
+                   help="auto-encoders trained on the held-out samples (seeds autoencoder.seed "
+                        "+ 0..N-1, cached); the orderings are divided over them and the "
+                        "intervals resample auto-encoders, then orderings (default: the "
+                        "spec's autoencoder.autoencoders; 1 = one auto-encoder)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -58,6 +63,13 @@ def _run(args, spec_path) -> int:
         over = dict(spec.scene_overrides or {})
         over["acoustics"] = {**over.get("acoustics", {}), "draw": int(args.draw)}
         spec = dataclasses.replace(spec, scene_overrides=over)
+    if args.autoencoders is not None:
+        if args.autoencoders < 1:
+            raise ValueError(f"--autoencoders: expected a positive integer, got {args.autoencoders}")
+        import dataclasses
+
+        spec = dataclasses.replace(spec, autoencoder=dataclasses.replace(
+            spec.autoencoder, autoencoders=int(args.autoencoders)))
     layout_kw = {}
     if args.layouts is not None or args.scheduler is not None or args.save_banks:
         if spec.layouts is None:

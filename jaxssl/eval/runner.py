@@ -140,10 +140,17 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     n_steps = len(stream_idx)
 
     t = time.perf_counter()
-    emb, emb_info = None, {}
+    n_ae = a.autoencoders if uses_ae else 1
+    if spec.orderings % n_ae:
+        raise ValueError(f"autoencoder.autoencoders: the {spec.orderings} orderings must divide "
+                         f"evenly over the {n_ae} auto-encoders")
+    embs, emb_infos = [None], [{}]
     if uses_ae:
-        say(f"[jaxssl] auto-encoder ({a.config}, {len(train_idx)} held-out samples)", progress)
-        emb, emb_info = bank_embeddings(spec, bank, train_idx, cache_dir=cache_dir, progress=progress)
+        say(f"[jaxssl] auto-encoder ({a.config}, {len(train_idx)} held-out samples"
+            + (f", {n_ae} seeds" if n_ae > 1 else "") + ")", progress)
+        embs, emb_infos = autoencoder_embeddings(spec, bank, train_idx, n_ae,
+                                                 cache_dir=cache_dir, progress=progress)
+    emb, emb_info = embs[0], emb_infos[0]
     timings["autoencoder_s"] = time.perf_counter() - t
 
     orders = make_orders(stream_idx, spec.orderings, spec.seed)
@@ -152,21 +159,28 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     step_rows, block_rows, raw_blocks, visit_rows, traces = [], [], [], [], {}
     last_block = {}
     arm_info = {}
+    per_ae = {}
     t_eps = time.perf_counter()
     bar = tqdm(spec.arms, desc="arms", unit="arm", disable=not progress, file=sys.stderr)
     for arm in bar:
         bar.set_postfix_str(arm.name)
         t = time.perf_counter()
-        X = arm_features(arm, bank, emb)
         learner = make_learner(arm, n_steps)
-        tr = run_episodes(key, learner, X, rooms, orders, travel, detector=det,
-                          **episode_mode(arm))
-        tr = jax.device_get(tr)
+        if n_ae > 1 and "ae" in arm.features:
+            tr, X = ae_arm_episodes(key, arm, learner, bank, embs, orders, travel, det)
+        else:
+            X = arm_features(arm, bank, emb)
+            tr = jax.device_get(run_episodes(key, learner, X, rooms, orders, travel,
+                                             detector=det, **episode_mode(arm)))
         dt = time.perf_counter() - t
-        traces[arm.name] = tr
-        arm_info[arm.name] = {"dim": int(X.shape[1]), "episodes_s": dt}
+        arm_info[arm.name] = {"dim": int(X.shape[-1]), "episodes_s": dt}
+        # [K, O/K, T] traces: the bootstrap resamples auto-encoders, then orderings within each
         rows, blocks = M.summarize(tr, arm=arm.name, level=st.level, n_boot=st.n_boot,
                                    seed=st.seed, block=st.block)
+        if np.ndim(tr.valid) == 3:
+            per_ae[arm.name] = per_autoencoder_headline(tr, n_steps)
+            tr = jax.tree_util.tree_map(lambda v: v.reshape((-1,) + v.shape[2:]), tr)
+        traces[arm.name] = tr
         step_rows += rows
         block_rows += blocks
         if blocks:
@@ -215,6 +229,8 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
         "room_names": list(bank.room_names), "stream_idx": [int(i) for i in stream_idx],
         "ae_train_idx": [int(i) for i in train_idx], "orderings": spec.orderings,
         "arms": arm_info, "embeddings": emb_info,
+        "autoencoder_draws": n_ae,
+        "autoencoders": autoencoders_summary(a, n_ae, spec.orderings, emb_infos, per_ae),
         "bank_meta": jsonable(getattr(bank, "meta", {})),
         "config": spec.resolved(), "scene_spec": jsonable(getattr(scene, "spec", {})),
         "timings": timings,
@@ -238,3 +254,72 @@ def run_experiment(spec: ExperimentSpec, *, orderings: int | None = None, out=No
     return RunResult(out=out, summary=summary, traces=traces, timings=timings)
 
 
+
+
+def autoencoder_embeddings(spec: ExperimentSpec, bank, train_idx, n_ae: int, *, cache_dir,
+                           progress):
+    """Train (or reuse) ``n_ae`` auto-encoders on the same held-out samples, seeds
+    ``autoencoder.seed + k``; their embeddings ``[n, n_mics, 256]`` and summaries (lists).
+
+    The first is the single auto-encoder of ``autoencoders = 1`` (same key, same cache entry).
+    """
+    a = spec.autoencoder
+    embs, infos = [], []
+    for k in range(n_ae):
+        s = dataclasses.replace(spec, autoencoder=dataclasses.replace(a, seed=a.seed + k))
+        emb, info = bank_embeddings(s, bank, train_idx, cache_dir=cache_dir, progress=progress)
+        embs.append(emb)
+        infos.append({**info, "seed": a.seed + k})
+    return embs, infos
+
+
+def ae_arm_episodes(key, arm, learner, bank, embs, orders, travel, det):
+    """An auto-encoder arm over ``K = len(embs)`` auto-encoders: ordering block ``k`` (orderings
+    ``k * O/K .. (k+1) * O/K - 1``) runs on auto-encoder ``k``'s features, all in one stacked
+    call (``run_episodes`` with ``[K, n, D]`` features and ``[K, O/K, T]`` orders).
+
+    Ordering ``o`` gets the same episode key as in a single-auto-encoder run (the stacked call
+    splits ``key`` into ``K * O/K`` keys in the same order), so the arms stay paired.
+
+    Returns:
+      ``(trace with leading [K, O/K], X [K, n, D])``.
+    """
+    n_ae = len(embs)
+    X = np.stack([arm_features(arm, bank, e) for e in embs])
+    rooms = np.broadcast_to(np.asarray(bank.room, np.int32), X.shape[:2])
+    tr = run_episodes(key, learner, X, rooms, orders.reshape(n_ae, -1, orders.shape[-1]),
+                      np.broadcast_to(travel, (n_ae,) + travel.shape), detector=det,
+                      **episode_mode(arm))
+    return jax.device_get(tr), X
+
+
+def per_autoencoder_headline(tr, n_steps: int) -> list[dict]:
+    """Per auto-encoder (leading axis of a ``[K, O/K, T]`` trace): the mean over its orderings
+    of the cumulative first / second hit after 20 and ``n_steps`` samples."""
+    out = []
+    at = sorted({min(20, n_steps), n_steps})
+    for k in range(np.shape(tr.valid)[0]):
+        tk = jax.tree_util.tree_map(lambda v, k=k: v[k], tr)
+        d = {}
+        for name, kk in (("first_hit_cum", 1), ("second_hit_cum", 2)):
+            c = M.cumulative_hit_rate(tk, kk).mean(0)
+            for s in at:
+                d[f"{name}@{s}"] = float(c[s - 1])
+        out.append(d)
+    return out
+
+
+def autoencoders_summary(a, n_ae: int, orderings: int, infos: list, per_ae: dict) -> dict:
+    """summary.json ``autoencoders``: how many were trained (seeds), how the orderings were
+    divided, what the intervals resample, each auto-encoder's headline per arm and the spread
+    (max - min) between them."""
+    spread = {arm: {m: max(r[m] for r in rows) - min(r[m] for r in rows) for m in rows[0]}
+              for arm, rows in per_ae.items()}
+    return {"n": n_ae, "seeds": [a.seed + k for k in range(n_ae)],
+            "orderings_per_autoencoder": orderings // n_ae,
+            "intervals": ("auto-encoder arms: percentile bootstrap over the auto-encoders, then "
+                          "over the orderings of each (ordering block k ran on auto-encoder k); "
+                          "other arms: over the orderings") if n_ae > 1 else
+                         "percentile bootstrap over orderings (one auto-encoder)",
+            "per_autoencoder": per_ae, "spread": spread,
+            "trainings": [i.get("autoencoder") for i in infos]}

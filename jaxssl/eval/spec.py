@@ -85,7 +85,8 @@ _TOP = {"name", "description", "scene", "layouts", "scene_overrides", "orderings
         "n_stream", "detector", "autoencoder", "stats", "bank", "keyframes", "arms"}
 _ARM = {"name", "features", "mics", "learner", "params", "groups", "gccfb_bands"}
 _AE = {"policy", "n_train", "config", "steps", "batch_size", "lr", "seed", "val_fraction",
-       "patience", "eval_every", "freq_cutoff_hz", "max_time_s", "layouts", "layout_seed"}
+       "patience", "eval_every", "freq_cutoff_hz", "max_time_s", "layouts", "layout_seed",
+       "schedule", "warmup_steps", "noise_std", "max_shift", "autoencoders"}
 _LAYOUTS = {"settings", "n", "seed", "min_samples", "room_counts", "batch"}
 _STATS = {"level", "n_boot", "block", "seed"}
 _DET = {"p_detect", "p_false"}
@@ -155,6 +156,11 @@ class AESpec:
     max_time_s: float | None = None
     layouts: int = 2
     layout_seed: int = 1_000_000
+    schedule: str = "constant"
+    warmup_steps: int = 0
+    noise_std: float = 0.0
+    max_shift: int = 0
+    autoencoders: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -387,7 +393,21 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
                     ctx.num(ae["max_time_s"], "autoencoder.max_time_s", 0, lo_open=True)),
         layouts=ctx.int(ae.get("layouts", 2), "autoencoder.layouts", lo=1),
         layout_seed=ctx.int(ae.get("layout_seed", 1_000_000), "autoencoder.layout_seed", lo=0),
+        schedule=ctx.str(ae.get("schedule", "constant"), "autoencoder.schedule",
+                         ("constant", "cosine")),
+        warmup_steps=ctx.int(ae.get("warmup_steps", 0), "autoencoder.warmup_steps", lo=0),
+        noise_std=ctx.num(ae.get("noise_std", 0.0), "autoencoder.noise_std", 0, 0.99),
+        max_shift=ctx.int(ae.get("max_shift", 0), "autoencoder.max_shift", lo=0),
+        autoencoders=ctx.int(ae.get("autoencoders", 1), "autoencoder.autoencoders", lo=1),
     )
+    if layouts is not None and aes.autoencoders > 1:
+        raise ctx.err("autoencoder.autoencoders", "several auto-encoders are for a single "
+                      "scene's held-out samples; random 'layouts' train one")
+    if aes.max_shift > 254:
+        raise ctx.err("autoencoder.max_shift", f"expected at most 254 frames, got {aes.max_shift}")
+    if aes.warmup_steps > aes.steps:
+        raise ctx.err("autoencoder.warmup_steps",
+                      f"expected at most steps ({aes.steps}), got {aes.warmup_steps}")
     if layouts is None and aes.policy != "held_out":
         raise ctx.err("autoencoder.policy", "'pretrained' trains on held-out random layouts; "
                       "it needs 'layouts' (a single scene uses 'held_out')")

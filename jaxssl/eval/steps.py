@@ -185,7 +185,9 @@ def bank_embeddings(spec: ExperimentSpec, bank, train_idx, *, cache_dir, progres
                       steps=a.steps, val_fraction=a.val_fraction, patience=a.patience,
                       eval_every=a.eval_every, freq_cutoff_hz=a.freq_cutoff_hz, fs=bank.fs,
                       groups=groups, cache_dir=cache_dir, progress=progress,
-                      max_time_s=a.max_time_s)
+                      max_time_s=a.max_time_s, schedule=a.schedule,
+                      warmup_steps=a.warmup_steps, noise_std=a.noise_std,
+                      max_shift=a.max_shift)
     pbytes = ae.to_bytes(params)
     ae_info = autoencoder_info(ae.train.last_summary, pbytes)
     ekey = cache.hash_key("embeddings-v1", hashlib.sha256(pbytes).hexdigest(), np.asarray(spectra))
