@@ -107,7 +107,8 @@ def downstream(spec, bank, emb, stream_idx, mics, orderings):
         r = {}
         for k, name in ((1, "first"), (2, "second")):
             c = M.cumulative_hit_rate(tr, k).mean(0)
-            r[f"{name}@20"], r[f"{name}@120"] = 100 * float(c[19]), 100 * float(c[-1])
+            # after 20 samples (the last one of a shorter stream) and after the whole stream
+            r[f"{name}@20"], r[f"{name}@120"] = 100 * float(c[min(20, len(c)) - 1]), 100 * float(c[-1])
         out[m] = r
     return out
 
