@@ -108,8 +108,8 @@ def test_counter_draws_batch_invariant_and_levels():
     keys, mic = plan["keys"], plan["mic_xyz"]
     one = mixing.mix_batch([s], [keys[:2]], [mic], [rirs[:2]], draws="counter", chunk=4)[0]
     both = mixing.mix_batch([s, s], [keys[2:], keys[:2]], [mic, mic], [rirs[2:], rirs[:2]],
-                            draws="counter", chunk=4)
-    # the same samples at other positions of other chunks: bit-identical cuts
+                            draws="counter", chunk=16)
+    # the same samples at other positions of a chunk of another shape: bit-identical cuts
     assert np.array_equal(one.cuts, both[1].cuts)
     assert one.clips == both[1].clips
     numpy_cuts = mixing.mix_batch([s], [keys[:2]], [mic], [rirs[:2]], chunk=4)[0].cuts
