@@ -190,11 +190,13 @@ def main():
     p.add_argument("--rt60", type=float, nargs="+", default=[0.3, 0.6, 0.9])
     p.add_argument("--talkers", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--quick", action="store_true", help="2 trials, batch 4")
+    p.add_argument("--speed-only", action="store_true", help="skip the accuracy table")
     args = p.parse_args()
     if args.quick:
         args.trials, args.batch = 2, 4
     speed(args.batch, reps=3 if args.quick else 5)
-    accuracy(args.trials, args.rt60, args.talkers)
+    if not args.speed_only:
+        accuracy(args.trials, args.rt60, args.talkers)
 
 
 if __name__ == "__main__":

@@ -59,16 +59,18 @@ def scene3(request):
     return n, np.deg2rad(az), X, np.c_[mic, np.zeros(16)]
 
 
-def test_power2_single_window_equals_pyroomacoustics(scene3):
+def test_power2_single_window_equals_pyroomacoustics(scene3, x64):
+    """x64: the signal-subspace form cancels at sharp peaks in float32 (as pyroomacoustics'
+    own form would; it computes in float64)."""
     n, az, X, mic = scene3
-    Xb = X[:, BINS, :]
+    Xb = X[:, BINS, :].astype(np.complex128)
     a = music.steering_table(mic, GRID, BINS, fs=FS, nfft=NFFT)
     ours = np.asarray(music.sevd_music(jnp.asarray(Xb), a, num_src=n, t_r=Xb.shape[-1],
                                        hop=1, power=2))[0]
     d = pra.doa.algorithms["MUSIC"](mic[:, :2].T, FS, NFFT, c=343.0, num_src=n,
                                     azimuth=GRID)
     d.locate_sources(X.astype(np.complex128), freq_bins=BINS)
-    np.testing.assert_allclose(ours / 16.0, d.grid.values, rtol=2e-3)
+    np.testing.assert_allclose(ours / 16.0, d.grid.values, rtol=1e-9)
 
 
 def test_three_talkers_each_within_10_degrees(scene3):
@@ -136,6 +138,10 @@ def test_window_covariances_and_vmap(x64):
     assert R.shape == (3, 4, 3, 3)
     ref = np.einsum("mkt,nkt->kmn", X[0][..., 2:6], X[0][..., 2:6].conj()) / 4
     np.testing.assert_allclose(R[1], ref, rtol=1e-12)
+    R3 = np.asarray(music.window_covariances(jnp.asarray(X[0]), t_r=3, hop=2))  # hop ∤ t_r
+    ref3 = np.einsum("mkt,nkt->kmn", X[0][..., 4:7], X[0][..., 4:7].conj()) / 3
+    assert R3.shape == (4, 4, 3, 3)
+    np.testing.assert_allclose(R3[2], ref3, rtol=1e-12)
     mic = np.c_[np.linspace(-0.03, 0.03, 3), np.zeros((3, 2))]
     a = jnp.asarray(music.steering_table(mic, GRID[::20], np.arange(10, 14), fs=FS, nfft=NFFT))
     f = jax.jit(jax.vmap(lambda x: music.sevd_music(x, a, num_src=1, t_r=4, hop=2)))

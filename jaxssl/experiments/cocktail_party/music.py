@@ -65,20 +65,38 @@ def window_covariances(X, *, t_r: int, hop: int):
       X: complex STFT ``[n_mics, n_bins, n_frames]`` (the band already selected).
       t_r: frames averaged per window (``T_r``), ``1 <= t_r <= n_frames``.
       hop: frames between window starts (``n_win = (n_frames - t_r) // hop + 1``).
+
+    When ``hop`` divides ``t_r`` the frames are summed in blocks of ``hop`` first (one
+    ``[M, M]`` product per block, no per-frame outer products are stored).
     """
+    n_t = X.shape[-1]
+    n_win = (n_t - t_r) // hop + 1
+    if t_r % hop == 0:
+        n_blk = (n_win - 1) + t_r // hop
+        Xb = X[..., : n_blk * hop].reshape(X.shape[0], X.shape[1], n_blk, hop)
+        blk = jnp.einsum("mkjh,nkjh->jkmn", Xb, jnp.conj(Xb))  # [n_blk, K, M, M]
+        csum = jnp.concatenate([jnp.zeros_like(blk[:1]), jnp.cumsum(blk, axis=0)])
+        w = jnp.arange(n_win)
+        return (csum[w + t_r // hop] - csum[w]) / t_r
     outer = jnp.einsum("mkt,nkt->tkmn", X, jnp.conj(X))  # [T, K, M, M]
     csum = jnp.concatenate([jnp.zeros_like(outer[:1]), jnp.cumsum(outer, axis=0)])
-    starts = jnp.arange(0, X.shape[-1] - t_r + 1, hop)
+    starts = jnp.arange(0, n_t - t_r + 1, hop)
     return (csum[starts + t_r] - csum[starts]) / t_r
 
 
 def _spectrum(vecs, a, *, num_src: int, power: int):
     """Broadband ``ζ̄(θ)`` from eigenvectors ``[K, M, M]`` (ascending) and ``a [A, K, M]``."""
     n_mics = vecs.shape[-1]
-    En = vecs[..., : n_mics - num_src]  # noise subspace, [K, M, M - Ns]
-    proj = jnp.abs(jnp.einsum("akm,kmn->akn", jnp.conj(a), En))  # |a^H e_i|
-    den = jnp.sum(proj**power, axis=-1)
     num = jnp.sum(a.real**2 + a.imag**2, axis=-1)  # |a^H a|
+    if power == 2 and num_src < n_mics - num_src:
+        # Σ_noise |a^H e_i|² = |a|² - Σ_signal |a^H e_i|²: project on the smaller subspace
+        c = jnp.einsum("akm,kmn->akn", jnp.conj(a), vecs[..., n_mics - num_src:])
+        den = num - jnp.sum(c.real**2 + c.imag**2, axis=-1)
+    else:
+        En = vecs[..., : n_mics - num_src]  # noise subspace, [K, M, M - Ns]
+        r = jnp.einsum("akm,kmn->akn", jnp.conj(a), En)
+        mag2 = r.real**2 + r.imag**2
+        den = jnp.sum(mag2 if power == 2 else jnp.sqrt(mag2) ** power, axis=-1)
     zeta = num / jnp.maximum(den, n_mics * jnp.finfo(den.dtype).eps)
     return jnp.mean(zeta, axis=1)  # eq. 8: mean over the band
 
