@@ -1,20 +1,16 @@
-"""paper_figures/fig_backends_downstream: the paired per-home comparison of two multi-layout
-runs (bootstrap over homes) and the pooling of acoustic draws (t bands, Welch differences)."""
+"""jaxssl.eval.backends_compare (paper_figures/fig_backends_downstream.py): the paired per-home
+comparison of two multi-layout runs (bootstrap over homes) and the pooling of acoustic draws
+(t bands, Welch differences)."""
 
 import csv
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 
-_PATH = Path(__file__).resolve().parents[2] / "paper_figures" / "fig_backends_downstream.py"
+from jaxssl.eval import backends_compare
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("fig_backends_downstream", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return backends_compare
 
 
 def _write(run, rows):
@@ -103,5 +99,5 @@ def test_acoustic_draws_of_other_streams_are_refused(tmp_path):
 
     mod = _module()
     runs = [_fake_run(tmp_path / "a", [0.5] * 5), _fake_run(tmp_path / "b", [0.6] * 5, (0, 2, 1))]
-    with pytest.raises(SystemExit, match="'stream_idx' differs"):
+    with pytest.raises(ValueError, match="'stream_idx' differs"):
         mod.over_draws(runs)
