@@ -71,6 +71,8 @@ def window_covariances(X, *, t_r: int, hop: int):
     """
     n_t = X.shape[-1]
     n_win = (n_t - t_r) // hop + 1
+    if n_win == 1:  # one covariance (pyroomacoustics' MUSIC)
+        return (jnp.einsum("mkt,nkt->kmn", X[..., :t_r], jnp.conj(X[..., :t_r])) / t_r)[None]
     if t_r % hop == 0:
         n_blk = (n_win - 1) + t_r // hop
         Xb = X[..., : n_blk * hop].reshape(X.shape[0], X.shape[1], n_blk, hop)
