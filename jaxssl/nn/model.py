@@ -32,23 +32,23 @@ __all__ = ["AEParams", "AutoEncoder", "Encoder", "Decoder", "Conv", "conv_valid"
            "encode_batch", "decode_batch", "variables", "ENCODE_CHUNK"]
 
 
-def conv_valid(x, w, stride: int):
+def conv_valid(x, w, stride: int, fast: bool = False):
     """VALID 2-D convolution (cross-correlation, as ``flax.linen.Conv`` without bias).
 
     Args:
       x: ``[..., H, W, C_in]`` channels-last input.
       w: ``[k, k, C_in, C_out]`` kernel.
       stride: the same in both spatial axes.
+      fast: with a single input channel (the spectrum layer), compute ``k * k`` shifted
+        strided slices times a ``C_out`` vector in one fused loop: XLA:CPU's convolution runs
+        such a layer ~10x slower (``evals/bench_autoencoder.py --encode``). Equal to the
+        default path up to float32 rounding (summation order). Otherwise (and for more input
+        channels) ``lax.conv_general_dilated`` exactly as flax calls it.
     Returns:
       ``[..., (H - k) // stride + 1, (W - k) // stride + 1, C_out]``.
-
-    A single input channel (the spectrum layer) is computed as ``k * k`` shifted strided
-    slices times a ``C_out`` vector, one fused loop: XLA:CPU's convolution runs such a layer
-    at a tenth of that speed (``evals/bench_autoencoder.py --bench``). Other layers use
-    ``lax.conv_general_dilated`` as flax does.
     """
     k = w.shape[0]
-    if x.shape[-1] != 1:
+    if x.shape[-1] != 1 or not fast:
         lead = x.shape[:-3]
         y = lax.conv_general_dilated(x.reshape((-1,) + x.shape[-3:]), w, (stride, stride),
                                      "VALID", dimension_numbers=("NHWC", "HWIO", "NHWC"))
@@ -73,23 +73,26 @@ class Conv(nn.Module):
     stride: int
 
     @nn.compact
-    def __call__(self, x):
+    def __call__(self, x, fast: bool = False):
         w = self.param("kernel", nn.initializers.lecun_normal(),
                        (self.kernel, self.kernel, x.shape[-1], self.features), jnp.float32)
-        return conv_valid(x, jnp.asarray(w, x.dtype), self.stride)
+        return conv_valid(x, jnp.asarray(w, x.dtype), self.stride, fast)
 
 
 class Encoder(nn.Module):
-    """Spectra ``[..., 255, 255, 1]`` -> codes ``[..., 256]`` (see the module docstring)."""
+    """Spectra ``[..., 255, 255, 1]`` -> codes ``[..., 256]`` (see the module docstring).
+
+    ``fast``: the spectrum layer by :func:`conv_valid`'s fast path (inference: ``encode``);
+    training and validation use flax's convolution arithmetic throughout."""
 
     cfg: AEConfig
 
     @nn.compact
-    def __call__(self, x, train: bool):
+    def __call__(self, x, train: bool, fast: bool = False):
         n = len(self.cfg.layers)
         for i, (k, s, c) in enumerate(self.cfg.layers):
             # No conv bias: the BatchNorm that follows has its own offset.
-            x = Conv(c, k, s, name=f"conv{i}")(x)
+            x = Conv(c, k, s, name=f"conv{i}")(x, fast)
             x = nn.BatchNorm(use_running_average=not train, momentum=self.cfg.bn_momentum,
                              name=f"bn{i}")(x)
             x = nn.sigmoid(x) if i == n - 1 else nn.leaky_relu(x, self.cfg.slope)
@@ -132,8 +135,8 @@ class AutoEncoder(nn.Module):
     def __call__(self, x, train: bool = False):
         return self.decoder(self.encoder(x, train), train)
 
-    def encode(self, x, train: bool = False):
-        return self.encoder(x, train)
+    def encode(self, x, train: bool = False, fast: bool = False):
+        return self.encoder(x, train, fast)
 
     def decode(self, z, train: bool = False):
         return self.decoder(z, train)
@@ -240,7 +243,7 @@ def encode_batch(p: AEParams, x):
 
     One compile per (config, batch size, dtype); no input checks (see :func:`encode`)."""
     x = model_input(p.config, as_float(x))
-    return AutoEncoder(p.config).apply(variables(p), x[..., None], method="encode")
+    return AutoEncoder(p.config).apply(variables(p), x[..., None], method="encode", fast=True)
 
 
 @jax.jit

@@ -9,6 +9,7 @@ import pytest
 
 from jaxssl.nn import autoencoder as ae
 from jaxssl.nn import training
+from jaxssl.nn.model import variables
 
 TINY = ae.AEConfig("tiny", tuple((k, s, c) for (k, s), c in
                                  zip(ae.GEOMETRY, (2, 2, 4, 4, 8, 8, 16, 256), strict=True)))
@@ -93,7 +94,10 @@ def test_conv_valid_matches_scipy(c_in, k, s):
     rng = np.random.default_rng(3)
     x = rng.random((2, 31, 31, c_in))
     w = rng.standard_normal((k, k, c_in, 5))
-    got = np.asarray(conv_valid(jnp.asarray(x, jnp.float32), jnp.asarray(w, jnp.float32), s))
+    got = np.asarray(conv_valid(jnp.asarray(x, jnp.float32), jnp.asarray(w, jnp.float32), s,
+                                fast=True))
+    slow = np.asarray(conv_valid(jnp.asarray(x, jnp.float32), jnp.asarray(w, jnp.float32), s))
+    np.testing.assert_allclose(slow, got, rtol=1e-5, atol=1e-5)
     n = (31 - k) // s + 1
     assert got.shape == (2, n, n, 5)
     for b in range(2):
@@ -102,9 +106,37 @@ def test_conv_valid_matches_scipy(c_in, k, s):
             np.testing.assert_allclose(got[b, :, :, o], full[::s, ::s][:n, :n], rtol=1e-5,
                                        atol=1e-5)
     # jit and vmap invariance
-    j = np.asarray(jax.jit(conv_valid, static_argnums=2)(jnp.asarray(x, jnp.float32),
-                                                         jnp.asarray(w, jnp.float32), s))
+    j = np.asarray(jax.jit(conv_valid, static_argnums=(2, 3))(jnp.asarray(x, jnp.float32),
+                                                              jnp.asarray(w, jnp.float32), s,
+                                                              True))
     np.testing.assert_allclose(j, got, rtol=1e-6, atol=1e-6)
-    v = np.asarray(jax.vmap(lambda xi: conv_valid(xi, jnp.asarray(w, jnp.float32), s))(
+    v = np.asarray(jax.vmap(lambda xi: conv_valid(xi, jnp.asarray(w, jnp.float32), s, True))(
         jnp.asarray(x, jnp.float32)))
     np.testing.assert_allclose(v, got, rtol=1e-6, atol=1e-6)
+
+
+def test_training_arithmetic_is_flax_conv_and_encode_agrees():
+    """The model's default (training) path is flax.linen.Conv's arithmetic bit for bit; the
+    fast spectrum layer of ``encode`` agrees to float32 rounding."""
+    import flax.linen as nn
+
+    class FlaxConvEncoder(nn.Module):
+        cfg: ae.AEConfig
+
+        @nn.compact
+        def __call__(self, x):
+            n = len(self.cfg.layers)
+            for i, (k, s, c) in enumerate(self.cfg.layers):
+                x = nn.Conv(c, (k, k), strides=(s, s), padding="VALID", use_bias=False,
+                            name=f"conv{i}")(x)
+                x = nn.BatchNorm(use_running_average=True, name=f"bn{i}")(x)
+                x = nn.sigmoid(x) if i == n - 1 else nn.leaky_relu(x, self.cfg.slope)
+            return x.reshape(x.shape[:-3] + (x.shape[-1],))
+
+    p = ae.init(jax.random.key(2), TINY)
+    x = jnp.asarray(_spectra(3), jnp.float32) / 255.0
+    ref = FlaxConvEncoder(TINY).apply({"params": p.params["encoder"],
+                                       "batch_stats": p.batch_stats["encoder"]}, x[..., None])
+    slow = ae.AutoEncoder(TINY).apply(variables(p), x[..., None], method="encode")
+    np.testing.assert_array_equal(np.asarray(slow), np.asarray(ref))
+    np.testing.assert_allclose(np.asarray(ae.encode(p, x)), np.asarray(ref), atol=1e-5)
