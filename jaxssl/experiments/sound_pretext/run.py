@@ -86,8 +86,12 @@ def _aux(data, arm: tr.Arm):
     return np.zeros((data.pos.shape[0], 0), np.float32)
 
 
-def run_arms(spec: Spec, data: PairedData, arms, seeds: int, *, progress: bool = True):
-    """Train and test every arm; returns ``(per_seed metrics, predictions, seconds)``."""
+def run_arms(spec: Spec, data: PairedData, arms, seeds: int, *, progress: bool = True,
+             after_arm=None):
+    """Train and test every arm; returns ``(per_seed metrics, predictions, seconds)``.
+
+    ``after_arm(per_seed, preds, secs)`` is called after each arm (e.g. to write the results
+    so far, so that an interrupted run keeps its finished arms)."""
     test = np.flatnonzero(data.split == SPLITS["Q"])
     truth = data.pos[test]
     images = jnp.asarray(data.images)
@@ -119,6 +123,8 @@ def run_arms(spec: Spec, data: PairedData, arms, seeds: int, *, progress: bool =
         preds[name] = np.asarray(pred, np.float32)
         per_seed[name] = mt.position_metrics(pred, truth)
         secs[name] = time.perf_counter() - t0
+        if after_arm is not None:
+            after_arm(per_seed, preds, secs)
     bar.close()
     return per_seed, preds, secs
 
@@ -172,7 +178,9 @@ def main(spec_path: Path, argv: list[str]) -> int:
     cache.enable_compile_cache(args.cache_dir)
     t0 = time.perf_counter()
     data = load_data(spec, cache_dir=args.cache_dir, progress=not args.quiet)
-    per_seed, preds, secs = run_arms(spec, data, arms, seeds, progress=not args.quiet)
+    per_seed, preds, secs = run_arms(
+        spec, data, arms, seeds, progress=not args.quiet,
+        after_arm=lambda p, q, s: _write(out, spec, p, q, s, data, args))
     secs["total"] = time.perf_counter() - t0
     summary = _write(out, spec, per_seed, preds, secs, data, args)
     if not args.no_figures:

@@ -166,7 +166,8 @@ def _programs(arm: Arm, cfg: TrainConfig, n_aux: int):
         return out[0] if arm.model == "aap" else out[:, :3]
 
     predict_fn = jax.jit(jax.vmap(pred, in_axes=(0, None, None, None)))
-    return jax.jit(jax.vmap(init, in_axes=(0, None, None))), run, predict_fn
+    # init runs op by op: compiling the whole vmapped init costs minutes on a small CPU
+    return jax.vmap(init, in_axes=(0, None, None)), run, predict_fn
 
 
 def _example(arm: Arm, images, audio):
