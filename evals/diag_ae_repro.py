@@ -1,4 +1,4 @@
-"""Why does a fresh machine not reproduce the thesis run's auto-encoder arms? (session 5)
+"""Why does a fresh machine not reproduce the thesis run's auto-encoder arms?
 
 Measurements on the thesis bank (``evals/thesis.toml``: the runner's 35 held-out AE samples):
 
