@@ -66,7 +66,8 @@ def _numpy_episodes(X, rooms, orders, keys, p_detect, p_false):
             pos = int(np.argmax(fires)) if found else n_rooms - 1
             label = int(ranking[pos]) if found else -1
             path = [0] + [int(k) + 1 for k in ranking[:pos + 1]] + [0]
-            rows["travel"].append(sum(TRAVEL3[a, b] for a, b in zip(path[:-1], path[1:])))
+            legs = zip(path[:-1], path[1:], strict=True)
+            rows["travel"].append(sum(TRAVEL3[a, b] for a, b in legs))
             rows["hit_visit"].append(pos + 1 if found and label == r else 0)
             rows["label"].append(label)
             rows["ranking"].append(ranking)
