@@ -141,6 +141,7 @@ class StackedBank(NamedTuple):
     room_mask: np.ndarray
 
     def feature(self, name: str) -> np.ndarray:
+        """Feature ``name`` of every stacked sample as float32 in [0, 1] (uint8 divided by 255)."""
         return _dequantise(self.features, name)
 
 

@@ -59,6 +59,7 @@ class Occupancy:
         return (x0, x0 + w * self.resolution, y0, y0 + h * self.resolution)
 
     def known_mask(self) -> np.ndarray:
+        """bool ``[H, W]``: the mapped cells (``known``, or the free cells when not given)."""
         return self.free if self.known is None else self.known
 
     def cell_of(self, xy) -> np.ndarray:
@@ -78,6 +79,7 @@ class Occupancy:
                          self.origin[1] + (c[..., 0] + 0.5) * self.resolution], axis=-1)
 
     def inside(self, cells) -> np.ndarray:
+        """bool ``[...]``: the cell indices ``cells [..., 2]`` ``(iy, ix)`` lie in the grid."""
         c = np.asarray(cells)
         h, w = self.free.shape
         return (c[..., 0] >= 0) & (c[..., 0] < h) & (c[..., 1] >= 0) & (c[..., 1] < w)

@@ -77,6 +77,7 @@ class FloorPlan:
         return tuple(r.name for r in self.rooms)
 
     def room_index(self, name: str) -> int:
+        """Index of the room called ``name`` (``ValueError`` naming the rooms if none is)."""
         try:
             return self.room_names.index(name)
         except ValueError:

@@ -58,6 +58,7 @@ class FeatureConfig(NamedTuple):
         return self.n_coef * (1 + self.n_deltas)
 
     def n_frames(self, n_samples: int) -> int:
+        """Number of analysis frames (window ``win``, hop ``hop``) of ``n_samples`` samples."""
         return 1 + max(n_samples - self.win, 0) // self.hop
 
 
