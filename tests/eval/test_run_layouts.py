@@ -98,12 +98,13 @@ def test_layouts_run_writes_csv_json_figure(tiny_layouts_run):
     assert {h["n_rooms"] for h in homes.values()} == {2, 5}
     # the auto-encoder saw only the held-out home 1000, never an evaluated one
     assert s["autoencoder"]["layout_seeds"] == [1000] and len(s["autoencoder"]["train"]) == 4
-    assert s["n_stream"] == max(h["n_stream"] for h in homes.values())
+    # n_stream caps every home's stream; homes with fewer samples (VAD drops) stream them all
+    assert s["n_stream"] == 6 >= max(h["n_stream"] for h in homes.values())
     steps = _rows(out / "steps.csv")
     assert {r["n_rooms"] for r in steps} == {"all", "2", "5"}
     assert {r["arm"] for r in steps} == {"HARAM+AE", "random"}
-    t_all = s["n_stream"]
-    assert len(steps) == 2 * 3 * 7 * t_all
+    assert len(steps) == 2 * 3 * 7 * s["n_stream"]
+    t_all = max(h["n_stream"] for h in homes.values())
     per_home = _rows(out / "layouts.csv")
     for arm in ("HARAM+AE", "random"):
         for t in range(1, t_all + 1):
@@ -120,12 +121,15 @@ def test_layouts_run_writes_csv_json_figure(tiny_layouts_run):
                 <= float(g["all"]["boot_high"]) + 1e-6
         # layouts.csv: the per-home mean over orderings at the headline step
         t = s["headline_steps"][0]
+        checked = 0
         for r in per_home:
             if r["arm"] != arm or int(r["n_stream"]) < t:
                 continue
             grp = next(x for x in steps if x["arm"] == arm and x["metric"] == "first_hit"
                        and x["n_rooms"] == r["n_rooms"] and int(x["step"]) == t)
             assert float(r[f"first_hit@{t}"]) == pytest.approx(float(grp["mean"]), abs=1e-5)
+            checked += 1
+        assert checked >= 1
     blocks = _rows(out / "blocks.csv")
     assert {r["n_rooms"] for r in blocks} == {"all", "2", "5"}
     h = s["headline"]["HARAM+AE"]

@@ -187,19 +187,22 @@ def test_kill_9_resumes_and_loses_nothing(reference, cache_env, tmp_path, monkey
     out = tmp_path / "killed"
     fresh = tmp_path / "cache"  # banks not cached: batches take a while; compiled programs shared
     fresh.mkdir()
+    (cache_env / "xla").mkdir(exist_ok=True)
     (fresh / "xla").symlink_to(cache_env / "xla", target_is_directory=True)
     cmd = [sys.executable, "-c", "import sys; from jaxssl.cli import main; "
            "sys.exit(main(sys.argv[1:]))", "run", str(SPEC), "--out", str(out), "--quiet",
            "--no-figures"]
     env = dict(os.environ, JAXSSL_CACHE=str(fresh))
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = tmp_path / "killed.log"
+    with open(log, "wb") as f:
+        proc = subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT)
     first = out / "homes" / "batch_0000000.npz"
     t0 = time.time()
     while not first.exists() and proc.poll() is None and time.time() - t0 < 600:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert first.exists() and not (out / "summary.json").exists()
+    assert first.exists() and not (out / "summary.json").exists(), log.read_text()[-3000:]
     monkeypatch.setenv("JAXSSL_CACHE", str(fresh))
     s = _run(out)
     assert s["homes_resumed"] >= 2
