@@ -167,7 +167,7 @@ def mixing_stages(scene, plan, reps, chunk=16):
     out.append(Stage("noise draws", c / chunk * 1e3, w / chunk * 1e3,
                      bytes=(whites[0].nbytes + sensors[0].nbytes),
                      note="host NumPy normals, float64 -> float32"))
-    n_conv = t_s - int(round(LEAD_S * fs)) + taps - 1  # the excerpt, without the lead
+    n_conv = t_s - int(round(LEAD_S * fs)) + taps - 1  # the excerpt, without the leading part
     n_fft = fast_len(n_conv)
     conv = jax.jit(lambda s, h: jnp.fft.irfft(jnp.fft.rfft(s, n=n_fft)[:, None] * jnp.fft.rfft(
         h, n=n_fft), n=n_fft)[..., :n_conv])  # the kernel of mix_chunk's convolution
