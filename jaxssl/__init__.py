@@ -1,7 +1,7 @@
 """jaxssl: JAX-vectorized batch simulator and learner for robot sound source
 localization (SSL) in multi-room homes.
 
-Subpackages (one stage each, see DESIGN.md):
+Subpackages (one stage each, in the order data flows):
 ``arrays``, ``signal``, ``doa``, ``learn``, ``nn``, ``scene``, ``data``,
 ``explore``, ``eval``. Import them explicitly, e.g. ``from jaxssl import doa``.
 """
