@@ -10,7 +10,7 @@ counter-clockwise from +x seen from above (right-handed, the convention of
 pyroomacoustics' ``circular_2D_array`` and of ``jaxssl.doa.steering``).
 
 References: pyroomacoustics ``beamforming.circular_2D_array`` /
-``linear_2D_array``; the thesis 16-mic UCA (seeds/000).
+``linear_2D_array``; the thesis 16-mic UCA (Zhang, M.S. thesis, UCLA 2019).
 """
 
 from __future__ import annotations
