@@ -390,7 +390,8 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
       seconds spent on RIRs / mixing / features (zeros on a cache hit, with
       ``meta['cache_hit'] = True``).
 
-    References: seeds/000 (thesis) data pipeline; DESIGN.md "data flow".
+    References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+    Incremental Learning Approach", M.S. thesis, UCLA, 2019 (its data pipeline).
     """
     from jaxssl.acoustics.rirs import render_rirs
     from jaxssl.scene import noise as noise_mod
