@@ -121,7 +121,7 @@ def pair_azimuth(tau, d, c=343.0):
       radians, same shape as ``tau``.
 
     References:
-      seeds/002 eq. 9; Brandstein & Ward, *Microphone Arrays* (2001), ch. 8.
+      Lahemer & Rad, Sensors 2024, eq. 9; Brandstein & Ward, *Microphone Arrays* (2001), ch. 8.
     """
     if not isinstance(d, jax.core.Tracer):
         v.check_array("d", np.asarray(d), dtype_kind="fiu")
