@@ -17,8 +17,9 @@ ranked by a learner that has been updated with the ``t-1`` samples before it):
 - **random-guess expectation** with R rooms: first hit 1/R, second hit
   min(2/R, 1), (R-1)/2 wrong visits per sample, i.e. 10 per 10 samples for R = 3.
 
-References: thesis seeds/000 section 4.2 and Figs. 4.5, 4.7, 4.8; CIESSL-py
-``ciessl_app/model/evaluator.py`` (scoreboard / error history).
+References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019, section 4.2 and Figs. 4.5, 4.7, 4.8;
+CIESSL-py ``ciessl_app/model/evaluator.py`` (scoreboard / error history).
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def _interval_rows(values: dict, lead: int, level, n_boot, seed):
     """Normal and bootstrap intervals of every ``[*lead, T]`` array of ``values`` at once.
 
     The metrics are stacked on one axis so a single bootstrap call (one set of resampling
-    weights) serves them all; the draws depend only on the lead shape, so each metric's
+    weights) serves them all; the draws depend only on the leading shape, so each metric's
     interval equals a separate call with the same seed.
     """
     names = list(values)
