@@ -2,9 +2,9 @@
 
 Per episode (all arms share the scene and the first recording):
 
-1. the robot records ``recording_s`` at its start pose: the TV alone during the lead-in,
+1. the robot records ``recording_s`` at its start pose: the TV alone during the opening seconds,
    then the talkers (the target's first word is the keyword);
-2. SEVD-MUSIC and GSVD-MUSIC (noise covariance from the TV-only lead-in) give up to
+2. SEVD-MUSIC and GSVD-MUSIC (noise covariance from the TV-only opening) give up to
    ``max_sources`` active directions each;
 3. the arms choose a direction: a random or the highest peak (MUSIC arms), or the
    speaker-ID + face pipeline (``id_*`` arms: the target is the registered user, or the
