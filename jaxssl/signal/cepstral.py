@@ -1,4 +1,4 @@
-"""Cepstral features: MFCC and GFCC (seeds/002), with optional deltas."""
+"""Cepstral features: MFCC and GFCC (Lahemer & Rad, Sensors 2024), with optional deltas."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def dct_matrix(n_out: int, n_in: int) -> np.ndarray:
     """Orthonormal DCT-II matrix ``[n_out, n_in]`` (rows 0..n_out-1 of scipy ``dct(norm='ortho')``).
 
     ``C[k, m] = sqrt(2/n_in) cos(pi k (2m + 1) / (2 n_in))``, row 0 scaled by
-    ``1/sqrt(2)``; seeds/002 eq. 16 up to this normalisation.
+    ``1/sqrt(2)``; Lahemer & Rad, Sensors 2024, eq. 16 up to this normalisation.
     """
     n_out = check_int("n_out", n_out, min_value=1)
     n_in = check_int("n_in", n_in, min_value=n_out)
@@ -41,7 +41,7 @@ def dct_matrix(n_out: int, n_in: int) -> np.ndarray:
 def deltas(feat, order: int = 1):
     """Regression deltas along the last (time) axis: ``d_t = (f_{t+1} - f_{t-1}) / 2``.
 
-    seeds/002's first difference; the edge frames are replicated (so the first
+    the first difference of Lahemer & Rad (Sensors 2024); the edge frames are replicated (so the first
     and last deltas are half one-sided differences). ``order=2`` gives the
     delta of the delta.
 
@@ -103,7 +103,7 @@ def power_frames(
     ``y[n] = x[n] - a x[n-1]`` (``y[0] = x[0]``), frames of ``win_length``
     samples every ``hop`` (no centring; the tail that does not fill a frame is
     dropped; a signal shorter than one frame is zero-padded to one), a
-    symmetric window (Hamming, seeds/002 eq. 15, ``0.54 - 0.46 cos(2 pi n/(N-1))``),
+    symmetric window (Hamming, Lahemer & Rad, Sensors 2024, eq. 15, ``0.54 - 0.46 cos(2 pi n/(N-1))``),
     ``|rfft(frame, nfft)|^2``.
 
     Args:
@@ -168,7 +168,7 @@ def mfcc(
     window="hamming",
     log_floor: float = 1e-10,
 ):
-    """Mel-frequency cepstral coefficients (seeds/002 eqs. 14-16).
+    """Mel-frequency cepstral coefficients (Lahemer & Rad, Sensors 2024, eqs. 14-16).
 
     Pre-emphasis, symmetric Hamming frames, power spectrum (:func:`power_frames`),
     triangular mel filterbank (``mel = 1125 ln(1 + f/700)``, peak 1,
@@ -190,7 +190,8 @@ def mfcc(
       float ``[..., (1 + deltas) * n_mfcc, n_frames]``: rows ``[0, n_mfcc)`` the
       MFCCs, then the deltas, then the delta-deltas.
 
-    References: Davis & Mermelstein 1980; seeds/002 §feature extraction;
+    References: Davis & Mermelstein 1980; Lahemer & Rad, "An audio-based SLAM for indoor
+    environments: a robotic mixed reality presentation", Sensors, 2024 (feature extraction);
     scipy.fft.dct(type=2, norm='ortho').
     """
     n_mels = check_int("n_mels", n_mels, min_value=1)
@@ -234,7 +235,7 @@ def gfcc(
     window="hamming",
     log_floor: float = 1e-10,
 ):
-    """Gammatone frequency cepstral coefficients (seeds/002 eqs. 17-19).
+    """Gammatone frequency cepstral coefficients (Lahemer & Rad, Sensors 2024, eqs. 17-19).
 
     Same front end as :func:`mfcc` (:func:`power_frames`); band energies
     ``E_i = sum_f |H_i(f)|^2 P(f)`` with the order-4 gammatone magnitude
@@ -257,7 +258,7 @@ def gfcc(
       float ``[..., (1 + deltas) * n_gfcc, n_frames]``.
 
     References: Shao & Wang, ICASSP 2008 (GFCC, cubic root); Patterson et al.
-    1992; seeds/002.
+    1992; Lahemer & Rad, Sensors 2024.
     """
     n_filters = check_int("n_filters", n_filters, min_value=1)
     n_gfcc = check_int("n_gfcc", n_gfcc, min_value=1, max_value=n_filters)
