@@ -79,7 +79,7 @@ def mel_filterbank(
         (the grid is too coarse for that many bands).
 
     References: He, Motlicek, Odobez, ICRA 2018 and apkit
-    ``mel_freq_fbank_weight``; Davis & Mermelstein 1980; seeds/002 (MFCC).
+    ``mel_freq_fbank_weight``; Davis & Mermelstein 1980; Lahemer & Rad, Sensors 2024 (MFCC).
     """
     n_mels = check_int("n_mels", n_mels, min_value=1)
     n_fft, fs, fmin, fmax = _check_band(n_fft, fs, fmin, fmax)
@@ -110,7 +110,7 @@ def erb(f):
 
 
 def hz_to_erb_number(f):
-    """ERB-rate scale, seeds/002 eq. 19: 21.4 * log10(0.00437 f + 1)."""
+    """ERB-rate scale, Lahemer & Rad, Sensors 2024, eq. 19: 21.4 * log10(0.00437 f + 1)."""
     return 21.4 * np.log10(0.00437 * np.asarray(f, dtype=np.float64) + 1.0)
 
 
@@ -142,14 +142,14 @@ def gammatone_filterbank(
     """Gammatone filterbank as magnitude responses on the one-sided FFT grid.
 
     Filter ``i`` has centre ``f_i`` (equally spaced on the ERB-rate scale from
-    ``fmin`` to ``fmax``, seeds/002 eq. 19), bandwidth ``b_i = 1.019 * ERB(f_i)``
+    ``fmin`` to ``fmax``, Lahemer & Rad, Sensors 2024, eq. 19), bandwidth ``b_i = 1.019 * ERB(f_i)``
     with ``ERB(f) = 24.7 + 0.108 f`` and order ``n = 4``. The response is the
     magnitude of the Fourier transform of the (complex, analytic) gammatone
     ``t^(n-1) exp(-2 pi b t) exp(j 2 pi f_i t)``:
 
         |H_i(f)| = (1 + ((f - f_i) / b_i)^2)^(-n/2),
 
-    i.e. the real gammatone of seeds/002 eq. 17 without its negative-frequency
+    i.e. the real gammatone of Lahemer & Rad, Sensors 2024, eq. 17 without its negative-frequency
     image (below -60 dB at DC for ``f_i > 3.3 b_i``, i.e. all but the lowest
     few filters). Its -3 dB bandwidth is ``2 b sqrt(2^(1/n) - 1)`` (0.887 b for
     n = 4) and the equivalent rectangular bandwidth of ``|H|^2`` is ERB(f_i)
@@ -171,8 +171,9 @@ def gammatone_filterbank(
       power spectrum with ``weights**2``, see :func:`jaxssl.signal.gfcc`).
 
     References: Patterson et al. 1992 (gammatone, b = 1.019 ERB); Glasberg &
-    Moore 1990 (ERB); seeds/002 eqs. 17-19; Holdsworth et al. 1988 (the
-    base-band response).
+    Moore 1990 (ERB); Lahemer & Rad, "An audio-based SLAM for indoor environments: a
+    robotic mixed reality presentation", Sensors, 2024, eqs. 17-19; Holdsworth et al. 1988
+    (the base-band response).
     """
     n_filters = check_int("n_filters", n_filters, min_value=1)
     n_fft, fs, fmin, fmax = _check_band(n_fft, fs, fmin, fmax)
