@@ -265,7 +265,7 @@ def _resolve_preset(preset) -> SpectrumPreset:
 def log_spectrum(x, *, fs: float, preset="thesis"):
     """The thesis log spectrum of one channel: ``[n_freq, n_frames]`` = ``[255, 255]`` in [0, 1].
 
-    Recipe ('thesis' preset, seeds/000 and its original code): take the first
+    Recipe ('thesis' preset: the thesis and its original code): take the first
     ``round(0.5 * fs)`` samples (24000 at 48 kHz), ``stft`` with tukey(0.25),
     nperseg 256, noverlap 224, nfft 1024 (513 x 751 at 48 kHz), crop
     ``[:255, :255]``, ``log10`` of the magnitude, min-max scale the crop to
@@ -297,8 +297,9 @@ def log_spectrum(x, *, fs: float, preset="thesis"):
     Raises:
       ValueError: naming ``x`` (rank 0, dtype, NaN/inf), ``fs`` or ``preset``.
 
-    References: seeds/000 (thesis) §spectrum; CIESSL-py feature extraction
-    (``scipy.signal.stft`` + crop + ``log10`` + min-max).
+    References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+    Incremental Learning Approach", M.S. thesis, UCLA, 2019 (spectrum features); CIESSL-py
+    feature extraction (``scipy.signal.stft`` + crop + ``log10`` + min-max).
     """
     p = _resolve_preset(preset)
     fs = check_positive("fs", fs)
