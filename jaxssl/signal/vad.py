@@ -5,7 +5,7 @@ frames) and kept the next 0.5 s. These are host-side (NumPy) functions: the
 VAD is a C library working on 16-bit PCM frames.
 
 References: WebRTC VAD (Google, via the ``webrtcvad-wheels`` package);
-seeds/000 (thesis), "VAD".
+Zhang, M.S. thesis, UCLA 2019 ("VAD").
 """
 
 from __future__ import annotations
