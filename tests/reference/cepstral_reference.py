@@ -1,4 +1,4 @@
-"""Frame-by-frame NumPy reference for MFCC / GFCC (seeds/002 recipe), for tests.
+"""Frame-by-frame NumPy reference for MFCC / GFCC (the recipe of Lahemer & Rad, Sensors 2024), for tests.
 
 Independent of jaxssl: own pre-emphasis, framing loop, np.hamming window,
 np.fft.rfft, scalar-loop mel triangles, the gammatone magnitude formula, and
