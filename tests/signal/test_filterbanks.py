@@ -132,7 +132,8 @@ def test_gammatone_order_and_norm():
 
 
 def test_gammatone_matches_impulse_response_spectrum():
-    """|FFT| of the sampled real gammatone t^3 exp(-2 pi b t) cos(2 pi fc t) (seeds/002 eq. 17)."""
+    """|FFT| of the sampled real gammatone t^3 exp(-2 pi b t) cos(2 pi fc t) (Lahemer & Rad,
+    Sensors 2024, eq. 17)."""
     fs, n_fft = 16000, 8192
     fc = erb_space(5, 500.0, 5000.0)
     h = gammatone_filterbank(5, n_fft, fs, 500.0, 5000.0)
