@@ -3,7 +3,7 @@
 Usage:
   JAX_PLATFORMS=cpu .venv/bin/python evals/bench_acoustics.py [--seed 4] [--layouts 8]
       [--fidelity-layouts 20] [--pra-sources 3]
-  # the reference's own noise (issue 8): pyroomacoustics at 2000 rays, draws 0 and 1, and
+  # the reference's own noise: pyroomacoustics at 2000 rays, draws 0 and 1, and
   # the JAX tails, all against a converged 20,000-ray reference (and its own second draw)
   ... --no-speed --pra-rays 20000 --reference-noise --pra-extra 20000:1 \
       --variants coupled-directional,coupled-2.5d [--rir-cache /tmp/pra_rirs]
