@@ -17,7 +17,7 @@ geometry feature, 120 streamed samples, 3 rooms, perfect detector):
 Needs the thesis bank and auto-encoder in the cache (run ``jaxssl replicate`` once).
 
 ``--layouts N``: instead, the multi-layout episodes of ``jaxssl run evals/random_homes.toml
---layouts N --arms HARAM+GCC,random`` (issue 8): the first N random homes' banks from the
+--layouts N --arms HARAM+GCC,random``: the first N random homes' banks from the
 cache (never built here: run the spec first), grouped by room count and stacked as
 ``jaxssl.eval.multi.run_layouts`` does (``group_inputs``), 100 orderings each. Per group and
 arm it times ``run_episodes`` on the previous path (one jitted call per CPU device from
