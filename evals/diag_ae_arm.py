@@ -1,4 +1,4 @@
-"""Where does the HARAM+AE arm lose the room? A measured diagnosis on the thesis bank (issue 7).
+"""Where does the HARAM+AE arm lose the room? A measured diagnosis on the thesis bank.
 
 For each feature pipeline on the ``evals/thesis.toml`` bank and split (35 AE samples, the 120
 streamed samples the runner uses):
