@@ -1,4 +1,4 @@
-"""Does the JAX tail's onset matter? Occluded sources' late energy vs pyroomacoustics (issue 8).
+"""Does the JAX tail's onset matter? Occluded sources' late energy vs pyroomacoustics.
 
 The JAX tail is gated at the shortest path around the walls (``jax_paths.geodesic``), so an
 occluded source's first energy arrives ~20 samples after the straight path, while
