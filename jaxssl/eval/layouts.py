@@ -10,7 +10,7 @@ deep-merged into its generated scene spec and re-validated by the scene loader
   recordings whatever its room count (2 rooms x 3 spots -> 21 per spot for 125;
   6 rooms x 3 spots -> 7 per spot). The thesis lab has ~12 per spot.
 
-References: issue 8 ("The experiment it enables"); ``jaxssl.scene.random_homes``.
+References: ``jaxssl.scene.random_homes``.
 """
 
 from __future__ import annotations
