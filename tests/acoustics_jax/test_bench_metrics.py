@@ -1,4 +1,4 @@
-"""The fidelity metrics of evals/bench_acoustics.py (issue 8's T30 / DRR criteria) on known answers."""
+"""The fidelity metrics of evals/bench_acoustics.py (the T30 / DRR criteria) on known answers."""
 
 import importlib.util
 from pathlib import Path
