@@ -201,10 +201,11 @@ def mixing_stages(scene, plan, reps, chunk=16):
                      fft=fft_flops(n_noise, m), other=4 * m * m * n_f + 40 * m * n_f,
                      bytes=4 * m * (2 * n_f + n_rev), note=f"{m} x {n_f} complex normals, "
                                                          "per-bin mixing, irfft"))
+    conv_st = next(st for st in out if st.name == "convolution")
     c, w = _best(lambda: mixing.mix_chunk(src, rirs, scene, bmix, lead=lead, draws="counter",
                                           keys=keys)[0], reps=reps)
     out.append(Stage("mixing (counter)", c / chunk * 1e3, w / chunk * 1e3,
-                     fft=out[-5].fft + out[-1].fft, other=out[-5].other + out[-1].other,
+                     fft=conv_st.fft + out[-1].fft, other=conv_st.other + out[-1].other,
                      bytes=4 * m * 3 * n_rev, note="mix_chunk, draws='counter'"))
     rec = np.asarray(mixing.mix_chunk(src, rirs, scene, mix, **kw)[0])
     c, w = _best(lambda: mixing.vad_starts(rec[:, 0], scene), reps=reps)
