@@ -180,7 +180,16 @@ def main(spec_path, argv) -> int:
         np.add.at(cm, (labels, conf_src[3]), 1)
         confusions[task.name] = {"model": conf_src[1], "features": conf_src[2],
                                  "speakers": list(members), "matrix": cm.tolist()}
+        _write_outputs(out, spec, names, corpus, acc, ups, fold_rows, gates, confusions,
+                       time.time() - t0, figures=not args.no_figures)  # after every task
     bar.close()
+    if not args.quiet:
+        print(f"speaker_id: wrote {out}/summary.json, accuracy.csv, folds.csv, tables.md")
+    return 0
+
+
+def _write_outputs(out, spec, names, corpus, acc, ups, fold_rows, gates, confusions, seconds,
+                   *, figures):
     summary = {
         "experiment": "speaker_id",
         "spec": str(spec.path),
@@ -195,15 +204,12 @@ def main(spec_path, argv) -> int:
                    "models": list(spec.models), "features": list(spec.features),
                    "model_config": _jsonable(spec.model_cfg._asdict()),
                    "room": _jsonable(spec.room._asdict())},
-        "seconds": round(time.time() - t0, 1),
+        "seconds": round(seconds, 1),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     _write_tables(out, acc, ups, fold_rows, gates, spec)
-    if not args.no_figures:
+    if figures:
         _confusion_figure(out / "confusion.png", confusions)
-    if not args.quiet:
-        print(f"speaker_id: wrote {out}/summary.json, accuracy.csv, folds.csv, tables.md")
-    return 0
 
 
 def _jsonable(d):
