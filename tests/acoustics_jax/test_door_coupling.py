@@ -12,11 +12,10 @@ import scipy.integrate
 
 from jaxssl.acoustics import jax_backend as jb
 from jaxssl.acoustics import jax_rooms
+from tests.conftest import TWO_ROOMS
 
 FS = 8000
 # two 4 x 4 m rooms, 0.2 m wall at x = 4..4.2 with a 0.9 m door (y = 1.0 .. 1.9)
-TWO_ROOMS = np.array([[0, 0], [4, 0], [4, 1.0], [4.2, 1.0], [4.2, 0], [8, 0], [8, 4],
-                      [4.2, 4], [4.2, 1.9], [4, 1.9], [4, 4], [0, 4]], float)
 WALL_ROOM = [0, 0, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0]
 OUTLINES = [np.array([[0, 0], [4.1, 0], [4.1, 4], [0, 4]], float),
             np.array([[4.1, 0], [8, 0], [8, 4], [4.1, 4]], float)]
@@ -190,7 +189,7 @@ def test_door_coupling_off_is_bit_identical_and_on_raises_the_cross_room_tail():
     np.testing.assert_array_equal(a, b)
 
 
-def test_door_coupling_gradients_finite():
+def test_door_coupling_gradients_finite(energy_gradients):
     """``jax.grad`` of the rendered energy with ``door_coupling`` (and ``pra_hybrid``) w.r.t.
     absorption and source position is finite, for 'directional' and '2.5d'."""
     lay = jb.as_arrays(jb.prepare_layout(TWO_ROOMS, 2.7, [0.25] * 12, 0.25, 0.25, fs=FS,
@@ -201,13 +200,7 @@ def test_door_coupling_gradients_finite():
         cfg = jb.make_config(fs=FS, order=1, n_walls=12, n_bands=1, n_taps=512, caps=64,
                              decay=decay, highpass=False, pra_hybrid=True, door_coupling=True)
 
-        def energy(alpha, src, cfg=cfg):
-            lay2 = lay._replace(wall_alpha=jnp.broadcast_to(alpha, lay.wall_alpha.shape),
-                                floor_alpha=alpha[None], ceil_alpha=alpha[None])
-            return jnp.sum(jb.render_layout(lay2, mic, src[None], key, cfg)[0] ** 2)
-
-        g_a, g_s = jax.jit(jax.grad(energy, argnums=(0, 1)))(jnp.asarray(0.25),
-                                                             jnp.asarray([6.0, 1.5, 1.6]))
+        g_a, g_s = energy_gradients(lay, mic, [6.0, 1.5, 1.6], key, cfg)
         assert np.isfinite(float(g_a)) and float(g_a) < 0, decay
         assert np.all(np.isfinite(np.asarray(g_s))) and np.any(np.asarray(g_s) != 0), decay
 

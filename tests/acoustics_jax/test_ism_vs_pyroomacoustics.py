@@ -10,14 +10,13 @@ import pyroomacoustics as pra
 import pytest
 
 from jaxssl.acoustics import jax_backend as jb
+from tests.conftest import TWO_ROOMS
 
 FS = 8000
 
 # L-shaped room (CCW), 6 walls.
 L_SHAPE = np.array([[0, 0], [6, 0], [6, 3], [3, 3], [3, 6], [0, 6]], float)
 # Two 4 m rooms side by side, a 0.2 m thick wall with a 0.9 m door gap, 12 walls.
-TWO_ROOMS = np.array([[0, 0], [4, 0], [4, 1.0], [4.2, 1.0], [4.2, 0], [8, 0], [8, 4],
-                      [4.2, 4], [4.2, 1.9], [4, 1.9], [4, 4], [0, 4]], float)
 HEIGHT = 2.7
 
 

@@ -12,14 +12,13 @@ import scipy.linalg
 
 from jaxssl.acoustics import jax_backend as jb
 from jaxssl.acoustics import jax_decay, jax_ism, jax_rooms, jax_synth
+from tests.conftest import TWO_ROOMS
 
 C = 343.0
 FS = 16000
 BOX = np.array([[0, 0], [6, 0], [6, 5], [0, 5]], float)
 L = (6.0, 5.0, 2.7)
 # two 4 x 4 m rooms joined by a 0.9 m door in a 0.2 m wall (as tests/acoustics_jax/test_rooms)
-TWO_ROOMS = np.array([[0, 0], [4, 0], [4, 1.0], [4.2, 1.0], [4.2, 0], [8, 0], [8, 4],
-                      [4.2, 4], [4.2, 1.9], [4, 1.9], [4, 4], [0, 4]], float)
 WALL_ROOM = [0, 0, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0]
 OUTLINES = [np.array([[0, 0], [4.1, 0], [4.1, 4], [0, 4]], float),
             np.array([[4.1, 0], [8, 0], [8, 4], [4.1, 4]], float)]
@@ -247,7 +246,7 @@ def test_layered_decay_in_cache_keys_and_settings():
         _settings_canon(dict(base, jax_decay="2.5"), "jax")
 
 
-def test_layered_gradients_finite():
+def test_layered_gradients_finite(energy_gradients):
     """``jax.grad`` of the rendered '2.5d' RIR energy w.r.t. the absorption (walls, floor,
     ceiling) and the source position is finite (the setting of test_render's gradient
     test, with the full-length reference tail synthesis ``tail_frame=0``; the overlap-add
@@ -260,12 +259,6 @@ def test_layered_gradients_finite():
     mic = jnp.asarray([[1.2, 3.0, 1.3], [1.25, 3.0, 1.3]])
     key = jax.random.PRNGKey(1)
 
-    def energy(alpha, src):
-        lay2 = lay._replace(wall_alpha=jnp.broadcast_to(alpha, lay.wall_alpha.shape),
-                            floor_alpha=alpha[None], ceil_alpha=alpha[None])
-        return jnp.sum(jb.render_layout(lay2, mic, src[None], key, cfg)[0] ** 2)
-
-    g_a, g_s = jax.jit(jax.grad(energy, argnums=(0, 1)))(jnp.asarray(0.25),
-                                                         jnp.asarray([2.0, 1.5, 1.6]))
+    g_a, g_s = energy_gradients(lay, mic, [2.0, 1.5, 1.6], key, cfg)
     assert np.isfinite(float(g_a)) and float(g_a) < 0
     assert np.all(np.isfinite(np.asarray(g_s))) and np.any(np.asarray(g_s) != 0)

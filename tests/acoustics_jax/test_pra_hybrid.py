@@ -107,7 +107,7 @@ def test_pra_hybrid_layered_and_coupled_raise_the_tail_and_leave_defaults():
         assert np.all(gain_db > 0.1) and np.all(gain_db < 3.0), (decay, gain_db)
 
 
-def test_pra_hybrid_gradients_finite():
+def test_pra_hybrid_gradients_finite(energy_gradients):
     """``jax.grad`` of the rendered RIR energy with ``pra_hybrid`` (coupled-free plan of two
     rooms as one volume, 'directional' and '2.5d') w.r.t. absorption and source position is
     finite; more absorption, less energy."""
@@ -119,12 +119,6 @@ def test_pra_hybrid_gradients_finite():
         cfg = jb.make_config(fs=8000, order=1, n_walls=12, n_bands=1, n_taps=512, caps=64,
                              decay=decay, highpass=False, pra_hybrid=True)
 
-        def energy(alpha, src, cfg=cfg):
-            lay2 = lay._replace(wall_alpha=jnp.broadcast_to(alpha, lay.wall_alpha.shape),
-                                floor_alpha=alpha[None], ceil_alpha=alpha[None])
-            return jnp.sum(jb.render_layout(lay2, mic, src[None], key, cfg)[0] ** 2)
-
-        g_a, g_s = jax.jit(jax.grad(energy, argnums=(0, 1)))(jnp.asarray(0.25),
-                                                             jnp.asarray([2.0, 1.5, 1.6]))
+        g_a, g_s = energy_gradients(lay, mic, [2.0, 1.5, 1.6], key, cfg)
         assert np.isfinite(float(g_a)) and float(g_a) < 0, decay
         assert np.all(np.isfinite(np.asarray(g_s))) and np.any(np.asarray(g_s) != 0), decay

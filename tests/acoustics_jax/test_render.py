@@ -8,11 +8,10 @@ from pyroomacoustics.experimental import measure_rt60
 
 from jaxssl.acoustics import jax_backend as jb
 from jaxssl.acoustics import jax_paths
+from tests.conftest import TWO_ROOMS
 
 FS = 8000
 BOX = np.array([[0, 0], [5, 0], [5, 4], [0, 4]], float)
-TWO_ROOMS = np.array([[0, 0], [4, 0], [4, 1.0], [4.2, 1.0], [4.2, 0], [8, 0], [8, 4],
-                      [4.2, 4], [4.2, 1.9], [4, 1.9], [4, 4], [0, 4]], float)
 MIC = np.array([[1.2, 3.0, 1.3], [1.25, 3.0, 1.3]])
 
 
@@ -66,19 +65,13 @@ def test_vmap_over_layouts_equals_single_layouts():
                                atol=1e-5 * float(jnp.abs(plain).max()))
 
 
-def test_gradients_finite_wrt_absorption_and_source_position():
+def test_gradients_finite_wrt_absorption_and_source_position(energy_gradients):
     lay = _layout(TWO_ROOMS, 0.25)
     cfg = _cfg(12, order=1, tail=True, n_taps=512)
     mic = jnp.asarray(MIC)
     key = jax.random.PRNGKey(1)
 
-    def energy(alpha, src):
-        lay2 = lay._replace(wall_alpha=jnp.broadcast_to(alpha, lay.wall_alpha.shape),
-                            floor_alpha=alpha[None], ceil_alpha=alpha[None])
-        return jnp.sum(jb.render_layout(lay2, mic, src[None], key, cfg)[0] ** 2)
-
-    g_a, g_s = jax.jit(jax.grad(energy, argnums=(0, 1)))(jnp.asarray(0.25),
-                                                         jnp.asarray([2.0, 1.5, 1.6]))
+    g_a, g_s = energy_gradients(lay, mic, [2.0, 1.5, 1.6], key, cfg)
     assert np.isfinite(float(g_a)) and float(g_a) < 0  # more absorption, less energy
     assert np.all(np.isfinite(np.asarray(g_s))) and np.any(np.asarray(g_s) != 0)
     # source-position gradient agrees with a central finite difference (ISM part, exact

@@ -9,12 +9,11 @@ import scipy.linalg
 
 from jaxssl.acoustics import jax_backend as jb
 from jaxssl.acoustics import jax_rooms
+from tests.conftest import TWO_ROOMS
 
 C = 343.0
 FS = 8000
 # two 4 x 4 m rooms, 0.2 m wall at x = 4..4.2 with a 0.9 m door (y = 1.0 .. 1.9)
-TWO_ROOMS = np.array([[0, 0], [4, 0], [4, 1.0], [4.2, 1.0], [4.2, 0], [8, 0], [8, 4],
-                      [4.2, 4], [4.2, 1.9], [4, 1.9], [4, 4], [0, 4]], float)
 # room of each wall: left room 0 for x <= 4, right room 1 for x >= 4.2 (jamb faces: by side)
 WALL_ROOM = [0, 0, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0]
 OUTLINES = [np.array([[0, 0], [4.1, 0], [4.1, 4], [0, 4]], float),

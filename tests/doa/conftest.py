@@ -1,6 +1,5 @@
 """Fixtures of the DOA tests: the NumPy references and the ARCTIC test clips."""
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +7,6 @@ import pytest
 import scipy.io.wavfile
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "reference"))
 
 SPEECH = ROOT / "data" / "speech"
 

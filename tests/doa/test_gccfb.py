@@ -1,11 +1,11 @@
 """GCCFB against a separate NumPy implementation of apkit's gcc_phat_fbanks formula."""
 
-import gcc_reference as ref
 import jax
 import numpy as np
 import pytest
 
 from jaxssl import doa
+from tests.reference import gcc_reference as ref
 
 SMALL = dict(fs=16000, n_mels=12, fmin=100.0, fmax=8000.0, max_lag=8, nperseg=512, hop=256)
 

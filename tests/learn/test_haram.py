@@ -1,7 +1,5 @@
 """HARAM vs scikit-multilearn-ng MLARAM, the thesis-equation reference, and the cluster layer."""
 
-import pathlib
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -9,10 +7,7 @@ import numpy as np
 import pytest
 
 from jaxssl.learn import haram, run_ordering
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reference"))
-import fuzzy_art  # noqa: E402
-import haram_loop  # noqa: E402
+from tests.reference import fuzzy_art, haram_loop
 
 
 def clustered(seed, n, dim, n_rooms=3, per_room=2, noise=0.05, quant=False):

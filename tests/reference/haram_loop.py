@@ -15,7 +15,8 @@ Scores for room r: max T_k(Phi, R_r) over the nodes committed with room r
 """
 
 import numpy as np
-from fuzzy_art import FuzzyART
+
+from tests.reference.fuzzy_art import FuzzyART
 
 
 def code(v):

@@ -1,7 +1,5 @@
 """MFCC / GFCC vs the frame-loop NumPy reference in tests/reference/cepstral_reference.py."""
 
-import importlib.util
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -9,12 +7,7 @@ import pytest
 import scipy.fft
 
 from jaxssl.signal import dct_matrix, deltas, gfcc, mfcc, power_frames
-
-_spec = importlib.util.spec_from_file_location(
-    "cepstral_ref", Path(__file__).parents[1] / "reference" / "cepstral_reference.py"
-)
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+from tests.reference import cepstral_reference as ref
 
 RNG = np.random.default_rng(3)
 FS = 16000

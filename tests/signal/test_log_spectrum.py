@@ -1,7 +1,5 @@
 """log_spectrum vs the NumPy/scipy thesis recipe in tests/reference/thesis_spectrum.py."""
 
-import importlib.util
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -9,12 +7,7 @@ import pytest
 import scipy.signal
 
 from jaxssl.signal import SPECTRUM_PRESETS, SpectrumPreset, log_spectrum
-
-_spec = importlib.util.spec_from_file_location(
-    "thesis_spectrum_ref", Path(__file__).parents[1] / "reference" / "thesis_spectrum.py"
-)
-ref = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ref)
+from tests.reference import thesis_spectrum as ref
 
 RNG = np.random.default_rng(7)
 

@@ -1,0 +1,1 @@
+"""The test suite (a package, so test modules share tests.conftest and tests.reference)."""
