@@ -29,9 +29,9 @@ do. The stages:
   per streamed sample of one home (limit: one activation per node and step with a node
   per sample, ``2 x 2D`` operations each, an upper estimate of the work).
 
-Usage: ``python evals/bench_stages.py [--reps 3] [--skip rirs,episodes] [--write]``
+Usage: ``python evals/bench_stages.py [--reps 3] [--skip rirs,ae,episodes] [--write]``
 (``--write`` also writes ``docs/sections/bench_stages.md``). Run it on an idle machine:
-the load average is printed with the table.
+the load average is printed (not written) with the table.
 """
 
 from __future__ import annotations
@@ -290,10 +290,9 @@ def stage_episodes(reps, n=125, d=120 * 17 + 132, n_orders=100, n_steps=120):
                  note=f"HARAM, {n_orders} orderings, D = {d}")
 
 
-def table(stages, m, load):
+def table(stages, m):
     lines = [f"Machine: {os.cpu_count()} cores; GEMM {m['gemm']:.1f} GFLOP/s, FFT "
-             f"{m['fft']:.1f} GFLOP/s, copy {m['bw']:.1f} GB/s (CPU time); load average "
-             f"{load[0]:.1f} -> {load[1]:.1f}.", "",
+             f"{m['fft']:.1f} GFLOP/s, copy {m['bw']:.1f} GB/s (CPU time).", "",
              "| stage | CPU ms/sample | wall ms/sample | limit ms/sample | ratio | what |",
              "|---|---|---|---|---|---|"]
     for s in stages:
@@ -332,8 +331,9 @@ def main():
         stages.append(stage_ae(spectra, a.reps))
     if "episodes" not in skip:
         stages.append(stage_episodes(a.reps))
-    lines = table(stages, m, (load0, os.getloadavg()[0]))
+    lines = table(stages, m)
     print("\n".join(lines))
+    print(f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} (not written)")
     if a.write:
         path = ROOT / "docs" / "sections" / "bench_stages.md"
         path.parent.mkdir(parents=True, exist_ok=True)
