@@ -22,7 +22,7 @@
 6. write ``steps.csv``, ``blocks.csv``, ``wrong_visits_blocks.csv``,
    ``visits.csv``, ``summary.json`` and the figures; print a table.
 
-References: Dobrev (thesis) chapter 4 (protocol: 35 AE samples, 120 streamed,
+References: Zhang (M.S. thesis, UCLA, 2019) chapter 4 (protocol: 35 AE samples, 120 streamed,
 100 random orderings, 95 % bands).
 """
 

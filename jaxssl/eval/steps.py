@@ -13,7 +13,8 @@ The thesis driver (:mod:`jaxssl.eval.runner`, one scene) and the random-homes dr
 * :func:`headline`, :func:`format_table`, :func:`write_csv`, :func:`jsonable`,
   :func:`run_environment`, :func:`prepare_run` - results, files and provenance.
 
-Reference: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+Reference: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (chapter 4: 35 auto-encoder samples, 120 streamed, 100 random orderings, 95 % bands).
 """
 
