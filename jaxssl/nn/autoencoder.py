@@ -11,7 +11,8 @@ One namespace over the stage's modules, for ``from jaxssl.nn import autoencoder 
 - :mod:`jaxssl.nn.splits` - which samples train the auto-encoder;
 - :mod:`jaxssl.nn.environment` - the software and CPU a training ran on.
 
-References: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (Fig. 2.2, Sec. 2.1).
 """
 

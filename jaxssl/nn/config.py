@@ -10,7 +10,8 @@ convolutions whose mirrored transposed convolutions reproduce the input size exa
   79x fewer than ``'thesis'``.
 - ``'compact-std'``: ``'compact'`` on per-spectrum standardised input (``input_norm``).
 
-References: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (Fig. 2.2, Sec. 2.1).
 """
 

@@ -1,6 +1,7 @@
 """The auto-encoder's reconstruction loss: squared error weighted by frequency.
 
-References: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (Sec. 2.1), after Engel et al., "Neural Audio Synthesis of Musical Notes with WaveNet
 Autoencoders", ICML 2017.
 """

@@ -7,7 +7,8 @@ the last encoder layer by BatchNorm and a sigmoid, so the code is in [0, 1] by a
 of the trained model (running BatchNorm statistics), never by statistics of the batch being
 encoded. The decoder mirrors the encoder with transposed convolutions and ends in a sigmoid.
 
-References: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (Fig. 2.2, Sec. 2.1); Ioffe & Szegedy, "Batch Normalization", ICML 2015; Radford, Metz &
 Chintala, "Unsupervised Representation Learning with Deep Convolutional GANs", ICLR 2016
 (Leaky-ReLU slope 0.2).

@@ -1,7 +1,8 @@
 """Which spectra train the auto-encoder: the scene's held-out samples, their channels, and the
 validation split used for early stopping.
 
-Reference: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+Reference: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (chapter 4: 35 of the 155 samples train the auto-encoder, 120 stream).
 """
 

@@ -7,7 +7,8 @@ envelopes, smeared by a random exponential "reverberation" tail and buried in wh
 samples at 48 kHz, crop ``[:255, :255]``, ``log10``, min-max to [0, 1], quantised to uint8 like
 ``SampleBank.features['spectrum']``.
 
-References: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (Sec. 2.1, the spectrum recipe).
 """
 
