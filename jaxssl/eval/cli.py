@@ -136,6 +136,20 @@ def _cmd_replicate(args) -> int:
     return _run(args, path)
 
 
+_OTHER = ("no steps.csv: the results of an experiment module, whose figures its own "
+          "'jaxssl run SPEC' writes")
+
+
+def _is_run(d: Path) -> bool:
+    """A run folder of the thesis pipeline (``jaxssl run`` / ``replicate`` / ``merge``)."""
+    return (d / "summary.json").is_file() and (d / "steps.csv").is_file()
+
+
+def _other_results(d: Path) -> bool:
+    """Results of a ``jaxssl.experiments`` module (a summary.json but no steps.csv)."""
+    return (d / "summary.json").is_file() and not (d / "steps.csv").is_file()
+
+
 def _cmd_figures(args) -> int:
     from jaxssl.eval.plots import FORMATS, draw_all, load_run, skipped
 
@@ -147,12 +161,15 @@ def _cmd_figures(args) -> int:
     for d in paths:
         if not d.is_dir():
             raise FileNotFoundError(f"{d}: no such folder")
-    runs = [d for d in paths if (d / "summary.json").is_file()]
+    if len(paths) == 1 and _other_results(paths[0]):
+        print(f"{paths[0]}: skipped ({_OTHER})")
+        return 0
+    runs = [d for d in paths if _is_run(d)]
     if len(paths) > 1 or runs:
         if len(runs) < len(paths):
             bad = next(d for d in paths if d not in runs)
-            raise FileNotFoundError(f"{bad}: not a run folder (no summary.json); several "
-                                    "folders are merged, so each must be a run")
+            raise FileNotFoundError(f"{bad}: not a run folder (no summary.json and steps.csv); "
+                                    "several folders are merged, so each must be a run")
         if len(paths) > 1 and args.out is None:
             raise ValueError("--out: required with several run folders (they are merged)")
         groups = [(paths, args.out)]
@@ -160,8 +177,12 @@ def _cmd_figures(args) -> int:
         if args.out is not None:
             raise ValueError(f"--out: only with run folders; {paths[0]} holds "
                              "several runs, each drawn into its own figures/")
-        groups = [([p.parent], None) for p in sorted(paths[0].rglob("summary.json"))]
-        if not groups:
+        found = sorted(p.parent for p in paths[0].rglob("summary.json"))
+        groups = [([d], None) for d in found if _is_run(d)]
+        for d in found:
+            if _other_results(d):
+                print(f"{d}: skipped ({_OTHER})")
+        if not found:
             raise FileNotFoundError(f"{paths[0]}: no run folder (summary.json) under it")
     for dirs, out in groups:
         files = draw_all(dirs if len(dirs) > 1 else dirs[0], out_dir=out, fmt=args.format,

@@ -128,8 +128,13 @@ def test_layouts_run_and_merged_runs(tmp_path, capsys, captured):
 def test_results_folder_draws_every_run_under_it(tmp_path, capsys):
     root = tmp_path / "results"
     shutil.copytree(DATA, root)
+    (root / "experiment").mkdir()  # an experiment module's results: its own summary.json
+    (root / "experiment" / "summary.json").write_text('{"name": "cocktail_party"}')
     assert main(["figures", str(root), "--format", "svg"]) == 0
-    files, _ = _drawn(capsys)
+    files, out = _drawn(capsys)
+    assert f"{root / 'experiment'}: skipped (no steps.csv" in out
+    assert not (root / "experiment" / "figures").exists()
+    assert main(["figures", str(root / "experiment")]) == 0  # given directly: skipped too
     for run in ("single", "layouts_ae", "layouts_random"):
         assert (root / run / "figures" / "fig_4_8_models.svg").is_file()
         assert (root / run / "figures" / "table.md").is_file()
