@@ -149,7 +149,8 @@ def run_one(name, seed, spec, bank, train_idx, stream_idx, args):
     else:
         kw = dict(RECIPES[name])
         if args.steps is not None:  # a smoke run
-            kw.update(steps=args.steps, warmup_steps=min(kw.get("warmup_steps", 0), args.steps),
+            kw.update(steps=args.steps,
+                      warmup_steps=min(kw.get("warmup_steps", 0), args.steps - 1),
                       eval_every=min(kw["eval_every"], args.steps))
         tr_spec, groups = ae.spectra_of(sp, train_idx)
         t = time.perf_counter()

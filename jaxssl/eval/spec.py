@@ -405,9 +405,9 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
                       "scene's held-out samples; random 'layouts' train one")
     if aes.max_shift > 254:
         raise ctx.err("autoencoder.max_shift", f"expected at most 254 frames, got {aes.max_shift}")
-    if aes.warmup_steps > aes.steps:
-        raise ctx.err("autoencoder.warmup_steps",
-                      f"expected at most steps ({aes.steps}), got {aes.warmup_steps}")
+    if aes.schedule == "cosine" and aes.warmup_steps >= aes.steps:
+        raise ctx.err("autoencoder.warmup_steps", f"expected fewer than steps ({aes.steps}) "
+                      f"with the cosine schedule, got {aes.warmup_steps}")
     if layouts is None and aes.policy != "held_out":
         raise ctx.err("autoencoder.policy", "'pretrained' trains on held-out random layouts; "
                       "it needs 'layouts' (a single scene uses 'held_out')")

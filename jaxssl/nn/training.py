@@ -1,7 +1,8 @@
 """Training the spectrum auto-encoder: Adam on the frequency-weighted squared error, early
 stopping on held-out groups, and a checkpoint cache keyed by everything the result depends on.
 
-References: Dobrev, "Learning sound source localization for a mobile robot", MSc thesis
+References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
+Incremental Learning Approach", M.S. thesis, UCLA, 2019
 (Sec. 2.1: Adam lr 1e-4, batch 4, 35 samples); Kingma & Ba, "Adam", ICLR 2015.
 """
 
@@ -63,6 +64,8 @@ def lr_schedule(lr: float, schedule: str = "constant", steps: int = 1, warmup_st
         return float(lr)
     if schedule != "cosine":
         raise ValueError(f"schedule: expected one of {SCHEDULES}, got {schedule!r}")
+    if not 0 <= int(warmup_steps) < int(steps):
+        raise ValueError(f"warmup_steps: expected in [0, steps = {steps}), got {warmup_steps}")
     return optax.warmup_cosine_decay_schedule(0.0, float(lr), int(warmup_steps), int(steps),
                                               end_value=0.0)
 
@@ -210,8 +213,9 @@ def train(key, spectra, *, config="compact", lr: float = 1e-4, batch_size: int =
     check_int("max_shift", max_shift, min_value=0, max_value=SPECTRUM_SHAPE[1] - 1)
     if schedule not in SCHEDULES:
         raise ValueError(f"schedule: expected one of {SCHEDULES}, got {schedule!r}")
-    if warmup_steps > steps:
-        raise ValueError(f"warmup_steps: expected at most steps ({steps}), got {warmup_steps}")
+    if schedule == "cosine" and warmup_steps >= steps:
+        raise ValueError(f"warmup_steps: expected fewer than steps ({steps}) with the cosine "
+                         f"schedule, got {warmup_steps}")
     if not (isinstance(noise_std, (int, float)) and 0.0 <= noise_std < 1.0):
         raise ValueError(f"noise_std: expected a number in [0, 1), got {noise_std!r}")
     if not 0.0 <= val_fraction < 1.0:

@@ -86,7 +86,8 @@ def test_orderings_must_divide_over_the_autoencoders(runs, tmp_path):
 @pytest.mark.parametrize("line,match", [("autoencoders = 0", "autoencoder.autoencoders"),
                                         ("schedule = 'linear'", "autoencoder.schedule"),
                                         ("max_shift = 300", "autoencoder.max_shift"),
-                                        ("warmup_steps = 9", "autoencoder.warmup_steps")])
+                                        ("schedule = 'cosine'\nwarmup_steps = 4",
+                                         "autoencoder.warmup_steps")])
 def test_spec_rejects_bad_autoencoder_settings(tmp_path, line, match):
     text = TINY.read_text().replace("[autoencoder]\n", f"[autoencoder]\n{line}\n")
     text = text.replace('scene = "../../../scenes/', f'scene = "{TINY.parents[3]}/scenes/')

@@ -26,6 +26,8 @@ def test_cosine_schedule_matches_formula():
     assert training.lr_schedule(1e-3) == 1e-3
     with pytest.raises(ValueError, match="schedule"):
         training.lr_schedule(1e-3, "step")
+    with pytest.raises(ValueError, match="warmup_steps"):
+        training.lr_schedule(1e-3, "cosine", steps=10, warmup_steps=10)
 
 
 def test_augment_shift_matches_numpy_loop():
@@ -78,7 +80,7 @@ def test_recipe_arguments_are_checked():
     kw = dict(config=TINY, steps=4, use_cache=False, progress=False)
     for bad, match in ((dict(schedule="linear"), "schedule"), (dict(noise_std=-0.1), "noise_std"),
                        (dict(max_shift=-1), "max_shift"), (dict(max_shift=300), "max_shift"),
-                       (dict(warmup_steps=5), "warmup_steps")):
+                       (dict(schedule="cosine", warmup_steps=4), "warmup_steps")):
         with pytest.raises(ValueError, match=match):
             ae.train(jax.random.key(0), x, **bad, **kw)
 
