@@ -57,6 +57,7 @@ float32 round-off; ``jobs > 1`` splits the layouts over worker processes.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -277,6 +278,14 @@ def mix_sample(key, rir, mic_xyz, scene, *, mixing=None):
         return rec, None, info
 
 
+def _noise_key(noise):
+    """The noise spec as the bank key sees it (the default generator keeps older keys)."""
+    d = {"__dc__": type(noise).__name__, **dataclasses.asdict(noise)}  # as cache.hash_key
+    if d.get("draws", "numpy") == "numpy":
+        d.pop("draws", None)
+    return d
+
+
 def _bank_key(scene, features, rplan, params):
     import jax
     import pyroomacoustics as pra
@@ -285,7 +294,7 @@ def _bank_key(scene, features, rplan, params):
 
     return cache.hash_key(
         _BANK_VERSION, rplan["key"], rplan["positions"], rplan["keys"], rplan["seeds"],
-        scene.speech, scene.noise, int(scene.fs), features, params, CHUNK,
+        scene.speech, _noise_key(scene.noise), int(scene.fs), features, params, CHUNK,
         sources.LEAD_S, sources.TAIL_S, sources.NOMINAL_RMS, _speech_files(scene),
         scene.geometry if "geometry" in features else None,
         np.asarray(scene.travel), tuple(scene.room_names), np.asarray(scene.spot_room),
@@ -294,7 +303,9 @@ def _bank_key(scene, features, rplan, params):
 
 
 def _speech_files(scene):
-    """Names, sizes and mtimes of the clips a scene uses (so a changed folder is a miss)."""
+    """Names and SHA-256 content hashes of the clips a scene uses, so a changed, added,
+    removed or edited-in-place clip is a cache miss (a hash is reused while the file's
+    path, size and mtime stay the same)."""
     from jaxssl.scene.sources import speech_directory
 
     d = speech_directory(getattr(scene.speech, "source", "synthetic"), scene.path)
@@ -302,7 +313,7 @@ def _speech_files(scene):
         return None
     if not d.is_dir():
         raise FileNotFoundError(f"speech.source: {d} is not a directory")
-    return [(f.name, f.stat().st_size) for f in sorted(d.glob("*.wav"))]
+    return [(f.name, cache.file_digest(f)) for f in sorted(d.glob("*.wav"))]
 
 
 @functools.lru_cache(maxsize=16)
@@ -400,6 +411,10 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
     rplan, params, key, path = plan_bank(scene, features, backend, cache_dir, encoder)
     if path.exists():
         return load_cached(path)
+    if getattr(scene.noise, "draws", "numpy") != "numpy":
+        raise ValueError(f"{scene.name}: noise.draws = {scene.noise.draws!r} is drawn by the JAX "
+                         f"backend's batched path only (build_banks); use noise.draws = "
+                         f"'numpy' with build_bank or the pyroomacoustics backend")
     mic_xyz = rplan["mic_xyz"]
     fs = int(scene.fs)
     t0, c0 = time.perf_counter(), time.process_time()

@@ -121,8 +121,12 @@ def build_batched(todo, features, layout_batch, encoder=None, save=True):
                 n_rendered = [len(h) for h in rirs[: len(part)]]
                 rirs = [h[inv] for h, inv in zip(rirs[: len(part)], inverse, strict=True)]
                 t1 = _now()
+                draws = {it[1].noise.draws for it in part}
+                if len(draws) > 1:
+                    raise ValueError(f"noise.draws: layouts of one batch differ ({sorted(draws)})")
                 mixed = mix_batch([it[1] for it in part], [it[2][0]["keys"] for it in part],
-                                  [it[2][0]["mic_xyz"] for it in part], rirs, mixings=mixings)
+                                  [it[2][0]["mic_xyz"] for it in part], rirs, mixings=mixings,
+                                  draws=draws.pop())
                 for (_, scene, _), h, mx in zip(part, rirs, mixed, strict=True):
                     check_kept(scene, mx[1], mx[2], len(h))
                 t2 = _now()

@@ -25,10 +25,12 @@ DEFAULT_MATERIALS = {"wall": "plasterboard", "floor": "carpet_cotton",
 CHOICES = {
     ("array", "kind"): ("uca", "ula"),
     ("noise", "kind"): ("diffuse", "none"),
+    ("noise", "draws"): ("numpy", "counter"),
     ("acoustics", "backend"): ("pyroomacoustics", "jax"),
     ("speech", "vad_aggressiveness"): (0, 1, 2, 3),
     ("speech", "vad_frame_ms"): (10, 20, 30),
     ("speech", "excerpt"): ("first", "random"),
+    ("speech", "fallback"): ("error", "synthetic"),
 }
 
 

@@ -189,6 +189,9 @@ class SpeechSpec:
         said by one user, as in the thesis); ``""`` = draw a clip per sample.
       excerpt: where the excerpt starts inside the clip: ``"first"`` (the clip's first
         speech onset: the same word every time) or ``"random"`` (a random onset).
+      fallback: what a clip folder with no usable clip gives: ``"error"`` (a message naming
+        each file and why) or ``"synthetic"`` (the synthetic wake word, with a warning).
+        A pinned ``clip`` that cannot be used is always an error.
     """
 
     source: str = "synthetic"
@@ -198,6 +201,7 @@ class SpeechSpec:
     vad_frame_ms: int = 20
     clip: str = ""
     excerpt: str = "random"
+    fallback: str = "error"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,11 +213,16 @@ class NoiseSpec:
       snr_db: speech-to-diffuse-noise ratio at the array in dB.
       sensor_noise_db: white, independent sensor noise level relative to the speech
         power at the array, in dB (e.g. -60).
+      draws: noise generator, ``"numpy"`` (host NumPy normals, STFT-domain mixing; every
+        backend) or ``"counter"`` (one keyed counter-based pass on the device, the same
+        statistics, other draws, ~2x cheaper; JAX backend only):
+        :func:`jaxssl.data.mixing.mix_batch`.
     """
 
     kind: str = "diffuse"
     snr_db: float = 20.0
     sensor_noise_db: float = -60.0
+    draws: str = "numpy"
 
 
 class DecayModel(enum.StrEnum):

@@ -197,3 +197,31 @@ def test_bank_file_stores_spectra_uncompressed(built, monkeypatch, tmp_path):
         for k in b.features:
             np.testing.assert_array_equal(x.features[k], b.features[k])
         assert x.meta["bank_key"] == b.meta["bank_key"]
+
+
+def test_counter_noise_draws_are_keyed_and_refused_per_sample(built, tmp_path):
+    """noise.draws = 'counter' is another bank (its own key; the default generator keeps the
+    keys banks had before the option existed) and the per-sample path refuses it."""
+    import dataclasses
+
+    from jaxssl import cache
+    from jaxssl.acoustics.rirs import rir_plan
+
+    scene, _, _ = built
+    rp = rir_plan(scene)
+    params = bank_mod.feature_params(rp["mic_xyz"], scene.fs)
+    counter = dataclasses.replace(scene, noise=dataclasses.replace(scene.noise, draws="counter"))
+    assert bank_mod._bank_key(counter, ("gcc",), rp, params) != \
+        bank_mod._bank_key(scene, ("gcc",), rp, params)
+
+    @dataclasses.dataclass(frozen=True)
+    class NoiseSpec:  # the spec before the draws option
+        kind: str
+        snr_db: float
+        sensor_noise_db: float
+
+    n = scene.noise
+    before = NoiseSpec(n.kind, n.snr_db, n.sensor_noise_db)
+    assert cache.hash_key(bank_mod._noise_key(n)) == cache.hash_key(before)
+    with pytest.raises(ValueError, match="noise.draws = 'counter' is drawn by the JAX"):
+        build_bank(counter, ("gcc",), cache_dir=tmp_path, progress=False)
