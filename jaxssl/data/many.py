@@ -16,6 +16,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from jaxssl import cache
+from jaxssl.acoustics.backends import get_backend
 from jaxssl.acoustics.rirs import scene_geometry
 from jaxssl.data.bank import (
     DEFAULT_FEATURES,
@@ -74,7 +75,7 @@ def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=No
     if jobs is not None and int(jobs) < 1:
         raise ValueError(f"jobs: must be >= 1, got {jobs}")
     if jobs is not None and int(jobs) > 1 and len(scenes) > 1 and all(
-            (backend or s.acoustics.backend) == "jax" for s in scenes):
+            get_backend(backend or s.acoustics.backend).batched for s in scenes):
         return _build_banks_procs(scenes, features, backend, cache_dir, progress, int(jobs),
                                   layout_batch, keep, encoder)
     banks = [None] * len(scenes)
@@ -87,7 +88,7 @@ def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=No
                 if plan[3].exists():
                     banks[i] = load_cached(plan[3]) if keep else str(plan[3])
                     bar.update()
-                elif plan[0]["backend"] == "jax":
+                elif get_backend(plan[0]["backend"]).batched:
                     todo.append((i, scenes[i], plan))
                 else:
                     b = build_bank(scenes[i], features, jobs=jobs, cache_dir=cache_dir,
