@@ -13,7 +13,11 @@ wake word said in a quiet home would).
   non-speech frame, or the first speech frame) that leaves at least
   ``segment_s + TAIL_S`` of clip after it. ``speech.clip`` pins one file and
   ``speech.excerpt = "first"`` its first onset: one user saying one wake word.
-* Synthetic wake word (the fallback when no clip is usable, and the test
+  A pinned clip that cannot be used (0 frames, silent, shorter than the
+  excerpt, no VAD onset) is an error naming the file and why; so is a folder
+  with no usable clip, unless ``speech.fallback = "synthetic"`` (then a
+  warning names the folder and the synthetic wake word is used).
+* Synthetic wake word (``source = "synthetic"``, the explicit fallback, and the test
   source): three vowel-like syllables; a Rosenberg glottal pulse train with
   jittered f0 (1 % period jitter, slow ±8 % contour) through four formant
   resonators whose frequencies are scaled per speaker.
@@ -27,12 +31,14 @@ Barney, JASA 1952 (vowel formants).
 from __future__ import annotations
 
 import functools
+import struct
+import warnings
 from math import gcd
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SPEECH_DIR", "LEAD_S", "TAIL_S", "load_clips", "clip_onsets",
+__all__ = ["SPEECH_DIR", "LEAD_S", "TAIL_S", "load_clips", "clip_onsets", "clip_problem",
            "synthetic_wake_word", "draw_speech", "speech_directory"]
 
 #: The bundled CMU ARCTIC clips.
@@ -76,7 +82,7 @@ def _load_clips_cached(directory: str, fs: int):
     for f in files:
         try:
             rate, x = scipy.io.wavfile.read(f)
-        except ValueError as e:
+        except (ValueError, EOFError, OSError, struct.error) as e:
             raise ValueError(f"speech.source: cannot read {f}: {e}") from e
         if x.ndim == 2:
             x = x[:, 0]
@@ -86,7 +92,7 @@ def _load_clips_cached(directory: str, fs: int):
             x = (x.astype(np.float64) - 128.0) / 128.0
         else:
             x = x.astype(np.float64)
-        if rate != fs:
+        if rate != fs and len(x):
             g = gcd(int(rate), int(fs))
             x = resample_poly(x, fs // g, rate // g)
         clips.append(x)
@@ -113,6 +119,22 @@ def clip_onsets(directory, fs: int, index: int, min_len: int, aggressiveness: in
     """Sample indices of speech onsets in clip ``index`` with ``min_len`` samples after them."""
     return _onsets_cached(str(Path(directory).resolve()), int(fs), int(index), int(min_len),
                           int(aggressiveness))
+
+
+def clip_problem(directory, fs: int, index: int, min_len: int, aggressiveness: int = 3) -> str:
+    """Why clip ``index`` gives no excerpt of ``min_len`` samples (``""`` if it does)."""
+    clip = load_clips(directory, fs)[1][index]
+    need = f"{min_len / fs:.3f} s (speech.segment_s + {TAIL_S} s)"
+    if len(clip) == 0:
+        return "it has 0 frames"
+    if not np.any(clip):
+        return "it is silent (all samples zero in the channel used: mono or the first channel)"
+    if len(clip) < min_len:
+        return f"it is {len(clip) / fs:.3f} s long, shorter than the excerpt's {need}"
+    if not clip_onsets(directory, fs, index, min_len, aggressiveness):
+        return (f"the VAD (aggressiveness {int(aggressiveness)}) finds no speech onset with "
+                f"{need} of clip after it")
+    return ""
 
 
 def _rosenberg(n_open: int, n_close: int) -> np.ndarray:
@@ -196,7 +218,8 @@ def draw_speech(rng: np.random.Generator, spec, fs: int, *, scene_path=None):
 
     Args:
       rng: the sample's speech generator (``sample_rng(key, TAG_SPEECH)``).
-      spec: a ``SpeechSpec`` (``source``, ``segment_s``, ``level_db``, ``vad_aggressiveness``).
+      spec: a ``SpeechSpec`` (``source``, ``segment_s``, ``level_db``, ``vad_aggressiveness``,
+        ``clip``, ``excerpt``, ``fallback``).
       fs: sample rate (Hz).
       scene_path: the scene file (relative clip folders are resolved next to it).
 
@@ -214,6 +237,7 @@ def draw_speech(rng: np.random.Generator, spec, fs: int, *, scene_path=None):
     if directory is not None:
         files, clips = load_clips(directory, fs)
         order = rng.permutation(len(clips))
+        agg = int(getattr(spec, "vad_aggressiveness", 3))
         only = getattr(spec, "clip", "")
         if only:
             names = [f.name for f in files]
@@ -223,13 +247,24 @@ def draw_speech(rng: np.random.Generator, spec, fs: int, *, scene_path=None):
             order = [names.index(only)]
         first = getattr(spec, "excerpt", "random") == "first"
         for idx in order:  # first clip (in random order) with a usable onset
-            on = clip_onsets(directory, fs, int(idx), n_ex,
-                             int(getattr(spec, "vad_aggressiveness", 3)))
+            on = clip_onsets(directory, fs, int(idx), n_ex, agg)
             if on:
                 start = int(on[0] if first else on[rng.integers(len(on))])
                 excerpt = clips[idx][start : start + n_ex].copy()
                 name = files[idx].name
                 break
+        if excerpt is None:
+            why = [f"{files[i].name}: {clip_problem(directory, fs, int(i), n_ex, agg)}"
+                   for i in order]
+            if only:
+                raise ValueError(f"speech.clip: {files[order[0]]} cannot be used: "
+                                 f"{why[0].split(': ', 1)[1]}")
+            if getattr(spec, "fallback", "error") != "synthetic":
+                raise ValueError(f"speech.source: no usable clip in {directory} ("
+                                 + "; ".join(why) + "); set speech.fallback = \"synthetic\" "
+                                 "to use the synthetic wake word instead")
+            warnings.warn(f"speech.source: no usable clip in {directory}; using the synthetic "
+                          "wake word (speech.fallback = \"synthetic\")", stacklevel=2)
     if excerpt is None:
         excerpt = synthetic_wake_word(rng, fs)
         excerpt = np.pad(excerpt, (0, max(0, n_ex - len(excerpt))))
