@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import io
 import json
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["cache_root", "hash_key", "entry_path", "atomic_write_bytes", "save_npz", "load_npz",
+__all__ = ["cache_root", "hash_key", "file_digest", "entry_path", "atomic_write_bytes", "save_npz", "load_npz",
            "save_json", "load_json", "enable_compile_cache"]
 
 
@@ -67,6 +68,23 @@ def hash_key(*parts, length: int = 20) -> str:
     """A stable hex hash of ``parts`` (dataclasses, dicts, arrays, scalars)."""
     text = json.dumps(_canonical(list(parts)), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:length]
+
+
+@functools.lru_cache(maxsize=4096)
+def _digest_of(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def file_digest(path) -> str:
+    """SHA-256 hex digest of a file's bytes, reused while its path, size and mtime stay the
+    same (so keying a cache entry on a folder of inputs reads each file once per process)."""
+    p = Path(path).resolve()
+    st = p.stat()
+    return _digest_of(str(p), st.st_size, st.st_mtime_ns)
 
 
 def entry_path(kind: str, key: str, suffix: str, cache_dir=None) -> Path:
