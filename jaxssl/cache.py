@@ -5,7 +5,14 @@ Entries live under ``cache_root()/<kind>/<key>`` where ``key`` is a hash of
 everything the entry depends on. Writes go to a temporary file in the same
 directory and are renamed into place (``os.replace`` is atomic on POSIX), so
 an interrupted run never leaves a half-written entry and the next run
-resumes from the entries that did land.
+resumes from the entries that did land; temporaries left by a killed process
+(older than :data:`STALE_TMP_S`) are removed when their directory is opened.
+
+Each ``.npz`` written by :func:`save_npz` carries its key (the file name) and a
+SHA-256 checksum of its arrays. :func:`load_npz` raises :class:`CacheEntryError`
+(naming the file and why) for an unreadable, truncated, altered or misplaced
+entry; :func:`cached_npz` warns with the path, removes the entry and returns
+``None`` so the caller rebuilds it.
 """
 
 from __future__ import annotations
@@ -18,12 +25,25 @@ import io
 import json
 import os
 import tempfile
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["cache_root", "hash_key", "file_digest", "entry_path", "atomic_write_bytes", "save_npz", "load_npz",
-           "save_json", "load_json", "enable_compile_cache"]
+__all__ = ["cache_root", "hash_key", "file_digest", "entry_path", "atomic_write_bytes",
+           "save_npz", "load_npz", "cached_npz", "entry_ok", "arrays_checksum",
+           "sweep_stale_tmp", "CacheEntryError", "STALE_TMP_S", "save_json", "load_json",
+           "enable_compile_cache"]
+
+#: Age (s) after which a ``*.tmp`` file in a cache directory is a killed writer's leftover.
+STALE_TMP_S = 3600.0
+#: The member of a ``save_npz`` file holding ``{"key", "sha256"}``.
+_ENTRY = "__entry__"
+
+
+class CacheEntryError(ValueError):
+    """A cache file that is unreadable, truncated, altered or not the entry it is named as."""
 
 
 def cache_root(cache_dir: str | os.PathLike | None = None) -> Path:
@@ -91,7 +111,25 @@ def entry_path(kind: str, key: str, suffix: str, cache_dir=None) -> Path:
     """Path of the cache entry ``<root>/<kind>/<key><suffix>`` (directory created)."""
     d = cache_root(cache_dir) / kind
     d.mkdir(parents=True, exist_ok=True)
+    if str(d) not in _SWEPT:
+        _SWEPT.add(str(d))
+        sweep_stale_tmp(d)
     return d / f"{key}{suffix}"
+
+
+_SWEPT: set = set()
+
+
+def sweep_stale_tmp(directory, max_age_s: float = STALE_TMP_S) -> list[Path]:
+    """Remove the ``*.tmp`` files in ``directory`` older than ``max_age_s`` (what a writer
+    killed mid-write leaves); returns the removed paths."""
+    now, gone = time.time(), []
+    for p in Path(directory).glob("*.tmp"):
+        with contextlib.suppress(OSError):
+            if now - p.stat().st_mtime > max_age_s:
+                p.unlink()
+                gone.append(p)
+    return gone
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -112,17 +150,76 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
+def arrays_checksum(arrays: dict) -> str:
+    """SHA-256 hex digest of named arrays (names, dtypes, shapes and bytes, in name order)."""
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(np.asarray(arrays[k]))
+        h.update(json.dumps([k, a.dtype.str, list(a.shape)]).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _entry_key(path) -> str:
+    return Path(path).name.split(".npz")[0]
+
+
 def save_npz(path, **arrays) -> Path:
-    """Atomically write a compressed ``.npz`` of ``arrays``."""
+    """Atomically write a compressed ``.npz`` of ``arrays`` with its key (the file name
+    without ``.npz``) and their checksum."""
+    if _ENTRY in arrays:
+        raise ValueError(f"save_npz: {_ENTRY!r} is a reserved array name")
+    meta = json.dumps({"key": _entry_key(path), "sha256": arrays_checksum(arrays)})
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays, **{_ENTRY: np.asarray(meta)})
     return atomic_write_bytes(path, buf.getvalue())
 
 
 def load_npz(path) -> dict[str, np.ndarray]:
-    """Load an ``.npz`` written by :func:`save_npz` into a dict of arrays."""
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+    """Load an ``.npz`` (from :func:`save_npz` or any writer) into a dict of arrays.
+
+    Every member is read (so the zip CRCs are checked); a :func:`save_npz` entry's key and
+    checksum must match. Raises :class:`CacheEntryError` naming ``path`` and why."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise
+    except Exception as e:  # BadZipFile, zlib.error, EOFError, pickled-data ValueError, ...
+        raise CacheEntryError(f"{path}: unreadable cache entry ({type(e).__name__}: {e})") \
+            from e
+    if _ENTRY in out:
+        try:
+            meta = json.loads(str(out.pop(_ENTRY)))
+            key, digest = meta["key"], meta["sha256"]
+        except (ValueError, KeyError, TypeError) as e:
+            raise CacheEntryError(f"{path}: unreadable entry record ({e})") from e
+        if key != _entry_key(path):
+            raise CacheEntryError(f"{path}: holds the entry {key!r}, not "
+                                  f"{_entry_key(path)!r} (a file copied over another)")
+        if arrays_checksum(out) != digest:
+            raise CacheEntryError(f"{path}: checksum mismatch (the arrays were altered)")
+    return out
+
+
+def cached_npz(path) -> dict[str, np.ndarray] | None:
+    """:func:`load_npz` of a cache entry, or ``None`` if it is absent or bad (then warned
+    with the path and removed, so the caller rebuilds it; a bad entry is never returned)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        return load_npz(path)
+    except CacheEntryError as e:
+        warnings.warn(f"{e}; removing it and rebuilding", stacklevel=2)
+        with contextlib.suppress(OSError):
+            path.unlink()
+        return None
+
+
+def entry_ok(path) -> bool:
+    """Whether ``path`` is a good cache entry (a bad one is warned about and removed)."""
+    return cached_npz(path) is not None
 
 
 def save_json(path, obj) -> Path:

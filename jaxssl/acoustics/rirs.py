@@ -141,7 +141,7 @@ def render_rirs(scene, *, jobs=None, cache_dir=None, backend=None, progress=True
     geom, mic_xyz, positions = plan["geom"], plan["mic_xyz"], plan["positions"]
     paths = plan["paths"]
     todo = [(i, paths[i], geom, mic_xyz, positions[i], fs, settings, backend, plan["seeds"][i])
-            for i in range(len(paths)) if not paths[i].exists()]
+            for i in range(len(paths)) if not cache.entry_ok(paths[i])]
     t0 = time.perf_counter()
     seconds = []
     bar = _progress(len(todo), f"RIRs {scene.name}", not progress or not todo)

@@ -193,9 +193,9 @@ def bank_embeddings(spec: ExperimentSpec, bank, train_idx, *, cache_dir, progres
     ae_info = autoencoder_info(ae.train.last_summary, pbytes)
     ekey = cache.hash_key("embeddings-v1", hashlib.sha256(pbytes).hexdigest(), np.asarray(spectra))
     path = cache.entry_path("embeddings", ekey, ".npz", cache_dir)
-    if path.exists():
-        return cache.load_npz(path)["emb"], {"embeddings": str(path), "cached": True,
-                                             "autoencoder": ae_info}
+    hit = cache.cached_npz(path)
+    if hit is not None:
+        return hit["emb"], {"embeddings": str(path), "cached": True, "autoencoder": ae_info}
     say(f"[jaxssl] encoding {spectra.shape[0]} x {spectra.shape[1]} spectra", progress)
     emb = np.asarray(ae.encode(params, spectra), np.float32)
     cache.save_npz(path, emb=emb)

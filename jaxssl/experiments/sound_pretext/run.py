@@ -56,8 +56,9 @@ def load_data(spec: Spec, *, cache_dir=None, progress: bool = True) -> PairedDat
         photos = hashlib.sha1(load_backgrounds(spec.sim.backgrounds).tobytes()).hexdigest()
     key = cache.hash_key("sound_pretext-data-v1", repr(spec.sim), photos)
     path = cache.entry_path("sound_pretext", key, ".npz", cache_dir)
-    if path.is_file():
-        return PairedData(**cache.load_npz(path))
+    hit = cache.cached_npz(path)
+    if hit is not None:
+        return PairedData(**hit)
     s = spec.sim
     total = s.train_sessions * s.frames_per_session + s.test_sessions * s.test_frames
     with tqdm(total=total, desc="simulate frames", disable=not progress) as bar:
