@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import os
 
-__all__ = ["parse_scheduler", "batch_results"]
+__all__ = ["parse_scheduler", "batch_results", "single_threaded_xla"]
 
 
 def parse_scheduler(text):
@@ -41,11 +41,24 @@ def parse_scheduler(text):
     return ("address", text)
 
 
-def _worker_env():
-    """One XLA thread per worker process (the workers are the parallelism)."""
+def single_threaded_xla() -> bool:
+    """Run XLA's Eigen ops on one thread in this process (and the workers it starts), if JAX
+    has not started yet; returns whether the setting is in effect.
+
+    The batches' vmapped RIR renders were seen to wedge in XLA's multi-threaded Eigen pool
+    (every thread idle while the main thread waits for the result), in worker processes and
+    in-process alike; the parallelism of a run comes from its processes (``--scheduler``)
+    and CPU devices (``jaxssl.explore.run_episodes``) instead.
+    """
+    from jax._src import xla_bridge
+
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_cpu_multi_thread_eigen" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_multi_thread_eigen=false".strip()
+    if "xla_cpu_multi_thread_eigen" in flags:
+        return "xla_cpu_multi_thread_eigen=false" in flags
+    if xla_bridge.backends_are_initialized():
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_multi_thread_eigen=false".strip()
+    return True
 
 
 @contextlib.contextmanager
@@ -53,7 +66,6 @@ def _client(sched):
     from dask.distributed import Client, LocalCluster
 
     if sched[0] == "local":
-        _worker_env()  # inherited by the spawned workers
         with LocalCluster(n_workers=sched[1], threads_per_worker=1, processes=True,
                           host="127.0.0.1", dashboard_address=None,
                           silence_logs=40) as cluster, Client(cluster) as client:

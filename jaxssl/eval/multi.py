@@ -52,7 +52,7 @@ from jaxssl import cache
 from jaxssl.data import bank_path, build_banks, load_bank
 from jaxssl.eval import metrics as M
 from jaxssl.eval import plots
-from jaxssl.eval.cluster import batch_results, parse_scheduler
+from jaxssl.eval.cluster import batch_results, parse_scheduler, single_threaded_xla
 from jaxssl.eval.homes import BatchJob, HomeInfo, run_batch
 from jaxssl.eval.layouts import layout_scene, layout_settings
 from jaxssl.eval.steps import (
@@ -370,6 +370,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     t_start = time.perf_counter()
     timings = {}
     sched = parse_scheduler(scheduler)
+    eigen_1 = single_threaded_xla()  # before any JAX work: see its docstring
     spec, out = prepare_run(spec, orderings=orderings, out=out, cache_dir=cache_dir)
     lay = spec.layouts
     start, stop = parse_range(homes, lay.n, lay.batch)
@@ -444,7 +445,7 @@ def run_layouts(spec, *, orderings=None, out=None, jobs=None, cache_dir=None, fi
     summary = _finish(out, meta, files, timings=timings, t_start=t_start, figures=figures,
                       progress=progress, print_table=print_table,
                       extra={"scheduler": scheduler, "save_banks": bool(save_banks),
-                             "homes_resumed": n_done})
+                             "homes_resumed": n_done, "xla_single_threaded": eigen_1})
     return RunResult(out=out, summary=summary, traces={}, timings=timings)
 
 
