@@ -131,7 +131,8 @@ def run_one(name, seed, spec, bank, train_idx, stream_idx, args):
     t0 = time.perf_counter()
     sp = bank.features["spectrum"]
     y = np.asarray(bank.room)[stream_idx]
-    row = {"recipe": name if args.steps is None else f"{name}@{args.steps}steps", "seed": seed,
+    smoke = args.steps is not None and not name.startswith("pca")
+    row = {"recipe": f"{name}@{args.steps}steps" if smoke else name, "seed": seed,
            "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if name.startswith("pca"):
         k = int(name[3:])
