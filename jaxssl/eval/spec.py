@@ -432,6 +432,7 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
         seed=ctx.int(st.get("seed", 0), "stats.seed", lo=0))
     if stats.level >= 1:
         raise ctx.err("stats.level", f"expected a level in (0, 1), got {stats.level}")
+    _check_sizes(ctx, orderings, n_stream, stats, layouts, len(d.get("arms") or []) or 1)
     bank = d.get("bank", {})
     ctx.keys(bank, _BANK, "bank.")
     jobs = ctx.int(bank.get("jobs"), "bank.jobs", lo=1, allow_none=True)
@@ -460,6 +461,33 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
         p_false=p_false, autoencoder=aes, stats=stats, jobs=jobs, keyframes=keyframes,
         arms=arms, description=str(d.get("description", "")), raw=copy.deepcopy(d),
         layouts=layouts)
+
+
+#: Streamed samples assumed per home in the memory estimates when ``n_stream`` is unset.
+NOMINAL_STREAM = 100
+
+
+def _check_sizes(ctx, orderings, n_stream, stats, layouts, n_arms):
+    """Refuse counts whose memory estimate is over :func:`jaxssl.limits.memory_limit`, and
+    ``n_stream`` below ``stats.block`` (no whole block to resample)."""
+    from jaxssl.limits import over_limit
+
+    if n_stream is not None and n_stream < stats.block:
+        raise ctx.err("n_stream", f"expected >= stats.block ({stats.block}): the block "
+                      f"bootstrap needs at least one block of {stats.block} steps, got {n_stream}")
+    t = n_stream or NOMINAL_STREAM
+    homes = layouts.n if layouts is not None else 1
+    assumed = "" if n_stream else f" (n_stream unset: {NOMINAL_STREAM} assumed)"
+    # orders [O, T] int32 + per arm four [O, T] result arrays (8 bytes), per home
+    msg = over_limit(float(orderings) * t * homes * (4 + 32 * n_arms),
+                     f"{orderings} orderings x {t} steps x {homes} home(s){assumed}")
+    if msg:
+        raise ctx.err("orderings", msg)
+    # replicate weights [B, O] and replicate means [B, T], float64
+    msg = over_limit(float(stats.n_boot) * (orderings + t) * 8,
+                     f"{stats.n_boot} bootstrap replicates of {orderings} orderings{assumed}")
+    if msg:
+        raise ctx.err("stats.n_boot", msg)
 
 
 def load_spec(path) -> ExperimentSpec:

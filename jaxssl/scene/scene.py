@@ -290,6 +290,16 @@ def scene_from_spec(spec: dict, *, path=None, base_dir=None) -> Scene:
     if n_samples > sps * len(spots):
         raise ctx.error("n_samples", f"expected <= samples_per_spot * n_spots = "
                         f"{sps * len(spots)}, got {n_samples}")
+    from jaxssl.limits import over_limit
+    from jaxssl.scene.sources import LEAD_S, TAIL_S
+
+    # the bank's recordings: float32 [n_samples, n_mics, (lead + segment + tail + RIR) * fs]
+    seconds = LEAD_S + speech.segment_s + TAIL_S + acoustics.rir_max_len_s
+    msg = over_limit(float(n_samples) * array.n_mics * seconds * fs * 4,
+                     f"{n_samples} samples ({sps} per spot x {len(spots)} spots, "
+                     f"{array.n_mics} mics, {seconds:.2f} s)")
+    if msg:
+        raise ctx.error("n_samples" if "n_samples" in spec else "samples_per_spot", msg)
 
     # ---- viewpoints
     vp = spec.get("viewpoints", {})
