@@ -151,6 +151,8 @@ def _run(args) -> int:
     for name in ("distance", "rt60", "duration"):
         if not getattr(args, name) > 0:
             raise ValueError(f"--{name}: must be > 0, got {getattr(args, name)}")
+    if not -180.0 <= args.azimuth <= 360.0:
+        raise ValueError(f"--azimuth: expected degrees in [-180, 360], got {args.azimuth}")
     sim = simulate(args.azimuth, seed=args.seed, clip=args.wav, distance=args.distance,
                    rt60=args.rt60, snr_db=args.snr, duration=args.duration)
     res = localize(sim)
@@ -177,7 +179,7 @@ def register(subparsers) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--azimuth", type=float, default=60.0,
-                   help="true source azimuth in degrees (CCW from +x)")
+                   help="true source azimuth in degrees (CCW from +x), in [-180, 360]")
     p.add_argument("--seed", type=int, default=0,
                    help="random seed (array position jitter, sensor noise)")
     p.add_argument("--distance", type=float, default=2.0, help="source distance, metres")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import tomllib
 from pathlib import Path
 
@@ -48,8 +49,17 @@ def _show(args) -> int:
     return 0
 
 
+def _usage(parser) -> int:
+    """``jaxssl scene`` without a subcommand: its help on stderr, exit status 2."""
+    parser.print_help(sys.stderr)
+    print("jaxssl scene: error: a subcommand is required (show)", file=sys.stderr)
+    return 2
+
+
 def register(subparsers) -> None:
+    """Add the ``scene`` subcommand group (see ``jaxssl.cli``)."""
     p = subparsers.add_parser("scene", help="inspect scenes (floor plans, spots, paths)")
+    p.set_defaults(func=lambda args: _usage(p))
     sub = p.add_subparsers(dest="scene_command", metavar="SUBCOMMAND")
     show = sub.add_parser("show", help="draw a scene: walls, doors, rooms, spots, station, "
                           "mic array, travel paths")
