@@ -432,7 +432,9 @@ def spec_from_dict(d: dict, *, path=None, base_dir=None) -> ExperimentSpec:
         seed=ctx.int(st.get("seed", 0), "stats.seed", lo=0))
     if stats.level >= 1:
         raise ctx.err("stats.level", f"expected a level in (0, 1), got {stats.level}")
-    _check_sizes(ctx, orderings, n_stream, stats, layouts, len(d.get("arms") or []) or 1)
+    arms_in = d.get("arms")
+    _check_sizes(ctx, orderings, n_stream, stats, layouts,
+                 max(len(arms_in), 1) if isinstance(arms_in, list) else 1)
     bank = d.get("bank", {})
     ctx.keys(bank, _BANK, "bank.")
     jobs = ctx.int(bank.get("jobs"), "bank.jobs", lo=1, allow_none=True)
