@@ -109,8 +109,9 @@ def main(argv=None):
     p.add_argument("--frames", type=int, default=64)
     p.add_argument("--repeat", type=int, default=3)
     a = p.parse_args(argv)
-    args = [jnp.asarray(v, jnp.float32) for v in _frames(a.frames)]
-    args[-1] = jnp.asarray(args[-1], jnp.complex64)
+    host = _frames(a.frames)
+    args = [jnp.asarray(v, jnp.float32) for v in host[:-1]] + [jnp.asarray(host[-1],
+                                                                          jnp.complex64)]
     f_jax = np.asarray(_jax_features(*args))  # compile
     t = []
     for _ in range(a.repeat):
@@ -118,7 +119,6 @@ def main(argv=None):
         _jax_features(*args).block_until_ready()
         t.append(time.perf_counter() - t0)
     t_jax = min(t)
-    host = [np.asarray(v) for v in _frames(a.frames)]
     t0 = time.perf_counter()
     f_peer = _peer_features(*host)
     t_peer = time.perf_counter() - t0

@@ -141,3 +141,22 @@ def test_background_folder_is_read_and_checked(tmp_path):
     np.testing.assert_allclose(atlas[0, :, 4:], np.broadcast_to([1.0, 0.0, 0.0], (8, 4, 3)),
                                atol=1e-6)
     assert load_spec(empty).sim.backgrounds == str(folder.resolve())
+
+
+def test_arm_sets_follow_the_paper_splits():
+    from jaxssl.experiments.sound_pretext.dataset import SPLITS, PairedData
+    from jaxssl.experiments.sound_pretext.run import arm_sets
+    from jaxssl.experiments.sound_pretext.train import ARMS
+
+    split = np.array(([SPLITS["T_u"]] * 7 + [SPLITS["T_l"]] * 2 + [SPLITS["V"]]) * 2
+                     + [SPLITS["Q"]] * 3, np.int8)
+    session = np.repeat([0, 1, 2], [10, 10, 3]).astype(np.int16)
+    z = np.zeros(split.size)
+    data = PairedData(z, z, z, z, z, split, session, z)
+    lab, pre = arm_sets(data, ARMS["SaP"])
+    assert lab.tolist() == [7, 8, 17, 18]
+    assert pre.tolist() == list(range(9)) + list(range(10, 19))
+    lab, pre = arm_sets(data, ARMS["SaP-10"])  # at least one labelled frame per session
+    assert lab.tolist() == [7, 17] and pre.tolist() == list(range(8)) + list(range(10, 18))
+    lab, pre = arm_sets(data, ARMS["UB"])  # T_u labelled too, no row twice
+    assert lab.tolist() == pre.tolist() == list(range(9)) + list(range(10, 19))

@@ -77,8 +77,8 @@ def arm_sets(data: PairedData, arm: tr.Arm):
         lab.append(rows[:max(1, int(round(arm.label_frac * rows.size)))])
     lab = np.concatenate(lab)
     if arm.all_labels:
-        lab = np.sort(np.concatenate([lab, t_u]))
-    return lab.astype(np.int32), np.sort(np.concatenate([t_u, lab])).astype(np.int32)
+        lab = np.union1d(lab, t_u)
+    return lab.astype(np.int32), np.union1d(t_u, lab).astype(np.int32)
 
 
 def _aux(data, arm: tr.Arm):
