@@ -65,6 +65,15 @@ def main(argv=None) -> int:
     _cpu_devices()
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+    if len(argv) >= 3 and argv[0] == "run" and ({"-h", "--help"} & set(argv[2:])):
+        from jaxssl.experiments import experiment_of, run_experiment_spec
+
+        try:  # an experiment's own options: `jaxssl run SPEC --help` shows them
+            name = experiment_of(argv[1]) if os.path.isfile(argv[1]) else None
+        except ValueError:
+            name = None
+        if name is not None:
+            return run_experiment_spec(name, argv[1], argv[2:])
     args, rest = parser.parse_known_args(argv)
     if rest and getattr(args, "command", None) != "run":
         parser.error(f"unrecognized arguments: {' '.join(rest)}")

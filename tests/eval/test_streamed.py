@@ -241,3 +241,10 @@ def test_a_failed_home_is_reported_and_the_run_goes_on(cache_env, tmp_path, monk
     assert [h["seed"] for h in s["layouts"]] == [20] and s["n_failed"] == 1
     assert s["failed"][0]["seed"] == 21
     assert s["failed"][0]["reason"].startswith("ValueError: no room fits the hallway")
+
+
+def test_run_help_of_an_experiment_spec_shows_its_own_options(capsys):
+    spec = Path(__file__).resolve().parents[2] / "evals" / "cocktail_party.toml"
+    with pytest.raises(SystemExit) as e:
+        main(["run", str(spec), "--help"])
+    assert e.value.code == 0 and "--episodes" in capsys.readouterr().out
