@@ -478,15 +478,18 @@ def _check_sizes(ctx, orderings, n_stream, stats, layouts, n_arms):
         raise ctx.err("n_stream", f"expected >= stats.block ({stats.block}): the block "
                       f"bootstrap needs at least one block of {stats.block} steps, got {n_stream}")
     t = n_stream or NOMINAL_STREAM
-    homes = layouts.n if layouts is not None else 1
+    # random homes stream in batches (jaxssl.eval.multi): one batch is in memory at a time
+    homes = layouts.batch if layouts is not None else 1
     assumed = "" if n_stream else f" (n_stream unset: {NOMINAL_STREAM} assumed)"
     # orders [O, T] int32 + per arm four [O, T] result arrays (8 bytes), per home
     msg = over_limit(float(orderings) * t * homes * (4 + 32 * n_arms),
                      f"{orderings} orderings x {t} steps x {homes} home(s){assumed}")
     if msg:
         raise ctx.err("orderings", msg)
-    # replicate weights [B, O] and replicate means [B, T], float64
-    msg = over_limit(float(stats.n_boot) * (orderings + t) * 8,
+    # replicate weights [B, O] and replicate means [B, T], float64; random homes: the tallies'
+    # replicate sums [B, 8 T] per arm and room count (jaxssl.eval.tally, ~6 groups)
+    per = (orderings + t) * 8 if layouts is None else (orderings + 8 * t * n_arms * 6) * 8
+    msg = over_limit(float(stats.n_boot) * per,
                      f"{stats.n_boot} bootstrap replicates of {orderings} orderings{assumed}")
     if msg:
         raise ctx.err("stats.n_boot", msg)
