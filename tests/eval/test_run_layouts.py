@@ -165,15 +165,9 @@ def test_merge_runs_of_other_arms_on_the_same_homes(tiny_layouts_run, tmp_path, 
     assert m["summary"]["headline"]["HARAM+AE"] == a["summary"]["headline"]["HARAM+AE"]
     assert set(m["steps_by_rooms"]) == {2, 5} and set(m["steps_by_rooms"][5]) == {"random",
                                                                                    "HARAM+AE"}
-    fig = tmp_path / "fig.png"
-    table = tmp_path / "table.md"
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "fig_rooms_first_hit", ROOT / "paper_figures" / "fig_rooms_first_hit.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.main([str(out), str(other), "--out", str(fig), "--table", str(table)])
+    merged = tmp_path / "merged"  # the merged figure set, as paper_figures/fig_rooms_first_hit.py
+    assert main(["figures", str(out), str(other), "--out", str(merged)]) == 0
+    fig, table = merged / "fig_rooms_first_hit.png", merged / "table.md"
     assert fig.stat().st_size > 10_000 and "| HARAM+AE | all |" in table.read_text()
     # another ordering count: refused, naming the field
     bad = tmp_path / "bad"
