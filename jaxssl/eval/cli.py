@@ -87,9 +87,9 @@ def _run(args, spec_path) -> int:
         spec = dataclasses.replace(spec, layouts=lay)
         a = spec.autoencoder
         if a.layout_seed < lay.seed + lay.n and lay.seed < a.layout_seed + a.layouts:
-            raise ValueError(f"--layouts: homes (seeds {lay.seed}..{lay.seed + lay.n - 1}) "
-                             f"would include the auto-encoder's held-out homes (seeds "
-                             f"{a.layout_seed}..{a.layout_seed + a.layouts - 1})")
+            raise ValueError(f"--layouts: {lay.n} homes (seeds {lay.seed}.."
+                             f"{lay.seed + lay.n - 1}) would include the auto-encoder's held-out "
+                             f"homes (seeds {a.layout_seed}..{a.layout_seed + a.layouts - 1})")
         layout_kw = {"homes": args.layouts, "scheduler": args.scheduler,
                      "save_banks": args.save_banks}
     run_experiment(spec, orderings=args.orderings, out=args.out, jobs=args.jobs,
@@ -117,7 +117,7 @@ def _cmd_run(args) -> int:
     from jaxssl.experiments import experiment_of, run_experiment_spec
 
     if not Path(args.spec).is_file():
-        raise FileNotFoundError(f"{args.spec}: no such spec file")
+        raise FileNotFoundError(f"{args.spec}: spec file not found")
     name = experiment_of(args.spec)
     if name is not None:  # an experiment of jaxssl.experiments parses its own options
         argv = list(args.argv)
@@ -183,7 +183,7 @@ def _cmd_figures(args) -> int:
             if _other_results(d):
                 print(f"{d}: skipped ({_OTHER})")
         if not found:
-            raise FileNotFoundError(f"{paths[0]}: no run folder (summary.json) under it")
+            raise FileNotFoundError(f"{paths[0]}: not a run folder (no summary.json in it or under it)")
     for dirs, out in groups:
         files = draw_all(dirs if len(dirs) > 1 else dirs[0], out_dir=out, fmt=args.format,
                          dpi=args.dpi)

@@ -100,6 +100,8 @@ def parse_range(text, n: int, batch: int) -> tuple[int, int]:
         start, stop = int(a), int(b)
     except ValueError:
         raise ValueError(f"--layouts {t}: expected N or START:STOP (home indices)") from None
+    if ":" not in t and stop < 1:
+        raise ValueError(f"--layouts: expected a positive integer, got {t}")
     if start < 0 or stop <= start:
         raise ValueError(f"--layouts {t}: expected 0 <= START < STOP")
     if stop - start > MAX_HOMES:

@@ -38,7 +38,7 @@ def experiment_of(spec_path) -> str | None:
         with path.open("rb") as f:
             doc = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{path}: not a valid TOML file ({e})") from None
+        raise ValueError(f"{path}: invalid TOML ({e})") from None
     name = doc.get("experiment")
     if name is None:
         return None
