@@ -170,7 +170,8 @@ def test_bad_arguments_name_the_option(argv, message, capsys):
 
 def test_not_a_run_folder(tmp_path, capsys):
     assert main(["figures", str(tmp_path)]) == 2
-    assert f"{tmp_path}: no run folder (summary.json) under it" in capsys.readouterr().err
+    assert f"{tmp_path}: not a run folder (no summary.json in it or under it)" in \
+        capsys.readouterr().err
 
 
 def test_bands_caption_names_what_is_resampled():
