@@ -17,6 +17,10 @@ entry; :func:`cached_npz` warns with the path, removes the entry and returns
 A write the disk refuses (full, read-only, no permission) raises :class:`DiskError`
 naming the path; :func:`atomic_write_set` writes several files (a run's outputs) as one
 set: all of them or, on an error, none.
+
+Several processes may share one cache: :func:`entry_lock` (an advisory ``fcntl.flock`` on
+``<entry>.lock``) is taken around "check the cache -> build -> write" of a costly entry, so
+a second writer waits for the first and then reads its entry instead of building it again.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import fcntl
 import functools
 import hashlib
 import io
@@ -39,10 +44,13 @@ import numpy as np
 __all__ = ["cache_root", "hash_key", "file_digest", "entry_path", "atomic_write_bytes",
            "save_npz", "load_npz", "cached_npz", "entry_ok", "arrays_checksum",
            "sweep_stale_tmp", "CacheEntryError", "STALE_TMP_S", "save_json", "load_json",
-           "enable_compile_cache", "DiskError", "disk_error", "atomic_write_set", "json_bytes"]
+           "enable_compile_cache", "DiskError", "disk_error", "atomic_write_set", "json_bytes",
+           "entry_lock", "LockTimeout", "LOCK_TIMEOUT_S"]
 
 #: Age (s) after which a ``*.tmp`` file in a cache directory is a killed writer's leftover.
 STALE_TMP_S = 3600.0
+#: Seconds :func:`entry_lock` waits by default for another process building the same entry.
+LOCK_TIMEOUT_S = 3600.0
 #: The member of a ``save_npz`` file holding ``{"key", "sha256"}``.
 _ENTRY = "__entry__"
 
@@ -57,6 +65,10 @@ class DiskError(OSError):
 
     def __str__(self):
         return str(self.strerror)
+
+
+class LockTimeout(TimeoutError):
+    """:func:`entry_lock` waited its ``timeout_s`` for a lock another process still holds."""
 
 
 _DISK_WHY = {
@@ -213,6 +225,82 @@ def atomic_write_set(files: dict) -> list[Path]:
             raise disk_error(e, path) from e
         raise
     return [p for _, p in done]
+
+
+def _try_lock(lock: Path):
+    """An fd holding the exclusive flock of the file now at ``lock``, or None if another
+    open file holds it. A lock file the previous holder removed after we opened it is not
+    the one at ``lock`` any more: then we reopen (so two holders are never possible)."""
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as e:
+        raise disk_error(e, lock, "cannot create the lock file") from e
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        st, now = os.fstat(fd), os.stat(lock)
+        if (st.st_dev, st.st_ino) == (now.st_dev, now.st_ino):
+            return fd
+    except (BlockingIOError, FileNotFoundError):
+        pass
+    except OSError:
+        os.close(fd)
+        raise
+    os.close(fd)
+    return None
+
+
+@contextlib.contextmanager
+def entry_lock(path, timeout_s: float | None = LOCK_TIMEOUT_S, poll_s: float = 0.05):
+    """Hold the exclusive advisory lock ``<path>.lock`` of the cache entry ``path``.
+
+    Take it around "check the cache -> build -> write the entry": a second process (or
+    thread) building the same entry waits here, then finds the first one's entry. It is an
+    ``fcntl.flock`` on an open file, so it is released when the holder exits or is killed
+    (a ``kill -9`` never leaves a stale lock); the lock file is removed on release.
+
+    Args:
+      path: the entry (it need not exist).
+      timeout_s: seconds to wait for another holder (0: try once; None: no limit).
+      poll_s: seconds between tries (grows to 10x while waiting).
+
+    Yields:
+      the lock file's ``Path``.
+
+    Raises:
+      LockTimeout: naming the lock file, if it is still held after ``timeout_s``.
+      DiskError: naming the lock file, if it cannot be created (read-only or full cache).
+
+    On a file system without ``flock`` (``ENOLCK`` / ``EOPNOTSUPP``) it warns and yields
+    without a lock (writes stay atomic; only the shared work is lost).
+    """
+    lock = Path(f"{path}.lock")
+    _mkdir(lock.parent, "a cache directory")
+    start, wait = time.monotonic(), float(poll_s)
+    while True:
+        try:
+            fd = _try_lock(lock)
+        except OSError as e:
+            if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOTSUP):
+                raise
+            warnings.warn(f"{lock}: this file system has no file locks ({e.strerror}); "
+                          f"building without one", stacklevel=3)
+            fd = -1
+        if fd is not None:
+            break
+        waited = time.monotonic() - start
+        if timeout_s is not None and waited >= float(timeout_s):
+            raise LockTimeout(f"{lock}: still locked after {waited:.1f} s (timeout_s = "
+                              f"{timeout_s}) by another process building the same cache "
+                              f"entry; wait for it to finish, or stop it")
+        time.sleep(wait if timeout_s is None else min(wait, max(float(timeout_s) - waited, 0)))
+        wait = min(wait * 1.5, 10 * float(poll_s))
+    try:
+        yield lock
+    finally:
+        if fd >= 0:
+            with contextlib.suppress(OSError):
+                os.unlink(lock)  # before the unlock: a waiter that opened it sees it gone
+            os.close(fd)
 
 
 def arrays_checksum(arrays: dict) -> str:

@@ -41,8 +41,10 @@ Pipeline per sample ``n`` (key ``keys[n]``, see :mod:`jaxssl.acoustics.rirs`):
    instead of ~144 MB of spectra), which is what lets the auto-encoder arms run over
    thousands of homes.
 
-The whole bank is one cache entry ``<cache>/banks/<hash>.npz`` (atomic; the uint8 spectra
-stored, every other member deflated, see :data:`COMPRESS_SPECTRA`), ``hash`` over
+The whole bank is one cache entry ``<cache>/banks/<hash>.npz`` (built under its
+:func:`jaxssl.cache.entry_lock`, so two processes never build one bank twice; written
+atomically; the uint8 spectra stored, every other member deflated, see
+:data:`COMPRESS_SPECTRA`), ``hash`` over
 the RIR key, positions, sample keys, speech/noise specs, fs, features, their parameters
 and the library versions; the RIRs it uses are cached per position as well. Same scene
 and seed ⇒ bit-identical bank.
@@ -404,9 +406,6 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
     References: Zhang, "Sound Source Localization in Complex Indoor Environment: A Self-Supervised
     Incremental Learning Approach", M.S. thesis, UCLA, 2019 (its data pipeline).
     """
-    from jaxssl.acoustics.rirs import render_rirs
-    from jaxssl.scene import noise as noise_mod
-
     features = check_features(features, encoder)
     rplan, params, key, path = plan_bank(scene, features, backend, cache_dir, encoder)
     if path.exists():
@@ -415,6 +414,19 @@ def build_bank(scene, features=DEFAULT_FEATURES, *, jobs=None, cache_dir=None, b
         raise ValueError(f"{scene.name}: noise.draws = {scene.noise.draws!r} is drawn by the JAX "
                          f"backend's batched path only (build_banks); use noise.draws = "
                          f"'numpy' with build_bank or the pyroomacoustics backend")
+    with cache.entry_lock(path):  # another process building this bank: wait, then read it
+        if path.exists():
+            return load_cached(path)
+        return _build_new(scene, features, rplan, params, key, path, jobs, cache_dir, backend,
+                          progress, encoder)
+
+
+def _build_new(scene, features, rplan, params, key, path, jobs, cache_dir, backend, progress,
+               encoder):
+    """Render, mix and featurise the bank ``plan_bank`` planned, and write it to ``path``."""
+    from jaxssl.acoustics.rirs import render_rirs
+    from jaxssl.scene import noise as noise_mod
+
     mic_xyz = rplan["mic_xyz"]
     fs = int(scene.fs)
     t0, c0 = time.perf_counter(), time.process_time()

@@ -9,6 +9,7 @@ process or in ``jobs`` spawned worker processes; other backends loop over
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
 
@@ -44,7 +45,10 @@ def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=No
     are built together (:mod:`jaxssl.data.batched`: RIRs of ``layout_batch`` layouts per
     vmapped call, layouts grouped by wall count, batched mixing and features; layouts are
     planned and built :data:`PLAN_CHUNK` ``* layout_batch`` at a time, so work starts
-    early); other backends loop over :func:`build_bank`.
+    early); other backends loop over :func:`build_bank`. With ``save``, each built layout
+    holds its entry's :func:`jaxssl.cache.entry_lock` until its bank is written, so
+    processes building the same layouts into one cache share them: a layout another
+    process is building is read from the cache when that process is done.
 
     Args:
       scenes: iterable of :class:`jaxssl.scene.Scene` (e.g. ``random_home(settings, i)``).
@@ -79,7 +83,7 @@ def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=No
             get_backend(backend or s.acoustics.backend).batched for s in scenes):
         return _build_banks_procs(scenes, features, backend, cache_dir, progress, int(jobs),
                                   layout_batch, keep, encoder)
-    banks = [None] * len(scenes)
+    banks, waiting = [None] * len(scenes), []
     step = PLAN_CHUNK * layout_batch  # plan (positions, keys, travel) this many, then build
     with tqdm(total=len(scenes), desc="layouts", unit="layout", disable=not progress) as bar:
         for s0 in range(0, len(scenes), step):
@@ -97,11 +101,41 @@ def build_banks(scenes, features=DEFAULT_FEATURES, *, backend=None, cache_dir=No
                     banks[i] = b if keep else b.meta["path"]
                     bar.update()
             if todo:
-                for i, bank in build_batched(todo, features, layout_batch, encoder=encoder,
-                                             save=save):
-                    banks[i] = bank if keep else bank.meta["path"]
-                    bar.update()
+                with contextlib.ExitStack() as locks:
+                    todo, busy = _claim(todo, locks) if save else (todo, [])
+                    waiting += busy
+                    for i, bank in build_batched(todo, features, layout_batch,
+                                                 encoder=encoder, save=save) if todo else ():
+                        banks[i] = bank if keep else bank.meta["path"]
+                        bar.update()
+        for item in waiting:  # layouts another process was building: wait, then read them
+            i, path = item[0], item[2][3]
+            with cache.entry_lock(path):
+                built = None if path.exists() else [  # that process failed: build it here
+                    b for _, b in build_batched([item], features, layout_batch,
+                                                encoder=encoder, save=save)][0]
+            if built is None:
+                banks[i] = load_cached(path) if keep else str(path)
+            else:
+                banks[i] = built if keep else built.meta["path"]
+            bar.update()
     return banks
+
+
+def _claim(todo, locks):
+    """Split the layouts ``todo`` (``(index, scene, plan)``) into those this process builds
+    (their :func:`jaxssl.cache.entry_lock` taken into the ``ExitStack`` ``locks``, held
+    until their banks are written) and those another process is building now."""
+    mine, busy = [], []
+    for item in todo:
+        path = item[2][3]
+        try:
+            locks.enter_context(cache.entry_lock(path, timeout_s=0))
+        except cache.LockTimeout:
+            busy.append(item)
+            continue
+        (busy if path.exists() else mine).append(item)  # written since it was planned
+    return mine, busy
 
 
 def _worker_init() -> tuple:
