@@ -16,7 +16,8 @@ entry; :func:`cached_npz` warns with the path, removes the entry and returns
 
 A write the disk refuses (full, read-only, no permission) raises :class:`DiskError`
 naming the path; :func:`atomic_write_set` writes several files (a run's outputs) as one
-set: all of them or, on an error, none.
+set: all of them or, on an error, none; :func:`save_figure` writes a matplotlib figure the
+same way (a kill mid-write never leaves a truncated PNG/PDF under the final name).
 
 Several processes may share one cache: :func:`entry_lock` (an advisory ``fcntl.flock`` on
 ``<entry>.lock``) is taken around "check the cache -> build -> write" of a costly entry, so
@@ -45,7 +46,7 @@ __all__ = ["cache_root", "hash_key", "file_digest", "entry_path", "atomic_write_
            "save_npz", "load_npz", "cached_npz", "entry_ok", "arrays_checksum",
            "sweep_stale_tmp", "CacheEntryError", "STALE_TMP_S", "save_json", "load_json",
            "enable_compile_cache", "DiskError", "disk_error", "atomic_write_set", "json_bytes",
-           "entry_lock", "LockTimeout", "LOCK_TIMEOUT_S"]
+           "entry_lock", "LockTimeout", "LOCK_TIMEOUT_S", "save_figure"]
 
 #: Age (s) after which a ``*.tmp`` file in a cache directory is a killed writer's leftover.
 STALE_TMP_S = 3600.0
@@ -301,6 +302,27 @@ def entry_lock(path, timeout_s: float | None = LOCK_TIMEOUT_S, poll_s: float = 0
             with contextlib.suppress(OSError):
                 os.unlink(lock)  # before the unlock: a waiter that opened it sees it gone
             os.close(fd)
+
+
+def save_figure(fig, path, **savefig_kw) -> Path:
+    """``fig.savefig`` to ``path`` atomically: rendered in memory, then written by
+    :func:`atomic_write_bytes` (a temporary file in the same folder, renamed into place).
+    A failing ``savefig`` or write leaves whatever was at ``path`` untouched.
+
+    Args:
+      fig: a ``matplotlib.figure.Figure``.
+      path: the output file; its suffix (``.png``, ``.pdf``, ``.svg``, ...) is the format
+        unless ``format=`` is given (no suffix: matplotlib's ``savefig.format``).
+      savefig_kw: passed to ``fig.savefig`` (``dpi``, ``bbox_inches``, ...).
+
+    Returns:
+      the path. Raises :class:`DiskError` (naming it) for a full or read-only disk.
+    """
+    path = Path(path)
+    fmt = savefig_kw.pop("format", None) or path.suffix.lstrip(".").lower() or None
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, **savefig_kw)
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def arrays_checksum(arrays: dict) -> str:

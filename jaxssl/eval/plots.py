@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxssl import cache
 from jaxssl.scene import load_scene, plot_scene, scene_from_spec, shortest_path
 
 __all__ = ["load_run", "merge_runs", "fig_wrong_visits", "fig_mics", "fig_models",
@@ -194,7 +195,7 @@ def save(fig, path, dpi=DEFAULT_DPI) -> str:
     if not dpi or dpi <= 0:
         raise ValueError(f"dpi: expected a positive number, got {dpi!r}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight", format=fmt)
+    cache.save_figure(fig, path, dpi=dpi, bbox_inches="tight", format=fmt)
     pyplot().close(fig)
     return str(path)
 

@@ -6,6 +6,8 @@ import sys
 import tomllib
 from pathlib import Path
 
+from jaxssl import cache
+
 __all__ = ["register", "load_any"]
 
 
@@ -41,7 +43,7 @@ def _show(args) -> int:
     plot_scene(scene, ax, paths=None if args.no_paths else "travel")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=args.dpi)
+    cache.save_figure(fig, out, dpi=args.dpi)
     plt.close(fig)
     corners, _ = scene.acoustic_polygon()
     print(f"{scene.name}: {len(scene.plan.rooms)} rooms ({', '.join(scene.plan.room_names)}), "

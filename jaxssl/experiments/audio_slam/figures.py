@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxssl import cache
+
 __all__ = ["draw_figures"]
 
 _COLORS = {"truth": "k", "dead_reckoning": "tab:red", "ekf": "tab:blue",
@@ -56,7 +58,7 @@ def draw_figures(out, runs, pool, cfg, run_index: int = 0) -> None:
     ax.set_title("run 0: truth, dead reckoning, EKF, ellipsoidal (with its bounds)", fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    fig.savefig(out / "trajectories.png", dpi=130)
+    cache.save_figure(fig, out / "trajectories.png", dpi=130)
     plt.close(fig)
 
     truth = runs.truth
@@ -79,7 +81,7 @@ def draw_figures(out, runs, pool, cfg, run_index: int = 0) -> None:
     axes[0].legend(fontsize=7)
     fig.suptitle(f"mean over {truth.shape[0]} runs, 95 % intervals", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "error_vs_time.png", dpi=130)
+    cache.save_figure(fig, out / "error_vs_time.png", dpi=130)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(5, 3.2))
@@ -93,5 +95,5 @@ def draw_figures(out, runs, pool, cfg, run_index: int = 0) -> None:
                  f"{100 * (np.abs(e) <= 5).mean():.0f} % within 5 deg", fontsize=8)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "bearing_errors.png", dpi=130)
+    cache.save_figure(fig, out / "bearing_errors.png", dpi=130)
     plt.close(fig)

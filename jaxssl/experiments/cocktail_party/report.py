@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxssl import cache
 from jaxssl.eval import bootstrap_ci
 from jaxssl.experiments.cocktail_party.episode import ARMS
 
@@ -116,7 +117,7 @@ def _figures(out, results, summary, meta, n_examples):
     fig.suptitle(f"Locating the talker of interest ({meta.get('name', '')})", fontsize=10)
     fig.tight_layout()
     p = out / "table4.png"
-    fig.savefig(p, dpi=120)
+    cache.save_figure(fig, p, dpi=120)
     plt.close(fig)
     files.append(p)
 
@@ -130,7 +131,7 @@ def _figures(out, results, summary, meta, n_examples):
                  f"[{diff['low']:+.2f}, {diff['high']:+.2f}]", fontsize=9)
     fig.tight_layout()
     p = out / "si_sdr.png"
-    fig.savefig(p, dpi=120)
+    cache.save_figure(fig, p, dpi=120)
     plt.close(fig)
     files.append(p)
 
@@ -154,7 +155,7 @@ def _figures(out, results, summary, meta, n_examples):
         axes[0][0].legend(fontsize=7)
         fig.tight_layout()
         p = out / "trajectories.png"
-        fig.savefig(p, dpi=120)
+        cache.save_figure(fig, p, dpi=120)
         plt.close(fig)
         files.append(p)
     return files

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxssl import cache
+
 __all__ = ["draw_all", "fig6_summary", "fig4_scatter", "fig5_frames"]
 
 
@@ -48,7 +50,7 @@ def fig6_summary(summary: dict, path: Path) -> Path:
     ax[0].set_yticks(y, arms)
     fig.suptitle(f"test set, {summary['seeds']} seeds, 95 % intervals")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    cache.save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -74,7 +76,7 @@ def fig4_scatter(truth, preds: dict, time, path: Path, arms=("B", "SaP", "UB")) 
     ax[0, -1].legend(fontsize=7, ncol=4)
     ax[-1, -1].set_xlabel("test time [s] (frames with the quadrotor in view)")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    cache.save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -91,7 +93,7 @@ def fig5_frames(images, truth, pred, path: Path, n: int = 10) -> Path:
         a.set_title(f"d {truth[i, 2]:.2f} m, pred {pred[i, 2]:.2f}", fontsize=8)
         a.axis("off")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    cache.save_figure(fig, path, dpi=100)
     plt.close(fig)
     return path
 

@@ -22,6 +22,7 @@ import numpy as np
 import scipy.stats
 from tqdm import tqdm
 
+from jaxssl import cache
 from jaxssl.experiments.speaker_id.corpus import fold_ids, load_corpus, upstream_test_mask
 from jaxssl.experiments.speaker_id.features import FEATURE_SETS, FeatureConfig, corpus_features
 from jaxssl.experiments.speaker_id.models import score_model
@@ -277,5 +278,5 @@ def _confusion_figure(path, confusions):
         ax.set_xlabel("predicted", fontsize=7)
     axes[0][0].set_ylabel("true (row %)", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    cache.save_figure(fig, path, dpi=130)
     plt.close(fig)
