@@ -17,7 +17,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["register", "simulate", "localize", "Simulation", "default_clip"]
+__all__ = ["register", "simulate", "localize", "Simulation", "default_clip", "read_clip",
+           "MIN_CLIP_S"]
 
 _REPO = Path(__file__).resolve().parents[2]
 _CLIP_NAME = "cmu_arctic_us_aew_a0001.wav"
@@ -51,20 +52,53 @@ class Simulation(NamedTuple):
     rt60: float
 
 
-def _read_clip(path, fs):
+#: The shortest clip (seconds, after resampling) :func:`simulate` accepts: a few STFT
+#: frames of :func:`localize` (512 samples, hop 256, at 16 kHz).
+MIN_CLIP_S = 0.1
+
+
+def read_clip(path, fs: int = 16000) -> np.ndarray:
+    """A mono WAV file as float64 in [-1, 1] at ``fs``; raises ``FileNotFoundError`` /
+    ``ValueError`` naming the file and what was expected (not a WAV, not mono, empty,
+    silent, non-finite, shorter than :data:`MIN_CLIP_S`)."""
+    import struct
+
     import scipy.io.wavfile
     import scipy.signal
 
     path = Path(path)
+    want = "expected a mono (1-channel) PCM or float WAV file"
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file; {want}")
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such wav file")
-    rate, x = scipy.io.wavfile.read(path)
+        raise ValueError(f"{path}: not a file; {want}")
+    try:
+        rate, x = scipy.io.wavfile.read(path)
+    except (ValueError, EOFError, struct.error, OSError) as e:
+        raise ValueError(f"{path}: not a readable WAV file ({type(e).__name__}: {e}); "
+                         f"{want}") from None
     x = np.asarray(x)
-    if x.ndim == 2:
-        x = x.mean(axis=1)
-    if x.dtype.kind in "iu":
+    if x.ndim == 2 and x.shape[1] != 1:
+        raise ValueError(f"{path}: has {x.shape[1]} channels; {want} (mix it down to one "
+                         f"channel first)")
+    x = x.reshape(-1)
+    if int(rate) <= 0:
+        raise ValueError(f"{path}: sample rate {rate} Hz in its header; expected > 0")
+    if x.size == 0:
+        raise ValueError(f"{path}: has no audio frames; {want} with speech in it")
+    if x.dtype.kind == "f" and not np.all(np.isfinite(x)):
+        raise ValueError(f"{path}: {int(np.sum(~np.isfinite(x)))} non-finite sample(s) (NaN "
+                         f"or inf); expected finite audio")
+    if x.dtype.kind == "i":
         x = x.astype(np.float64) / float(np.iinfo(x.dtype).max)
+    elif x.dtype.kind == "u":  # 8-bit WAV: unsigned, centred on 128
+        x = (x.astype(np.float64) - 128.0) / 128.0
     x = x.astype(np.float64)
+    if not np.any(x):
+        raise ValueError(f"{path}: is silent (every sample is zero); expected a speech clip")
+    if len(x) / rate < MIN_CLIP_S:
+        raise ValueError(f"{path}: is {len(x) / rate:.3f} s long; expected at least "
+                         f"{MIN_CLIP_S} s of audio")
     if rate != fs:
         g = math.gcd(int(rate), int(fs))
         x = scipy.signal.resample_poly(x, fs // g, rate // g)
@@ -80,7 +114,10 @@ def simulate(azimuth_deg, *, seed=0, clip=None, fs=16000, distance=2.0, rt60=0.3
     centre, shifted by up to 0.3 m (``seed``); the source is ``distance`` m away
     at the same height. Walls get the uniform absorption that gives ``rt60``
     by Sabine's formula (image sources up to ``max_order``); white sensor noise
-    at ``snr_db``; the first ``duration`` seconds of the clip are used.
+    at ``snr_db``; the first ``duration`` seconds of the clip are used (all of it if
+    shorter). ``clip``: a mono WAV file (default :func:`default_clip`); a file that is
+    missing, not a WAV, not mono, empty, silent, non-finite or shorter than
+    :data:`MIN_CLIP_S` raises ``FileNotFoundError`` / ``ValueError`` naming it.
 
     References: pyroomacoustics ``ShoeBox`` / ``inverse_sabine`` (Scheibler et
     al., ICASSP 2018); Allen & Berkley, JASA 1979.
@@ -90,7 +127,7 @@ def simulate(azimuth_deg, *, seed=0, clip=None, fs=16000, distance=2.0, rt60=0.3
     from jaxssl.arrays import uca
 
     rng = np.random.default_rng(seed)
-    x = _read_clip(default_clip() if clip is None else clip, fs)[: int(duration * fs)]
+    x = read_clip(default_clip() if clip is None else clip, fs)[: int(duration * fs)]
     room_dim = tuple(float(d) for d in room_dim)
     center = np.array([room_dim[0] / 2, room_dim[1] / 2, 1.2])
     center[:2] += rng.uniform(-0.3, 0.3, size=2)
@@ -151,6 +188,8 @@ def _run(args) -> int:
     for name in ("distance", "rt60", "duration"):
         if not getattr(args, name) > 0:
             raise ValueError(f"--{name}: must be > 0, got {getattr(args, name)}")
+    if args.duration < MIN_CLIP_S:
+        raise ValueError(f"--duration: expected at least {MIN_CLIP_S} s, got {args.duration}")
     if not -180.0 <= args.azimuth <= 360.0:
         raise ValueError(f"--azimuth: expected degrees in [-180, 360], got {args.azimuth}")
     sim = simulate(args.azimuth, seed=args.seed, clip=args.wav, distance=args.distance,
@@ -188,6 +227,6 @@ def register(subparsers) -> None:
     p.add_argument("--duration", type=float, default=2.0,
                    help="seconds of the clip played (from its start)")
     p.add_argument("--wav", default=None,
-                   help="mono speech clip, resampled to 16 kHz (None: the repository's "
-                   "CMU ARCTIC test clip)")
+                   help=f"mono WAV speech clip (at least {MIN_CLIP_S} s), resampled to 16 kHz "
+                   "(None: the repository's CMU ARCTIC test clip)")
     p.set_defaults(func=_run)
