@@ -157,6 +157,36 @@ def _second_builder(build, path, scene):
     return out["bank"], first
 
 
+def _build_after(barrier, root, queue):
+    """A builder process: import, meet the other one, build the tiny bank into ``root``."""
+    import warnings
+
+    from jaxssl.data import build_bank
+
+    scene = _scene()
+    barrier.wait(120)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the tiny scene drops samples; not the point here
+        b = build_bank(scene, ("gcc",), cache_dir=root, progress=False, jobs=1)
+    queue.put((b.meta["cache_hit"], b.meta["bank_key"], b.features["gcc"]))
+
+
+def test_two_processes_building_one_bank_build_it_once(tmp_path):
+    barrier, queue = SPAWN.Barrier(2), SPAWN.Queue()
+    procs = [SPAWN.Process(target=_build_after, args=(barrier, str(tmp_path), queue))
+             for _ in range(2)]
+    for p in procs:
+        p.start()
+    got = [queue.get(timeout=240) for _ in procs]
+    for p in procs:
+        p.join(60)
+        assert p.exitcode == 0
+    assert sorted(g[0] for g in got) == [False, True]  # one built it, the other read it
+    assert got[0][1] == got[1][1]
+    np.testing.assert_array_equal(got[0][2], got[1][2])
+    assert sorted(p.name for p in (tmp_path / "banks").iterdir()) == [f"{got[0][1]}.npz"]
+
+
 def _no_build(*a, **k):
     raise AssertionError("the second builder built the bank itself")
 
@@ -189,3 +219,36 @@ def test_build_banks_batched_waits_for_the_first_writer_and_reads_its_entry(tmp_
     np.testing.assert_array_equal(banks[0].features["gcc"], first.features["gcc"])
     paths = build_banks([scene], ("gcc",), cache_dir=tmp_path, progress=False, keep=False)
     assert paths == [str(path)]
+
+
+def test_build_banks_builds_a_layout_whose_first_writer_failed(tmp_path, monkeypatch):
+    """The other process released the lock without writing the entry (it failed or was
+    stopped): the waiting builder builds the layout itself, under the lock."""
+    import jaxssl.data.many as many
+    from jaxssl.data import bank_path, build_banks
+    from jaxssl.data.bank import save_bank
+
+    scene = _scene("jax")
+    path = bank_path(scene, ("gcc",), cache_dir=tmp_path)
+    mine = _first_writers_bank(scene)._replace(meta={"scene": "built here"})
+    calls = []
+
+    def build_batched(todo, features, layout_batch, encoder=None, save=True):
+        calls.append([it[0] for it in todo])
+        with pytest.raises(cache.LockTimeout):  # it builds under the entry's lock
+            with cache.entry_lock(path, timeout_s=0):
+                pass
+        for i, _, plan in todo:
+            save_bank(plan[3], mine)
+            yield i, mine
+
+    monkeypatch.setattr(many, "build_batched", build_batched)
+    out = {}
+    with cache.entry_lock(path, timeout_s=0):  # a first writer that never writes
+        t = threading.Thread(target=lambda: out.update(b=build_banks(
+            [scene], ("gcc",), cache_dir=tmp_path, progress=False)), daemon=True)
+        t.start()
+        t.join(2.0)
+        assert t.is_alive() and calls == []  # waiting, not building
+    t.join(60)
+    assert calls == [[0]] and out["b"][0].meta["scene"] == "built here" and path.exists()
