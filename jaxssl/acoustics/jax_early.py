@@ -107,7 +107,8 @@ def images(layout: Layout, mic, src, cfg: RenderConfig, sset: SourceSet):
         start += cap
         z, r_v = z_all[:n_v], r_v_all[:n_v]
         img_xy = imgs[-1][ix]  # [cap, 2]
-        dxy = jnp.sum((img_xy - mic[:2]) ** 2, axis=-1)
+        dv = img_xy - mic[:2]
+        dxy = dv[:, 0] ** 2 + dv[:, 1] ** 2  # not a length-2 reduce: slow on CPU
         dist = jnp.sqrt(dxy[:, None] + (z[None, :] - mic[2]) ** 2)  # [cap, n_v]
         dist = jnp.where(ok, dist, 1.0)
         amp = r_h[ix][:, None, :] * r_v[None] / dist[..., None]

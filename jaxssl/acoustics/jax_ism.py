@@ -202,6 +202,12 @@ def _cross(u, v):
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
+def _dot(u, v):
+    """``sum(u * v, -1)`` of plan-view vectors ``[..., 2]``, written out: XLA's CPU reduce
+    fusions are ~10x slower on a length-2 axis than the two products."""
+    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+
+
 def intersect(p, q, a, b):
     """Crossing ``p + t (q - p) = a + s (b - a)``: ``(t, s, ok, tol_t, tol_s)``.
 
@@ -215,8 +221,8 @@ def intersect(p, q, a, b):
     ap = a - p
     t = _cross(ap, e) / safe
     s = _cross(ap, d) / safe
-    len_d = jnp.sqrt(jnp.sum(d * d, axis=-1))
-    len_e = jnp.sqrt(jnp.sum(e * e, axis=-1))
+    len_d = jnp.sqrt(_dot(d, d))
+    len_e = jnp.sqrt(_dot(e, e))
     tol_t = EPS / jnp.maximum(len_d, EPS)
     tol_s = EPS / jnp.maximum(len_e, EPS)
     return t, s, ok, tol_t, tol_s
@@ -245,7 +251,7 @@ def horizontal_images(src_xy, walls: Walls, seq, length):
         w = jnp.maximum(seq[:, level], 0)
         a = walls.a[w]
         n = walls.normal[w]
-        dist = jnp.sum(n * (a - p), axis=-1)
+        dist = _dot(n, a - p)
         new = p + 2.0 * dist[:, None] * n
         ok = ok & (~act | ((dist > EPS) & walls.mask[w]))
         p = jnp.where(act[:, None], new, p)
@@ -327,8 +333,8 @@ def beam_test(imgs, walls: Walls, seq, length):
         nrm = walls.normal[wp]
         a0 = walls.a[wp]
         # both end points on the outer side of the window line (the image's side)
-        behind = (jnp.sum(nrm * (walls.a[wn] - a0), -1) > EPS) & \
-                 (jnp.sum(nrm * (walls.b[wn] - a0), -1) > EPS)
+        behind = (_dot(nrm, walls.a[wn] - a0) > EPS) & \
+                 (_dot(nrm, walls.b[wn] - a0) > EPS)
         ok = ok & (~act | ~(out_u | out_v | behind))
     return ok
 
@@ -483,7 +489,7 @@ def clip_to_beam(a, b, apex, wa, wb, line_a, line_n):
       ``(lo, hi, nonempty)``: the kept part is ``a + s (b - a)``, ``lo <= s <= hi``.
     """
     d = b - a
-    len_d = jnp.sqrt(jnp.sum(d * d, axis=-1))
+    len_d = jnp.sqrt(_dot(d, d))
     ts = TOL_BEAM / jnp.maximum(len_d, EPS)
     lo = -ts
     hi = 1.0 + ts
@@ -493,12 +499,12 @@ def clip_to_beam(a, b, apex, wa, wb, line_a, line_n):
     flip = _cross(e1, e2) < 0
     e1, e2 = jnp.where(flip[..., None], e2, e1), jnp.where(flip[..., None], e1, e2)
     ap = a - apex
-    n1 = jnp.sqrt(jnp.sum(e1 * e1, axis=-1))
-    n2 = jnp.sqrt(jnp.sum(e2 * e2, axis=-1))
+    n1 = jnp.sqrt(_dot(e1, e1))
+    n2 = jnp.sqrt(_dot(e2, e2))
     lo, hi, feas = _lin_clip(lo, hi, feas, _cross(e1, ap), _cross(e1, d), TOL_BEAM * n1)
     lo, hi, feas = _lin_clip(lo, hi, feas, _cross(ap, e2), _cross(d, e2), TOL_BEAM * n2)
-    lo, hi, feas = _lin_clip(lo, hi, feas, -jnp.sum(line_n * (a - line_a), -1),
-                             -jnp.sum(line_n * d, -1), TOL_BEAM)
+    lo, hi, feas = _lin_clip(lo, hi, feas, -_dot(line_n, a - line_a),
+                             -_dot(line_n, d), TOL_BEAM)
     return lo, hi, feas & (hi >= lo)
 
 
@@ -564,7 +570,7 @@ def beam_sources(src_xy, walls: Walls, order: int, caps, *, counts_only: bool = 
         wa = walls.a[None]  # [1, W, 2]
         wb = walls.b[None]
         wn = walls.normal[None]
-        dist = jnp.sum(wn * (wa - p_img[:, None]), -1)  # [P, W]
+        dist = _dot(wn, wa - p_img[:, None])  # [P, W]
         ok = par.ok[:, None] & walls.mask[None] & (dist > EPS)
         if level >= 2:
             last = par.seq[:, level - 2]
@@ -628,11 +634,11 @@ def beam_subset(bset: BeamSet, walls: Walls, caps_in, centre, radius, caps_out, 
     e1, e2 = jnp.where(flip[:, None], e2, e1), jnp.where(flip[:, None], e1, e2)
     c = centre - k_img
     tol = radius + TOL_BEAM
-    n1 = jnp.maximum(jnp.sqrt(jnp.sum(e1 * e1, -1)), EPS)
-    n2 = jnp.maximum(jnp.sqrt(jnp.sum(e2 * e2, -1)), EPS)
+    n1 = jnp.maximum(jnp.sqrt(_dot(e1, e1)), EPS)
+    n2 = jnp.maximum(jnp.sqrt(_dot(e2, e2)), EPS)
     last = jnp.maximum(jnp.take_along_axis(
         bset.seq, np.maximum(lengths - 1, 0)[:, None], axis=1)[:, 0], 0)
-    side = jnp.sum(walls.normal[last] * (centre - walls.a[last]), -1)
+    side = _dot(walls.normal[last], centre - walls.a[last])
     ok = (_cross(e1, c) / n1 >= -tol) & (_cross(c, e2) / n2 >= -tol) & (side <= tol)
     ok = bset.ok & (ok | (jnp.asarray(lengths) == 0))
     ranges = order_ranges(lengths)

@@ -244,23 +244,77 @@ def highpass_sos(fs: float, fc: float = 10.0) -> np.ndarray:
                                   ftype="butter", output="sos")
 
 
-def _sosfilt(sos, x, zi):
-    """Direct-form-II-transposed biquads along the last axis; ``zi [n_sec, ..., 2]``."""
-    def step(z, xt):
-        out = xt
-        new = []
-        for i in range(sos.shape[0]):
-            b0, b1, b2, _, a1, a2 = (float(v) for v in sos[i])
-            zi0, zi1 = z[i][..., 0], z[i][..., 1]
-            y = b0 * out + zi0
-            n0 = b1 * out - a1 * y + zi1
-            n1 = b2 * out - a2 * y
-            new.append(jnp.stack([n0, n1], axis=-1))
-            out = y
-        return jnp.stack(new), out
+#: Block length of :func:`_sosfilt` (samples).
+SOS_BLOCK = 32
 
-    _, y = jax.lax.scan(step, zi, jnp.moveaxis(x, -1, 0))
-    return jnp.moveaxis(y, 0, -1)
+
+@functools.lru_cache(maxsize=16)
+def _biquad_blocks(section: tuple, block: int):
+    """Block matrices of one biquad in its real modal state basis, float64.
+
+    The DF-II-transposed state ``z`` (``z' = A z + B x``, ``y = C z + D x``, ``A = [[-a1, 1],
+    [-a2, 0]]``, ``B = [b1 - a1 b0, b2 - a2 b0]``, ``C = [1, 0]``, ``D = b0``) is carried
+    as ``w = V^-1 z`` with ``V = [Re v, Im v]`` of an eigenvector ``v`` of ``A`` (for real
+    poles the eigenvectors), so the state matrix ``V^-1 A V`` is a scaled rotation: with
+    poles near 1 (a 10 Hz high-pass) the companion ``A^L`` has entries ~30 that cancel
+    (~1e-3 float32 error), the modal one has norm ``|pole|^L <= 1`` (~2e-5). A block of
+    ``L`` inputs gives ``y = T x + O w0`` and ``w_L = A_m^L w0 + G x`` (``T [L, L]`` the
+    lower Toeplitz impulse-response matrix, ``O [L, 2]``, ``G [2, L]``).
+
+    Returns:
+      ``(T, O, A_m^L, G, V^-1)``.
+    """
+    b0, b1, b2, _, a1, a2 = section
+    a = np.array([[-a1, 1.0], [-a2, 0.0]])
+    b = np.array([b1 - a1 * b0, b2 - a2 * b0])
+    lam, vec = np.linalg.eig(a)
+    if abs(lam[0].imag) > 0:
+        v = np.stack([vec[:, 0].real, vec[:, 0].imag], axis=1)
+    else:
+        v = vec.real if np.linalg.cond(vec.real) < 1e6 else np.eye(2)  # repeated pole
+    v_inv = np.linalg.inv(v)
+    a_m, b_m, c_m = v_inv @ a @ v, v_inv @ b, v[0]
+    powers = [np.eye(2)]
+    for _ in range(block):
+        powers.append(a_m @ powers[-1])
+    h = np.array([b0] + [c_m @ powers[k] @ b_m for k in range(block - 1)])
+    k = np.arange(block)
+    toe = np.where(k[:, None] >= k[None, :], h[np.abs(k[:, None] - k[None, :])], 0.0)
+    obs = np.stack([c_m @ powers[i] for i in range(block)])
+    gain = np.stack([powers[block - 1 - j] @ b_m for j in range(block)], axis=1)
+    return toe, obs, powers[block], gain, v_inv
+
+
+def _sosfilt(sos, x, zi, block: int = SOS_BLOCK):
+    """Direct-form-II-transposed biquads along the last axis; ``zi [n_sec, ..., 2]``.
+
+    Block-recursive: within a block of ``block`` samples the output is a matrix product
+    with the section's impulse response, and only the 2-value state runs sequentially,
+    block to block, in the section's modal basis (:func:`_biquad_blocks`). The recurrence
+    of ``scipy.signal.sosfilt``, to round-off (float32: ~2e-5 of the input's scale for
+    the RIR high-pass, against ~1e-3 for a per-sample scan), ~3x faster on CPU.
+
+    References: G. E. Blelloch, "Prefix sums and their applications", CMU-CS-90-190, 1990
+    (blocked linear recurrences); T. Kailath, "Linear Systems", 1980 (modal form).
+    """
+    n = x.shape[-1]
+    n_blk = -(-n // block)
+    dt = x.dtype
+    out = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, n_blk * block - n)])
+    for i in range(sos.shape[0]):
+        toe, obs, a_l, gain, v_inv = (jnp.asarray(m, dt) for m in
+                                      _biquad_blocks(tuple(float(v) for v in sos[i]), block))
+        xb = out.reshape(out.shape[:-1] + (n_blk, block))  # [..., n_blk, L]
+        drive = xb @ gain.T  # [..., n_blk, 2]: each block's input pushed to its end
+
+        def step(w, u, a_l=a_l):
+            return w @ a_l.T + u, w
+
+        _, starts = jax.lax.scan(step, zi[i] @ v_inv.T, jnp.moveaxis(drive, -2, 0))
+        starts = jnp.moveaxis(starts, 0, -2)  # [..., n_blk, 2]: state at each block start
+        yb = xb @ toe.T + starts @ obs.T
+        out = yb.reshape(out.shape)
+    return out[..., :n]
 
 
 def sosfiltfilt(sos, x):

@@ -105,15 +105,18 @@ def gcc_all_pairs(x, *, max_lag: int):
 
     The ``2 T - 1``-point spectra by :func:`jaxssl.signal.rfft_any` (that length has a
     large prime factor); per pair the cross-spectrum's real and imaginary parts, each
-    times its half of the lag DFT (two GEMMs, no concatenated ``[pairs, 2F]`` copy).
+    times its half of the lag DFT (two GEMMs, no concatenated ``[pairs, 2F]`` copy). The
+    pair products are memory-bound (``M (M-1) / 2 x F`` values against ``M x F`` in), so
+    the samples of a batch go one at a time (``lax.map``): a pair row stays in cache
+    between its products and its GEMM (~1.5x faster on CPU than the batch at once).
     """
+    import jax
     import jax.numpy as jnp
 
     from jaxssl.doa.gcc import minmax_unit, phat
     from jaxssl.signal.bluestein import rfft_any
 
     n = 2 * x.shape[-1] - 1
-    p = phat(rfft_any(x, n))  # [..., M, F]
     e = _lag_dft(n, max_lag)
     n_f = n // 2 + 1
     ec, es = jnp.asarray(e[:n_f], x.dtype), jnp.asarray(e[n_f:], x.dtype)  # [F, D] each
@@ -121,7 +124,16 @@ def gcc_all_pairs(x, *, max_lag: int):
     def lags(ai, bi, aj, bj):  # Y = P_i conj(P_j): Re = ai aj + bi bj, Im = bi aj - ai bj
         return (ai * aj + bi * bj) @ ec + (bi * aj - ai * bj) @ es
 
-    return minmax_unit(_pair_rows(p.real, p.imag, lags))
+    def one(ab):  # ([M, F], [M, F]) -> [pairs, D]
+        return minmax_unit(_pair_rows(ab[0], ab[1], lags))
+
+    p = phat(rfft_any(x, n))  # [..., M, F]
+    if x.ndim == 2:
+        return one((p.real, p.imag))
+    lead = x.shape[:-2]
+    p = p.reshape((-1,) + p.shape[-2:])
+    out = jax.lax.map(one, (p.real, p.imag))
+    return out.reshape(lead + out.shape[1:])
 
 
 @functools.lru_cache(maxsize=8)

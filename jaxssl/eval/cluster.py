@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import os
 
-__all__ = ["parse_scheduler", "batch_results", "single_threaded_xla"]
+__all__ = ["parse_scheduler", "batch_results", "single_threaded_xla", "pin_workers"]
 
 
 def parse_scheduler(text):
@@ -61,6 +61,36 @@ def single_threaded_xla() -> bool:
     return True
 
 
+def _pin_process(core: int) -> int:
+    """Pin every thread of this process to CPU ``core`` (threads it starts later inherit
+    it); returns the number of threads pinned."""
+    tids = [int(t) for t in os.listdir("/proc/self/task")]
+    for t in tids:
+        with contextlib.suppress(OSError):  # a thread that has just exited
+            os.sched_setaffinity(t, {core})
+    return len(tids)
+
+
+def pin_workers(client) -> bool:
+    """Pin the workers of a local cluster one per CPU (Linux, at most one worker per CPU
+    this process may use), before they start XLA; returns whether they were pinned.
+
+    Unpinned, each worker's XLA runtime sizes its thread pool to every core and the
+    processes' threads migrate between cores; pinned, a worker runs its programs on its
+    own core: ~25 % less CPU time per home on the 2-core benchmark machine
+    (evals/BENCHMARKS.md, "Random homes at scale").
+    """
+    if not hasattr(os, "sched_setaffinity") or not os.path.isdir("/proc/self/task"):
+        return False
+    cores = sorted(os.sched_getaffinity(0))
+    workers = sorted(client.scheduler_info()["workers"])
+    if len(workers) > len(cores):
+        return False
+    for core, addr in zip(cores, workers, strict=False):  # more cores than workers
+        client.run(_pin_process, core, workers=[addr])
+    return True
+
+
 @contextlib.contextmanager
 def _client(sched):
     from dask.distributed import Client, LocalCluster
@@ -69,6 +99,8 @@ def _client(sched):
         with LocalCluster(n_workers=sched[1], threads_per_worker=1, processes=True,
                           host="127.0.0.1", dashboard_address=None,
                           silence_logs=40) as cluster, Client(cluster) as client:
+            client.wait_for_workers(sched[1])
+            pin_workers(client)
             yield client
     else:
         try:

@@ -52,6 +52,21 @@ def test_sosfiltfilt_equals_scipy():
     np.testing.assert_allclose(mine, ref, atol=1e-9)
 
 
+def test_sosfiltfilt_float32_is_accurate_and_batch_invariant():
+    """float32, RIR length: within 1e-4 of scipy's float64 (a per-sample scan is ~1e-3
+    off: the 10 Hz high-pass has poles near 1), for complex and real poles and a 4th-order
+    band-pass; a row's result does not depend on the other rows of its batch."""
+    x = np.random.default_rng(2).standard_normal((8, 6400)) + 0.3
+    for sos in (jax_synth.highpass_sos(16000.0),
+                scipy.signal.butter(1, 100.0, btype="high", fs=16000, output="sos"),
+                scipy.signal.butter(4, [300.0, 3000.0], btype="band", fs=16000, output="sos")):
+        ref = scipy.signal.sosfiltfilt(sos, x, axis=-1)
+        mine = np.asarray(jax_synth.sosfiltfilt(sos, jnp.asarray(x, jnp.float32)))
+        np.testing.assert_allclose(mine, ref, atol=1e-4)
+        one = np.asarray(jax_synth.sosfiltfilt(sos, jnp.asarray(x[:1], jnp.float32)))
+        np.testing.assert_allclose(one, mine[:1], atol=1e-5)
+
+
 def test_tail_noise_has_diffuse_sinc_coherence():
     """Coherence of the generated noise between mic pairs ~ sinc(k d) (mean abs error < 0.05)."""
     fs, n_fft = 8000, 4096

@@ -248,3 +248,27 @@ def test_run_help_of_an_experiment_spec_shows_its_own_options(capsys):
     with pytest.raises(SystemExit) as e:
         main(["run", str(spec), "--help"])
     assert e.value.code == 0 and "--episodes" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="Linux CPU affinity")
+def test_local_workers_are_pinned_one_per_cpu():
+    from dask.distributed import Client, LocalCluster
+
+    from jaxssl.eval.cluster import pin_workers
+
+    cores = sorted(os.sched_getaffinity(0))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None, silence_logs=40) as cluster, \
+            Client(cluster) as client:
+        assert pin_workers(client)
+        got = list(client.run(os.sched_getaffinity, 0).values())
+        assert got == [{cores[0]}]
+        # a thread the worker starts later inherits the pinning
+        def thread_affinity():
+            import threading
+            out = []
+            t = threading.Thread(target=lambda: out.append(os.sched_getaffinity(0)))
+            t.start()
+            t.join()
+            return out[0]
+        assert list(client.run(thread_affinity).values()) == [{cores[0]}]
