@@ -12,7 +12,7 @@ counts are the work of the algorithm (an FFT is ``2.5 N log2 N``), not of the ke
 runs, so ``ratio = measured / limit`` says how far a stage is from what the machine could
 do. The stages:
 
-* ``rirs``: :func:`jaxssl.acoustics.jax_driver.render_layouts` of 2 homes of one wall count (image
+* ``rirs``: :func:`jaxssl.acoustics.jax_driver.render_layouts` of 2 homes, one per call (image
   sources + diffuse tail; limit: writing the RIRs only, a loose bound);
 * ``speech``: ``draw_speech`` (clip excerpt, level) per sample on the host;
 * ``noise draws``, ``convolution``, ``diffuse noise``: the parts of the mixing with
@@ -118,19 +118,23 @@ def _scenes(n=2):
 
 
 def stage_rirs(scenes, reps):
+    """One home per call (as the bank builds them, ``LAYOUT_BATCH = 1``)."""
     from jaxssl.acoustics.jax_driver import render_layouts
     from jaxssl.acoustics.rirs import rir_plan
 
     plans = [rir_plan(s) for s in scenes]
-    walls = {len(p["geom"][0]) for p in plans}
-    if len(walls) != 1:
-        raise RuntimeError(f"bench homes have different wall counts {walls}")
-    state = {}
+    states = [{} for _ in plans]
     n = sum(len(p["positions"]) for p in plans)
-    cpu, wall = _best(lambda: render_layouts(plans, caps_state=state), reps=reps)
-    h = render_layouts(plans, caps_state=state)[0]
+
+    def run():
+        return [render_layouts([p], caps_state=st) for p, st in zip(plans, states, strict=True)]
+
+    cpu, wall = _best(run, reps=reps)
+    h = run()[0][0]
+    walls = sorted({len(p["geom"][0]) for p in plans})
     return Stage("rirs", cpu / n * 1e3, wall / n * 1e3, bytes=h[0].nbytes,
-                 note=f"{walls.pop()} walls, {h.shape[1]} mics x {h.shape[2]} taps"), plans
+                 note=f"{'/'.join(map(str, walls))} walls, {h.shape[1]} mics x "
+                      f"{h.shape[2]} taps"), plans
 
 
 def mixing_stages(scene, plan, reps, chunk=16):
